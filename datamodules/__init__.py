@@ -1,0 +1,1 @@
+"""nashlab: datamodules."""

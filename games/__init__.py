@@ -1,0 +1,1 @@
+"""Domain core: differential games and their Pontryagin ground truth (numpy/scipy; torch optional)."""

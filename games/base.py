@@ -1,0 +1,198 @@
+"""Two-player general-sum differential games in control-affine form.
+
+Conventions used by every game, every learner and every evaluator of nashlab:
+
+* State ``x = (x_1, x_2)``: player 1's block (``n_1`` components) then player 2's (``n_2``);
+  arrays carry the state on their last axis, ``x[..., n]`` with ``n = n_1 + n_2``.
+* Time ``t`` runs from 0 to the horizon ``T`` (time since the start). Networks may use the time
+  to go ``T - t`` internally; nothing public does.
+* Dynamics are separable and control-affine: ``dx_i/dt = a_i(x_i) + B_i u_i`` with a constant
+  input matrix ``B_i`` (``n_i x m_i``) and a box of controls ``u_i in [lo_i, hi_i]``.
+* Running loss ``l_i(x, u_i) = sum_k r_ik u_ik^2 + q_i(x; gamma)``: a diagonal quadratic effort plus a
+  state cost ``q_i`` that holds the collision penalty; ``gamma`` is the sigmoid shape of the soft
+  penalty, ``gamma = inf`` selects the hard (indicator) penalty. Terminal loss ``c_i(x(T))``.
+* Value ``V_i = -(cost to go of player i)``, a reward (``V <= ~0``). Costate
+  ``p_i = dV_i/dx`` over the *whole* state (blocks ``lambda_i1``, ``lambda_i2``), shape ``[..., 2, n]``.
+* Hamiltonian ``h_i = p_i . f(x, u) - l_i``. Because the effort is diagonal and the box is
+  separable, its exact maximiser over the box is ``u_i = clip(B_i^T lambda_ii / (2 r_i), lo_i, hi_i)``;
+  :meth:`DifferentialGame.controls` is the one place that computes it.
+
+A game subclass states its constants and the pieces above that differ between games (drift,
+state cost, terminal loss, collision test, domains) together with the first and second
+derivatives the Pontryagin solver needs. Every method accepts numpy arrays or torch tensors.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from games import ops
+
+
+@dataclass(frozen=True)
+class Box:
+    """An axis-aligned box of full states, ``lower[n]`` to ``upper[n]``."""
+
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+
+    def __post_init__(self):
+        if len(self.lower) != len(self.upper):
+            raise ValueError("Box: lower and upper must have the same length")
+        for i, (lo, hi) in enumerate(zip(self.lower, self.upper)):
+            if not (math.isfinite(lo) and math.isfinite(hi)) or hi < lo:
+                raise ValueError(f"Box: component {i} has an empty or inverted range [{lo}, {hi}]")
+
+    def contains(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x)
+        return np.all((x >= np.asarray(self.lower)) & (x <= np.asarray(self.upper)), axis=-1)
+
+
+class DifferentialGame:
+    """Base class; subclasses set the class attributes and the game-specific methods."""
+
+    name: str
+    state_names: tuple[str, ...]
+    player_dims: tuple[int, int]
+    control_names: tuple[tuple[str, ...], tuple[str, ...]]
+    control_lower: tuple[tuple[float, ...], tuple[float, ...]]
+    control_upper: tuple[tuple[float, ...], tuple[float, ...]]
+    effort_weights: tuple[tuple[float, ...], tuple[float, ...]]
+    #: per player, the state index (within the player's block) each control drives:
+    #: B_i is the 0/1 selection matrix ``B_i[driven[k], k] = 1``.
+    driven_states: tuple[tuple[int, ...], tuple[int, ...]]
+    horizon: float
+    gamma: float = 5.0
+    domains: dict[str, Box]
+
+    # ------------------------------------------------------------------ layout
+    @property
+    def state_dim(self) -> int:
+        return sum(self.player_dims)
+
+    def block(self, i: int) -> slice:
+        """Slice of player ``i`` (0 or 1) in the full state."""
+        n1 = self.player_dims[0]
+        return slice(0, n1) if i == 0 else slice(n1, self.state_dim)
+
+    def swap(self, x):
+        """Exchange the player blocks: ``(x_1, x_2) -> (x_2, x_1)`` on the last axis."""
+        return ops.cat([x[..., self.block(1)], x[..., self.block(0)]], axis=-1)
+
+    def constants(self) -> dict:
+        """Every constant that defines this game instance (recorded in manifests and runs)."""
+        raise NotImplementedError
+
+    @property
+    def types(self) -> tuple[str, ...]:
+        """Player types of this instance (empty for games without types)."""
+        return ()
+
+    # ------------------------------------------------------ game-specific maths
+    def drift(self, x):
+        """``a(x)``, the control-free part of the dynamics, ``[..., n]``."""
+        raise NotImplementedError
+
+    def drift_jacobian(self, x):
+        """``da/dx``, ``[..., n, n]`` (numpy)."""
+        raise NotImplementedError
+
+    def drift_curvature(self, x, p):
+        """``sum_k p_k d^2 a_k / dx^2`` for one costate ``p[..., n]``, ``[..., n, n]`` (numpy)."""
+        raise NotImplementedError
+
+    def state_cost(self, x, gamma=None):
+        """``q_i(x; gamma)`` for both players, ``[..., 2]``; ``gamma=inf`` is the hard penalty."""
+        raise NotImplementedError
+
+    def state_cost_derivatives(self, x, gamma=None):
+        """Gradient ``[..., 2, n]`` and Hessian ``[..., 2, n, n]`` of the soft state cost (numpy)."""
+        raise NotImplementedError
+
+    def terminal_loss(self, x):
+        """``c_i(x)`` for both players, ``[..., 2]``."""
+        raise NotImplementedError
+
+    def terminal_derivatives(self, x):
+        """Gradient ``[..., 2, n]`` and Hessian ``[..., 2, n, n]`` of the terminal loss (numpy)."""
+        raise NotImplementedError
+
+    def collides(self, x):
+        """Boolean collision test on states ``[..., n]`` -> ``[...]``."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------ generic maths
+    def _gamma(self, gamma):
+        return self.gamma if gamma is None else gamma
+
+    def input_matrix(self, i: int) -> np.ndarray:
+        """``B_i``, shape ``[n_i, m_i]``."""
+        B = np.zeros((self.player_dims[i], len(self.control_names[i])))
+        for k, row in enumerate(self.driven_states[i]):
+            B[row, k] = 1.0
+        return B
+
+    def driven_indices(self, i: int) -> list[int]:
+        """Full-state indices driven by player ``i``'s controls, one per control."""
+        return [self.block(i).start + row for row in self.driven_states[i]]
+
+    def controls(self, costates):
+        """Hamiltonian-maximising controls from costates.
+
+        ``costates[..., 2, n]`` (``p_i = dV_i/dx``; only the player's own block matters) ->
+        list of two arrays ``u_i[..., m_i]``: ``clip(lambda_ii[driven] / (2 r_i), lo_i, hi_i)``.
+        """
+        out = []
+        for i in range(2):
+            own = costates[..., i, self.driven_indices(i)]
+            r = ops.as_like(self.effort_weights[i], own)
+            u = own / (2.0 * r)
+            lo = ops.as_like(self.control_lower[i], own)
+            hi = ops.as_like(self.control_upper[i], own)
+            out.append(ops.namespace(own).minimum(ops.namespace(own).maximum(u, lo), hi))
+        return out
+
+    def dynamics(self, x, controls):
+        """``f(x, u) = a(x) + B u``, ``[..., n]``; ``controls`` as returned by :meth:`controls`."""
+        f = self.drift(x)
+        pieces = []
+        for i in range(2):
+            B = ops.as_like(self.input_matrix(i), x)
+            pieces.append(controls[i] @ B.T)
+        return f + ops.cat(pieces, axis=-1)
+
+    def effort(self, controls):
+        """``sum_k r_ik u_ik^2`` per player, ``[..., 2]``."""
+        terms = []
+        for i in range(2):
+            r = ops.as_like(self.effort_weights[i], controls[i])
+            terms.append((r * controls[i] ** 2).sum(-1))
+        return ops.stack(terms, axis=-1)
+
+    def running_loss(self, x, controls, gamma=None):
+        """``l_i(x, u_i)`` for both players, ``[..., 2]``."""
+        return self.effort(controls) + self.state_cost(x, gamma)
+
+    def hamiltonian(self, x, costates, controls, gamma=None):
+        """``h_i = p_i . f(x, u) - l_i`` for both players, ``[..., 2]``."""
+        f = self.dynamics(x, controls)
+        return (costates * f[..., None, :]).sum(-1) - self.running_loss(x, controls, gamma)
+
+    def terminal_value(self, x):
+        """``V_i(T, x) = -c_i(x)``, ``[..., 2]``."""
+        return -self.terminal_loss(x)
+
+    def sample(self, domain: str, n: int, rng: np.random.Generator) -> np.ndarray:
+        """``n`` starts from a Latin hypercube over the named domain box, ``[n, state_dim]``."""
+        box = self.domain(domain)
+        lo, hi = np.asarray(box.lower), np.asarray(box.upper)
+        strata = (rng.permuted(np.tile(np.arange(n), (len(lo), 1)), axis=1).T + rng.random((n, len(lo)))) / n
+        return lo + strata * (hi - lo)
+
+    def domain(self, name: str) -> Box:
+        if name not in self.domains:
+            raise ValueError(f"domain: {name!r} is not a domain of {self.name}; choose one of {sorted(self.domains)}")
+        return self.domains[name]

@@ -1,0 +1,137 @@
+"""Case 1: the uncontrolled intersection (5-D value with time).
+
+State ``x = (d1, v1, d2, v2)``: distance travelled on the own road [m] and speed [m/s] of each car;
+the roads cross at ``d = R/2``. Dynamics ``d' = v``, ``v' = u`` with acceleration ``u in [-5, 10] m/s^2``.
+Horizon ``T = 3 s``; time since the start. Value ``V_i = -(cost to go)``.
+
+Running loss ``l_i = u_i^2 + b * pen_i(d1, d2)`` with the window
+``sigma(d; theta) = sig(gamma (d - R/2 + theta W/2)) * sig(-gamma (d - R/2 - W/2 - L))``, about 1 on
+``[R/2 - theta W/2, R/2 + W/2 + L]`` (``[34.25, 38.75]`` for type a, theta=1; ``[31.25, 38.75]`` for
+na, theta=5). ``penalty="shared"`` (the reference code's, default: every published number and data
+set used it): both pay ``b sigma(d1; theta1) sigma(d2; theta2)``. ``penalty="per_player"`` (the paper's
+equation): player i pays ``b sigma(d_i; theta_i) sigma(d_-i; 1)``. ``gamma = inf`` is the hard
+indicator of the same windows. Terminal loss ``c_i = -alpha d_i(T) + (v_i(T) - vbar)^2``.
+Collision test: (d1, d2) inside ``[34.25, 38.75]^2`` (the type-a box, the reference's rule for every
+type configuration; ``collision_box="types"`` uses each player's own window instead).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from games import ops
+from games.base import Box, DifferentialGame
+
+THETA = {"a": 1.0, "na": 5.0}
+
+
+@dataclass(frozen=True)
+class Intersection(DifferentialGame):
+    types: tuple[str, str] = ("a", "a")
+    gamma: float = 5.0
+    penalty: str = "shared"
+    collision_box: str = "reference"
+    R: float = 70.0
+    L: float = 3.0
+    W: float = 1.5
+    b: float = 1e4
+    alpha: float = 1e-6
+    vbar: float = 18.0
+    horizon: float = 3.0
+
+    name = "intersection"
+    state_names = ("d1", "v1", "d2", "v2")
+    player_dims = (2, 2)
+    control_names = (("u1",), ("u2",))
+    control_lower = ((-5.0,), (-5.0,))
+    control_upper = ((10.0,), (10.0,))
+    effort_weights = ((1.0,), (1.0,))
+    driven_states = ((1,), (1,))
+    domains = {
+        "gt": Box((15, 18, 15, 18), (20, 25, 20, 25)),
+        "xp": Box((15, 18, 15, 18), (30, 25, 30, 25)),
+        "hj": Box((15, 15, 15, 15), (105, 32, 105, 32)),
+    }
+
+    def __post_init__(self):
+        for field, value, choices in (("types", self.types, None), ("penalty", self.penalty, ("shared", "per_player")),
+                                      ("collision_box", self.collision_box, ("reference", "types"))):
+            if choices is None:
+                bad = [t for t in value if t not in THETA] or len(value) != 2
+                if bad:
+                    raise ValueError(f"types: {value!r} is not a pair of player types; use two of {sorted(THETA)}")
+            elif value not in choices:
+                raise ValueError(f"{field}: {value!r} is unknown; choose one of {choices}")
+
+    def constants(self) -> dict:
+        keys = ("types", "gamma", "penalty", "collision_box", "R", "L", "W", "b", "alpha", "vbar", "horizon")
+        return {"game": self.name, **{k: getattr(self, k) for k in keys}}
+
+    def window(self, theta: float) -> tuple[float, float]:
+        return self.R / 2 - theta * self.W / 2, self.R / 2 + self.W / 2 + self.L
+
+    def _sigma(self, d, theta, gamma, order=0):
+        """The window sigma(d; theta) and, for order 2, its first and second d-derivatives."""
+        lo, hi = self.window(theta)
+        if math.isinf(gamma):
+            return ops.indicator((d >= lo) & (d <= hi), d)
+        s1, s2 = ops.sigmoid(gamma * (d - lo)), ops.sigmoid(-gamma * (d - hi))
+        if order == 0:
+            return s1 * s2
+        g1, g2 = gamma * s1 * (1 - s1), -gamma * s2 * (1 - s2)
+        h1, h2 = gamma**2 * s1 * (1 - s1) * (1 - 2 * s1), gamma**2 * s2 * (1 - s2) * (1 - 2 * s2)
+        return s1 * s2, g1 * s2 + s1 * g2, h1 * s2 + 2 * g1 * g2 + s1 * h2
+
+    def _factors(self):
+        """Per player: ((state index, theta), (state index, theta)) of the two window factors."""
+        t1, t2 = THETA[self.types[0]], THETA[self.types[1]]
+        if self.penalty == "shared":
+            return (((0, t1), (2, t2)), ((0, t1), (2, t2)))
+        return (((0, t1), (2, 1.0)), ((2, t2), (0, 1.0)))
+
+    def state_cost(self, x, gamma=None):
+        g = self._gamma(gamma)
+        return ops.stack([self.b * self._sigma(x[..., i], ti, g) * self._sigma(x[..., j], tj, g)
+                          for (i, ti), (j, tj) in self._factors()], axis=-1)
+
+    def state_cost_derivatives(self, x, gamma=None):
+        g = self._gamma(gamma)
+        grad, hess = np.zeros(x.shape[:-1] + (2, 4)), np.zeros(x.shape[:-1] + (2, 4, 4))
+        for p, ((i, ti), (j, tj)) in enumerate(self._factors()):
+            si, gi, hi = self._sigma(x[..., i], ti, g, order=2)
+            sj, gj, hj = self._sigma(x[..., j], tj, g, order=2)
+            grad[..., p, i], grad[..., p, j] = self.b * gi * sj, self.b * si * gj
+            hess[..., p, i, i], hess[..., p, j, j] = self.b * hi * sj, self.b * si * hj
+            hess[..., p, i, j] = hess[..., p, j, i] = self.b * gi * gj
+        return grad, hess
+
+    def drift(self, x):
+        zero = x[..., 1] * 0
+        return ops.stack([x[..., 1], zero, x[..., 3], zero], axis=-1)
+
+    def drift_jacobian(self, x):
+        jac = np.zeros(x.shape[:-1] + (4, 4))
+        jac[..., 0, 1] = jac[..., 2, 3] = 1.0
+        return jac
+
+    def drift_curvature(self, x, p):
+        return np.zeros(x.shape[:-1] + (4, 4))
+
+    def terminal_loss(self, x):
+        return ops.stack([-self.alpha * x[..., k] + (x[..., k + 1] - self.vbar) ** 2 for k in (0, 2)], axis=-1)
+
+    def terminal_derivatives(self, x):
+        grad, hess = np.zeros(x.shape[:-1] + (2, 4)), np.zeros(x.shape[:-1] + (2, 4, 4))
+        for p, k in enumerate((0, 2)):
+            grad[..., p, k], grad[..., p, k + 1] = -self.alpha, 2 * (x[..., k + 1] - self.vbar)
+            hess[..., p, k + 1, k + 1] = 2.0
+        return grad, hess
+
+    def collides(self, x):
+        thetas = (1.0, 1.0) if self.collision_box == "reference" else tuple(THETA[t] for t in self.types)
+        (lo1, hi1), (lo2, hi2) = self.window(thetas[0]), self.window(thetas[1])
+        d1, d2 = x[..., 0], x[..., 2]
+        return (d1 >= lo1) & (d1 <= hi1) & (d2 >= lo2) & (d2 <= hi2)

@@ -1,0 +1,1 @@
+"""Pontryagin (PMP) boundary-value ground truth for any game in games/."""
