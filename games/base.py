@@ -67,6 +67,9 @@ class DifferentialGame:
     horizon: float
     gamma: float = 5.0
     domains: dict[str, Box]
+    #: default guess strategies of the Pontryagin solver for this game (see games.pmp.solve)
+    pmp_strategies: tuple[str, ...] = ("consistent",)
+    pmp_fallback: tuple[str, ...] = ("homotopy", "reference")
 
     # ------------------------------------------------------------------ layout
     @property
@@ -185,9 +188,25 @@ class DifferentialGame:
         """``V_i(T, x) = -c_i(x)``, ``[..., 2]``."""
         return -self.terminal_loss(x)
 
-    def sample(self, domain: str, n: int, rng: np.random.Generator) -> np.ndarray:
-        """``n`` starts from a Latin hypercube over the named domain box, ``[n, state_dim]``."""
-        box = self.domain(domain)
+    def plans(self, t: np.ndarray, x0: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Candidate open-loop plans ``(u_1[len(t), m_1], u_2[len(t), m_2])`` that seed the Pontryagin
+        solver's guesses: by default the reference's four extreme action pairs (per player the last
+        control at its upper or lower bound, other controls at the value nearest 0), one per ordering of
+        the players. Games whose equilibria need other manoeuvres (swerving) override this."""
+        out = []
+        for hi1, hi2 in ((True, False), (False, True), (False, False), (True, True)):
+            pair = []
+            for i, hi in ((0, hi1), (1, hi2)):
+                lo_b, up_b = np.array(self.control_lower[i]), np.array(self.control_upper[i])
+                a = np.clip(np.zeros(len(lo_b)), lo_b, up_b)
+                a[-1] = up_b[-1] if hi else lo_b[-1]
+                pair.append(np.tile(a, (len(t), 1)))
+            out.append((pair[0], pair[1]))
+        return out
+
+    def sample(self, domain: str | Box, n: int, rng: np.random.Generator) -> np.ndarray:
+        """``n`` starts from a Latin hypercube over a domain box (or its name), ``[n, state_dim]``."""
+        box = domain if isinstance(domain, Box) else self.domain(domain)
         lo, hi = np.asarray(box.lower), np.asarray(box.upper)
         strata = (rng.permuted(np.tile(np.arange(n), (len(lo), 1)), axis=1).T + rng.random((n, len(lo)))) / n
         return lo + strata * (hi - lo)

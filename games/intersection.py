@@ -60,9 +60,9 @@ class Intersection(DifferentialGame):
         for field, value, choices in (("types", self.types, None), ("penalty", self.penalty, ("shared", "per_player")),
                                       ("collision_box", self.collision_box, ("reference", "types"))):
             if choices is None:
-                bad = [t for t in value if t not in THETA] or len(value) != 2
-                if bad:
+                if isinstance(value, str) or len(value) != 2 or any(t not in THETA for t in value):
                     raise ValueError(f"types: {value!r} is not a pair of player types; use two of {sorted(THETA)}")
+                object.__setattr__(self, "types", tuple(value))  # a list (from YAML) would make the game unhashable
             elif value not in choices:
                 raise ValueError(f"{field}: {value!r} is unknown; choose one of {choices}")
 
@@ -100,9 +100,12 @@ class Intersection(DifferentialGame):
     def state_cost_derivatives(self, x, gamma=None):
         g = self._gamma(gamma)
         grad, hess = np.zeros(x.shape[:-1] + (2, 4)), np.zeros(x.shape[:-1] + (2, 4, 4))
+        memo = {}  # the shared penalty uses the same two windows for both players: compute them once
         for p, ((i, ti), (j, tj)) in enumerate(self._factors()):
-            si, gi, hi = self._sigma(x[..., i], ti, g, order=2)
-            sj, gj, hj = self._sigma(x[..., j], tj, g, order=2)
+            for key in ((i, ti), (j, tj)):
+                if key not in memo:
+                    memo[key] = self._sigma(x[..., key[0]], key[1], g, order=2)
+            (si, gi, hi), (sj, gj, hj) = memo[(i, ti)], memo[(j, tj)]
             grad[..., p, i], grad[..., p, j] = self.b * gi * sj, self.b * si * gj
             hess[..., p, i, i], hess[..., p, j, j] = self.b * hi * sj, self.b * si * hj
             hess[..., p, i, j] = hess[..., p, j, i] = self.b * gi * gj

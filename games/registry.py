@@ -4,9 +4,13 @@ from __future__ import annotations
 
 from games.base import DifferentialGame
 from games.intersection import Intersection
+from games.lq import LinearQuadratic
+from games.narrow_road import NarrowRoad
 
 GAMES: dict[str, type[DifferentialGame]] = {
     "intersection": Intersection,
+    "narrow_road": NarrowRoad,
+    "lq": LinearQuadratic,
 }
 
 

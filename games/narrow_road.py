@@ -1,0 +1,126 @@
+"""Case 2: collision avoidance on a narrow road (9-D value with time).
+
+State ``(px1, py1, psi1, v1, px2, py2, psi2, v2)``: per player longitudinal and lateral position [m], heading
+[rad], speed [m/s]. Unicycle ``px' = v cos psi``, ``py' = v sin psi``, ``psi' = omega``, ``v' = u`` with
+``omega in [-1, 1] rad/s``, ``u in [-5, 10] m/s^2``, effort ``k omega^2 + u^2``. Horizon ``T = 3 s``; time since
+the start. Value ``V_i = -(cost to go)``. Coordinates are the reference code's: lateral positions carry
+a +32 m offset, ``py_paper = py - 32`` (lane ``pybar = 35`` is the paper's 3 m; X_GT's ``py in [34.25, 35.75]``
+its ``[2.25, 3.75]``, X_HJ's ``[32, 38]`` its ``[0, 6]``). px runs along each player's own direction and
+player 1 sees player 2 at ``R - px2`` on the same lateral axis, so ``delta = sqrt((R - px2 - px1)^2 +
+(py2 - py1)^2)`` and the game are swap-symmetric. Both pay ``b sig(-gamma (delta - eta))`` (``gamma = inf``:
+``b [delta <= eta]``); terminal loss ``c_i = -alpha px_i + (v_i - vbar)^2 + (py_i - pybar)^2``; collision:
+``delta <= eta``. The paper defines no expanded domain X_XP for this case, so there is none.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from games import ops
+from games.base import Box, DifferentialGame
+
+#: d z / d x for z = (R - px2 - px1, py2 - py1), delta = |z|
+_DZ_DX = np.array([[-1.0, 0, 0, 0, -1, 0, 0, 0], [0, -1, 0, 0, 0, 1, 0, 0]])
+
+
+@dataclass(frozen=True)
+class NarrowRoad(DifferentialGame):
+    gamma: float = 5.0
+    R: float = 70.0
+    b: float = 1e4
+    k: float = 100.0
+    eta: float = 1.5
+    alpha: float = 1e-6
+    vbar: float = 18.0
+    pybar: float = 35.0
+    horizon: float = 3.0
+
+    name = "narrow_road"
+    state_names = ("px1", "py1", "psi1", "v1", "px2", "py2", "psi2", "v2")
+    player_dims = (4, 4)
+    control_names = (("omega1", "u1"), ("omega2", "u2"))
+    control_lower = ((-1.0, -5.0), (-1.0, -5.0))
+    control_upper = ((1.0, 10.0), (1.0, 10.0))
+    driven_states = ((2, 3), (2, 3))
+    pmp_strategies = ("continuation",)
+    pmp_fallback = ("consistent", "homotopy", "reference")
+    domains = {"gt": Box((15, 34.25, -math.pi / 180, 18) * 2, (20, 35.75, math.pi / 180, 25) * 2),
+               "hj": Box((15, 32, -0.15, 18) * 2, (90, 38, 0.18, 25) * 2)}
+
+    @property
+    def effort_weights(self):
+        return ((self.k, 1.0), (self.k, 1.0))
+
+    def constants(self) -> dict:
+        return {"game": self.name, **{f.name: getattr(self, f.name) for f in fields(self)}}
+
+    def distance(self, x):
+        return ((self.R - x[..., 4] - x[..., 0]) ** 2 + (x[..., 5] - x[..., 1]) ** 2) ** 0.5
+
+    def state_cost(self, x, gamma=None):
+        g, delta = self._gamma(gamma), self.distance(x)
+        q = ops.indicator(delta <= self.eta, delta) if math.isinf(g) else ops.sigmoid(-g * (delta - self.eta))
+        return ops.stack([self.b * q, self.b * q], axis=-1)
+
+    def state_cost_derivatives(self, x, gamma=None):
+        g = self._gamma(gamma)
+        z = np.stack([self.R - x[..., 4] - x[..., 0], x[..., 5] - x[..., 1]], axis=-1)
+        delta = np.maximum(np.linalg.norm(z, axis=-1), 1e-12)[..., None]  # the cone tip delta = 0 is singular
+        s = ops.sigmoid(-g * (delta - self.eta))
+        ds, dds = -g * s * (1 - s), g**2 * s * (1 - s) * (1 - 2 * s)  # d/d delta, d^2/d delta^2
+        grad_d = (z / delta) @ _DZ_DX
+        proj = (np.eye(2) - np.einsum("...a,...b->...ab", z, z) / delta[..., None] ** 2) / delta[..., None]
+        hess_d = _DZ_DX.T @ proj @ _DZ_DX
+        grad = self.b * ds * grad_d
+        hess = self.b * (dds[..., None] * np.einsum("...i,...j->...ij", grad_d, grad_d) + ds[..., None] * hess_d)
+        return np.stack([grad, grad], axis=-2), np.stack([hess, hess], axis=-3)
+
+    def drift(self, x):
+        xp, zero = ops.namespace(x), x[..., 3] * 0
+        return ops.stack([f for o in (0, 4) for f in (x[..., o + 3] * xp.cos(x[..., o + 2]),
+                                                        x[..., o + 3] * xp.sin(x[..., o + 2]), zero, zero)], axis=-1)
+
+    def drift_jacobian(self, x):
+        jac = np.zeros(x.shape[:-1] + (8, 8))
+        for o in (0, 4):
+            c, s, v = np.cos(x[..., o + 2]), np.sin(x[..., o + 2]), x[..., o + 3]
+            jac[..., o, o + 2], jac[..., o, o + 3], jac[..., o + 1, o + 2], jac[..., o + 1, o + 3] = -v * s, c, v * c, s
+        return jac
+
+    def drift_curvature(self, x, p):
+        curv = np.zeros(x.shape[:-1] + (8, 8))
+        for o in (0, 4):
+            c, s, v = np.cos(x[..., o + 2]), np.sin(x[..., o + 2]), x[..., o + 3]
+            curv[..., o + 2, o + 2] = -v * (p[..., o] * c + p[..., o + 1] * s)
+            curv[..., o + 2, o + 3] = curv[..., o + 3, o + 2] = -p[..., o] * s + p[..., o + 1] * c
+        return curv
+
+    def terminal_loss(self, x):
+        return ops.stack([-self.alpha * x[..., o] + (x[..., o + 3] - self.vbar) ** 2 + (x[..., o + 1] - self.pybar) ** 2
+                          for o in (0, 4)], axis=-1)
+
+    def terminal_derivatives(self, x):
+        grad, hess = np.zeros(x.shape[:-1] + (2, 8)), np.zeros(x.shape[:-1] + (2, 8, 8))
+        for p, o in enumerate((0, 4)):
+            grad[..., p, o], grad[..., p, o + 1] = -self.alpha, 2 * (x[..., o + 1] - self.pybar)
+            grad[..., p, o + 3], hess[..., p, [o + 1, o + 3], [o + 1, o + 3]] = 2 * (x[..., o + 3] - self.vbar), 2.0
+        return grad, hess
+
+    def plans(self, t, x0):
+        """Seeds for the Pontryagin solver: both orders of swerving apart before the cars meet (steer
+        by +-w for tau, back by -+w for tau: about 1 m of lateral offset each, heading restored), then
+        the default constant-acceleration plans. Straight plans alone converge to the costly
+        drive-through equilibria."""
+        v = max(x0[3] + x0[7], 1.0)
+        tau = float(np.clip((self.R - x0[0] - x0[4]) / v / 2, 0.1, 1.0))
+        w = float(np.clip(1.0 / (0.5 * v * tau**2), 0.0, 1.0))
+        steer = np.where(t < tau, w, np.where(t < 2 * tau, -w, 0.0))
+        zero = np.zeros_like(t)
+        swerves = [(np.stack([s1 * steer, zero], -1), np.stack([-s1 * steer, zero], -1)) for s1 in (1.0, -1.0)]
+        return swerves + super().plans(t, x0)[:2]
+
+    def collides(self, x):
+        return self.distance(x) <= self.eta

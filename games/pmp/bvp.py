@@ -1,0 +1,166 @@
+"""The Pontryagin two-point boundary-value problem of a game, with exact Jacobians.
+
+Augmented state ``y`` (``3n + 2`` components, in this order): the state ``x`` (``n``), player 1's
+costate ``p_1 = dV_1/dx`` (``n``: blocks lambda_11, lambda_12), player 2's ``p_2`` (``lambda_21,
+lambda_22``), and the costs to go ``J_1, J_2`` (``V_i = -J_i``). With the Hamiltonian-maximising
+controls ``u_i(p_i)`` (:meth:`games.base.DifferentialGame.controls`) the necessary conditions are
+
+    x'   = a(x) + sum_j B_j u_j                       x(0) = x0
+    p_i' = -(da/dx)^T p_i + s dq_i/dx                 p_i(T) = -dc_i/dx (x(T))
+    J_i' = -(r_i u_i^2 + s q_i)                       J_i(T) = c_i(x(T))
+
+where ``s`` (``penalty_scale``, 1 for the game itself) scales the state cost for continuation. These are
+the *open-loop* Nash conditions (the other player's control is a function of time); they coincide with
+the feedback (HJI) equilibrium whenever a player's value does not depend on the other's feedback, and the
+study treats them as the HJI characteristics. ``fun_jac`` and ``bc_jac`` are the exact derivatives
+(the clip of the controls contributes its a.e. derivative: 1 inside the box, 0 on its faces).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from games.base import DifferentialGame
+
+
+class PMPSystem:
+    """Right-hand side, boundary conditions and their Jacobians for ``scipy.integrate.solve_bvp``."""
+
+    def __init__(self, game: DifferentialGame, x0: np.ndarray, penalty_scale: float = 1.0, gamma: float | None = None):
+        self.game = game
+        self.x0 = np.asarray(x0, dtype=float)
+        self.scale = float(penalty_scale)
+        self.gamma = game.gamma if gamma is None else gamma
+        self.n = game.state_dim
+        self.size = 3 * self.n + 2
+        # per player: (full-state indices driven, effort weights, lower, upper)
+        self._drive = [(np.array(game.driven_indices(i)), np.array(game.effort_weights[i], float),
+                        np.array(game.control_lower[i], float), np.array(game.control_upper[i], float)) for i in (0, 1)]
+
+    # -------------------------------------------------------------- unpacking
+    def split(self, Y: np.ndarray):
+        """``Y[m, 3n+2]`` -> x ``[m, n]``, costates ``[m, 2, n]``, J ``[m, 2]``."""
+        n = self.n
+        return Y[:, :n], Y[:, n:3 * n].reshape(-1, 2, n), Y[:, 3 * n:]
+
+    def controls(self, P: np.ndarray):
+        return self.game.controls(P)
+
+    def _control_slopes(self, P: np.ndarray):
+        """Per player, ``du_ik / dp_i[driven_k]``, ``[m, m_i]``: 1/(2 r) inside the box, 0 when clipped."""
+        slopes = []
+        for i, (idx, r, lo, hi) in enumerate(self._drive):
+            raw = P[:, i, idx] / (2 * r)
+            slopes.append(((raw > lo) & (raw < hi)) / (2 * r))
+        return slopes
+
+    # -------------------------------------------------------------- the ODE
+    def fun(self, t: np.ndarray, y: np.ndarray) -> np.ndarray:
+        Y = y.T
+        x, P, _ = self.split(Y)
+        game, s = self.game, self.scale
+        u = game.controls(P)
+        f = game.dynamics(x, u)
+        gq, _ = game.state_cost_derivatives(x, self.gamma)
+        ax = game.drift_jacobian(x)
+        pdot = -np.einsum("mkn,mik->min", ax, P) + s * gq
+        l = game.effort(u) + s * game.state_cost(x, self.gamma)
+        return np.concatenate([f, pdot.reshape(len(Y), -1), -l], axis=1).T
+
+    def fun_jac(self, t: np.ndarray, y: np.ndarray) -> np.ndarray:
+        Y = y.T
+        m, n = len(Y), self.n
+        x, P, _ = self.split(Y)
+        game, s = self.game, self.scale
+        u = game.controls(P)
+        gq, Hq = game.state_cost_derivatives(x, self.gamma)
+        ax = game.drift_jacobian(x)
+        slopes = self._control_slopes(P)
+        D = np.zeros((m, self.size, self.size))
+        xs = slice(0, n)
+        D[:, xs, xs] = ax
+        for i in (0, 1):
+            ps = slice(n + i * n, n + (i + 1) * n)
+            idx, r = self._drive[i][0], self._drive[i][1]
+            # x' depends on p_i through u_i(p_i[driven])
+            D[:, idx, n + i * n + idx] = slopes[i]
+            # p_i' = -(da/dx)^T p_i + s dq_i/dx
+            D[:, ps, xs] = -game.drift_curvature(x, P[:, i]) + s * Hq[:, i]
+            D[:, ps, ps] = -np.swapaxes(ax, 1, 2)
+            # J_i' = -(r u_i^2 + s q_i)
+            D[:, 3 * n + i, xs] = -s * gq[:, i]
+            D[:, 3 * n + i, n + i * n + idx] = -2 * r * u[i] * slopes[i]
+        return np.moveaxis(D, 0, -1)
+
+    # ------------------------------------------------- boundary conditions
+    def bc(self, ya: np.ndarray, yb: np.ndarray) -> np.ndarray:
+        n = self.n
+        xT = yb[:n]
+        gc, _ = self.game.terminal_derivatives(xT)
+        c = self.game.terminal_loss(xT)
+        return np.concatenate([ya[:n] - self.x0, yb[n:2 * n] + gc[0], yb[2 * n:3 * n] + gc[1], yb[3 * n:] - c])
+
+    def bc_jac(self, ya: np.ndarray, yb: np.ndarray):
+        n, k = self.n, self.size
+        gc, Hc = self.game.terminal_derivatives(yb[:n])
+        dya, dyb = np.zeros((k, k)), np.zeros((k, k))
+        dya[:n, :n] = np.eye(n)
+        for i in (0, 1):
+            rows = slice(n + i * n, n + (i + 1) * n)
+            dyb[rows, :n] = Hc[i]
+            dyb[rows, rows] = np.eye(n)
+            dyb[3 * n + i, :n] = -gc[i]
+            dyb[3 * n + i, 3 * n + i] = 1.0
+        return dya, dyb
+
+    # ------------------------------------------------------- integration
+    def sweep(self, t: np.ndarray, controls: list[np.ndarray], substeps: int = 2) -> np.ndarray:
+        """One forward-backward pass: states forward under the given controls ``u_i[len(t), m_i]``
+        (piecewise constant on the mesh ``t``), then costates and costs backward along that path.
+
+        Returns the augmented ``y[3n+2, len(t)]``: a guess whose costates and costs are consistent
+        with its states (only the controls implied by the costates may disagree with ``controls``).
+        """
+        game, n, s = self.game, self.n, self.scale
+        S = substeps
+        xs = np.empty((len(t), n))
+        xs[0] = self.x0
+        mids = np.empty((len(t) - 1, S, 2, n))  # states at sub-step starts and midpoints
+        for k in range(len(t) - 1):
+            h, uk, z = (t[k + 1] - t[k]) / S, [c[k:k + 1] for c in controls], xs[k:k + 1]
+            for j in range(S):
+                k1 = game.dynamics(z, uk)
+                k2 = game.dynamics(z + h / 2 * k1, uk)
+                k3 = game.dynamics(z + h / 2 * k2, uk)
+                k4 = game.dynamics(z + h * k3, uk)
+                mids[k, j, 0], mids[k, j, 1] = z[0], (z + h / 2 * k2)[0]
+                z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            xs[k + 1] = z[0]
+        # the costate/cost ODE is linear along a fixed path: evaluate its coefficients in one batch
+        pts = np.concatenate([mids.reshape(-1, n), xs[-1:]])
+        gq, _ = game.state_cost_derivatives(pts, self.gamma)
+        q = game.state_cost(pts, self.gamma)
+        ax = game.drift_jacobian(pts)
+        effort = game.effort(controls)
+        gc, _ = game.terminal_derivatives(xs[-1])
+        P, J = -gc, game.terminal_loss(xs[-1]).astype(float)
+        out = np.empty((len(t), 2 * n + 2))
+        out[-1] = np.concatenate([P.ravel(), J])
+
+        def rhs(P, point, k):  # d/dt of (P, J) at sub-grid point ``point``
+            return -(P @ ax[point]) + s * gq[point], -(effort[k] + s * q[point])
+
+        for k in range(len(t) - 2, -1, -1):
+            h = (t[k + 1] - t[k]) / S
+            for j in range(S - 1, -1, -1):
+                start, mid = (k * S + j + 1) * 2, (k * S + j) * 2 + 1  # flat indices into pts
+                start = start if (k * S + j + 1) < (len(t) - 1) * S else len(pts) - 1
+                end = (k * S + j) * 2
+                a1, b1 = rhs(P, start, k)
+                a2, b2 = rhs(P - h / 2 * a1, mid, k)
+                a3, b3 = rhs(P - h / 2 * a2, mid, k)
+                a4, b4 = rhs(P - h * a3, end, k)
+                P = P - h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+                J = J - h / 6 * (b1 + 2 * b2 + 2 * b3 + b4)
+            out[k] = np.concatenate([P.ravel(), J])
+        return np.concatenate([xs, out], axis=1).T

@@ -1,0 +1,235 @@
+"""Ground truth for one initial state: a portfolio of starting guesses, every equilibrium kept.
+
+The PMP boundary-value problem of a game with a collision penalty has several solutions (Nash
+equilibria) for many starts: "player 1 passes first", "player 2 passes first", and often one where both
+drive through the collision region. Newton from the reference's guesses converges to the last one for
+about a third of Case 1 starts. So each start is solved from a portfolio of strategies (each a guess
+builder; all use ``scipy.integrate.solve_bvp`` with the exact Jacobians of :mod:`games.pmp.bvp`):
+
+``reference``   the reference code's guesses: states along the game's candidate plans
+                (:meth:`~games.base.DifferentialGame.plans`; by default the four extreme constant action
+                pairs), costates ~ alpha, costs 0, on the 4-node mesh ``{0, T/3, 2T/3, T}``;
+``consistent``  the same plans, but costates and costs integrated backward along the planned path (then
+                ``sweeps`` forward-backward passes with the controls the costates imply): guesses that
+                already satisfy the costate equations, one per plan (e.g. per ordering of the players);
+``continuation``  per plan, the consistent guess solved with the penalty scaled by
+                ``continuation_scales[0]``, then scaled up to its full weight through the other scales,
+                each solve warm-started from the previous (follows a branch of equilibria in the weight);
+``homotopy``    the penalty switched off (a unique, decoupled solution from a resting guess), then scaled
+                up through ``homotopy_scales``;
+``neighbour``   the best solution of the previously solved start of the same shard, shifted to this start.
+
+``SolverSettings.strategies`` run on every start; ``fallback`` strategies only when none of those converged.
+Among the converged solutions (solver status 0: collocation residuals below ``tol`` and boundary
+residuals below ``bc_tol``) the one with the largest ``V_1(0) + V_2(0)`` is chosen (the reference's rule);
+every distinct equilibrium found is reported with the strategy that found it.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.integrate import solve_bvp
+
+from games.base import DifferentialGame
+from games.pmp.bvp import PMPSystem
+
+STRATEGIES = ("neighbour", "consistent", "reference", "continuation", "homotopy")
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    tol: float = 5e-3
+    bc_tol: float | None = None  # None: same as tol
+    max_nodes: int = 1500
+    #: tried in order on every start; None: the game's ``pmp_strategies`` (Case 1: ``consistent``, which
+    #: alone found the best known equilibrium on 60/60 starts, see bench/ground_truth_portfolio.py)
+    strategies: tuple[str, ...] | None = None
+    #: tried in order only when no strategy above converged; None: the game's ``pmp_fallback``
+    fallback: tuple[str, ...] | None = None
+    sweeps: int = 1
+    guess_nodes: int = 16
+    continuation_scales: tuple[float, ...] = (0.1, 1.0)
+    homotopy_scales: tuple[float, ...] = (0.0, 0.01, 0.1, 0.3, 1.0)
+    #: two equilibria are distinct when their (V1, V2) at t=0 differ by more than this (relative to 1+|V|)
+    distinct_tol: float = 1e-2
+    #: stop trying further strategies once this many distinct equilibria were found (0: try all)
+    early_stop: int = 0
+
+    def __post_init__(self):
+        unknown = [s for s in (*(self.strategies or ()), *(self.fallback or ())) if s not in STRATEGIES]
+        if unknown:
+            raise ValueError(f"strategies: {unknown[0]!r} is unknown; choose from {STRATEGIES}")
+        if self.strategies is not None and not self.strategies:
+            raise ValueError("strategies: give at least one strategy")
+        if self.tol <= 0 or self.max_nodes < 4:
+            raise ValueError("tol must be > 0 and max_nodes >= 4")
+
+
+@dataclass
+class Equilibrium:
+    sol: object
+    strategy: str
+    values: np.ndarray  # (V1(0), V2(0))
+
+    @property
+    def welfare(self) -> float:
+        return float(self.values.sum())
+
+
+@dataclass
+class StartResult:
+    x0: np.ndarray
+    chosen: Equilibrium | None
+    equilibria: list[Equilibrium] = field(default_factory=list)
+    attempts: int = 0
+    failures: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def converged(self) -> bool:
+        return self.chosen is not None
+
+
+def _resting_actions(game: DifferentialGame):
+    """Per player the control closest to zero inside the box."""
+    return tuple(np.clip(np.zeros(len(game.control_lower[i])), game.control_lower[i], game.control_upper[i])
+                 for i in (0, 1))
+
+
+def _reference_guess(system: PMPSystem, t: np.ndarray, plan) -> np.ndarray:
+    game, n = system.game, system.n
+    y = np.zeros((system.size, len(t)))
+    xs = system.sweep(t, list(plan))[:n]
+    y[:n] = xs
+    alpha = 1e-6
+    for i in (0, 1):
+        own = range(game.block(i).start, game.block(i).stop)
+        driven = set(game.driven_indices(i))
+        for j in own:
+            y[n + i * n + j] = alpha * (game.horizon - t) if j in driven else alpha
+    return y
+
+
+def _consistent_guess(system: PMPSystem, t: np.ndarray, plan, sweeps: int) -> np.ndarray:
+    y = system.sweep(t, list(plan))
+    for _ in range(sweeps):
+        _, P, _ = system.split(y.T)
+        y = system.sweep(t, system.controls(P))
+    return y
+
+
+class Solver:
+    """Solves starts of one game with one configuration; keeps the last solution for ``neighbour``."""
+
+    def __init__(self, game: DifferentialGame, settings: SolverSettings):
+        self.game, self.settings = game, settings
+        self._previous = None  # (x0, sol) of the last converged start
+
+    def _bvp(self, system: PMPSystem, t, y):
+        s = self.settings
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore")
+            return solve_bvp(system.fun, system.bc, t, y, fun_jac=system.fun_jac, bc_jac=system.bc_jac,
+                             tol=s.tol, bc_tol=s.bc_tol if s.bc_tol is not None else s.tol,
+                             max_nodes=s.max_nodes, verbose=0)
+
+    def _accept(self, sol, result: StartResult, strategy: str) -> bool:
+        result.attempts += 1
+        if sol.status != 0 or not np.all(np.isfinite(sol.y)):
+            result.failures[strategy] = sol.message if sol.status != 0 else "non-finite solution"
+            return False
+        n = self.game.state_dim
+        values = -sol.y[3 * n:, 0]
+        eq = Equilibrium(sol=sol, strategy=strategy, values=values)
+        tol = self.settings.distinct_tol
+        for other in result.equilibria:
+            if np.all(np.abs(other.values - values) <= tol * (1 + np.abs(values))):
+                if eq.welfare > other.welfare:  # same equilibrium; keep the more accurate-looking one
+                    other.sol, other.values = sol, values
+                return True
+        result.equilibria.append(eq)
+        return True
+
+    def _done(self, result: StartResult) -> bool:
+        k = self.settings.early_stop
+        return k > 0 and len(result.equilibria) >= k
+
+    def _continue(self, result: StartResult, name: str, x0, scales, first_guess) -> None:
+        """Solve along increasing penalty scales, each stage warm-started from the previous one."""
+        t = y = sol = None
+        for scale in scales:
+            stage = PMPSystem(self.game, x0, penalty_scale=scale)
+            if y is None:
+                t, y = first_guess(stage)
+            sol = self._bvp(stage, t, y)
+            if sol.status != 0:
+                result.attempts += 1
+                result.failures[name] = f"at penalty scale {scale}: {sol.message}"
+                return
+            t, y = sol.x, sol.y
+        self._accept(sol, result, name)
+
+    def solve(self, x0: np.ndarray) -> StartResult:
+        game, s = self.game, self.settings
+        x0 = np.asarray(x0, dtype=float)
+        result = StartResult(x0=x0, chosen=None)
+        system = PMPSystem(game, x0)
+        t_coarse = np.linspace(0.0, game.horizon, 4)
+        t_guess = np.linspace(0.0, game.horizon, s.guess_nodes)
+        strategies = s.strategies if s.strategies is not None else game.pmp_strategies
+        fallback = s.fallback if s.fallback is not None else game.pmp_fallback
+        for strategy in (*strategies, *(f for f in fallback if f not in strategies)):
+            if self._done(result) or (strategy not in strategies and result.equilibria):
+                break
+            if strategy == "neighbour":
+                if self._previous is None:
+                    continue
+                px0, psol = self._previous
+                y = psol.y.copy()
+                y[:game.state_dim] += (x0 - px0)[:, None]
+                self._accept(self._bvp(system, psol.x, y), result, "neighbour")
+            elif strategy in ("reference", "consistent"):
+                t = t_coarse if strategy == "reference" else t_guess
+                for k, plan in enumerate(game.plans(t, x0)):
+                    if self._done(result):
+                        break
+                    if strategy == "reference":
+                        y = _reference_guess(system, t_coarse, plan)
+                        sol = self._bvp(system, t_coarse, y)
+                    else:
+                        y = _consistent_guess(system, t_guess, plan, s.sweeps)
+                        sol = self._bvp(system, t_guess, y)
+                    self._accept(sol, result, f"{strategy}:{k}")
+            elif strategy == "continuation":
+                for k, plan in enumerate(game.plans(t_guess, x0)):
+                    if self._done(result):
+                        break
+                    self._continue(result, f"continuation:{k}", x0, s.continuation_scales,
+                                   lambda stage, plan=plan: (t_guess, _consistent_guess(stage, t_guess, plan, s.sweeps)))
+            elif strategy == "homotopy":
+                rest = [np.tile(a, (len(t_guess), 1)) for a in _resting_actions(game)]
+                self._continue(result, "homotopy", x0, s.homotopy_scales,
+                               lambda stage: (t_guess, _reference_guess(stage, t_guess, rest)))
+        if result.equilibria:
+            result.chosen = max(result.equilibria, key=lambda e: e.welfare)
+            self._previous = (x0, result.chosen.sol)
+        return result
+
+
+def resample(game: DifferentialGame, sol, t: np.ndarray) -> dict[str, np.ndarray]:
+    """Evaluate a solution's collocation spline on the grid ``t``: states ``[T, n]``, costates
+    ``[T, 2, n]``, controls (closed form of the costates; list of ``[T, m_i]``) and values ``[T, 2]``."""
+    n = game.state_dim
+    Y = sol.sol(t).T
+    P = Y[:, n:3 * n].reshape(-1, 2, n)
+    return {"x": Y[:, :n], "costate": P, "controls": game.controls(P), "value": -Y[:, 3 * n:]}
+
+
+def distinct_count(result: StartResult) -> int:
+    return len(result.equilibria)
+
+
+__all__ = ["SolverSettings", "Solver", "StartResult", "Equilibrium", "resample",
+           "STRATEGIES", "distinct_count"]

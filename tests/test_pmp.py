@@ -1,0 +1,194 @@
+"""Proof of truth for the Pontryagin ground truth: the BVP, its Jacobians and the saved data."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import simpson
+
+from games.pmp.bvp import PMPSystem
+from games.pmp.solve import Solver, SolverSettings, resample
+from games.registry import make_game
+
+# (d1, v1, d2, v2) -> (V1, V2) at t=0 from the reference's data (none of them collides)
+REFERENCE_VECTORS = [
+    ((16.4721, 24.8473, 17.1302, 22.2621), (-65.150, -28.637)),
+    ((18.7546, 21.0786, 19.2273, 20.3481), (-124.676, -57.136)),
+    ((19.7366, 23.9812, 19.4668, 19.4082), (-17.511, -12.628)),
+]
+
+
+def _games():
+    return [make_game("intersection", types=("a", "a")), make_game("intersection", types=("na", "a")),
+            make_game("intersection", types=("a", "na"), penalty="per_player"), make_game("narrow_road"),
+            make_game("lq")]
+
+
+def _random_augmented(game, system, rng, m=7):
+    n = game.state_dim
+    box = game.domain("hj")
+    x = np.asarray(box.lower) + rng.random((m, n)) * (np.asarray(box.upper) - np.asarray(box.lower))
+    if game.name == "intersection":
+        k = min(3, m)
+        x[:k, [0, 2]] = 35.0 + rng.normal(0, 1.0, (k, 2))  # inside the penalty windows: large curvature
+    P = rng.normal(0, 3.0, (m, 2 * n))
+    J = rng.normal(0, 10.0, (m, 2))
+    return np.concatenate([x, P, J], axis=1).T
+
+
+@pytest.mark.parametrize("game", _games(), ids=lambda g: f"{g.name}-{'-'.join(g.types)}")
+def test_fun_jac_equals_finite_differences(game):
+    rng = np.random.default_rng(0)
+    x0 = game.sample("gt", 1, rng)[0]
+    system = PMPSystem(game, x0, penalty_scale=0.7)
+    y = _random_augmented(game, system, rng)
+    t = np.linspace(0, game.horizon, y.shape[1])
+    jac = system.fun_jac(t, y)
+    fd = np.zeros_like(jac)
+    for k in range(system.size):
+        h = 1e-6 * (1 + np.abs(y[k]))
+        yp, ym = y.copy(), y.copy()
+        yp[k] += h
+        ym[k] -= h
+        fd[:, k] = (system.fun(t, yp) - system.fun(t, ym)) / (2 * h)
+    scale = 1 + np.abs(fd)
+    assert np.max(np.abs(jac - fd) / scale) < 1e-4
+
+
+@pytest.mark.parametrize("game", _games(), ids=lambda g: f"{g.name}-{'-'.join(g.types)}")
+def test_bc_jac_equals_finite_differences(game):
+    rng = np.random.default_rng(1)
+    system = PMPSystem(game, game.sample("gt", 1, rng)[0])
+    y = _random_augmented(game, system, rng, m=2)
+    ya, yb = y[:, 0], y[:, 1]
+    dya, dyb = system.bc_jac(ya, yb)
+    for point, analytic, other in ((0, dya, yb), (1, dyb, ya)):
+        for k in range(system.size):
+            base = ya if point == 0 else yb
+            e = np.zeros_like(base)
+            e[k] = 1e-6 * (1 + abs(base[k]))
+            if point == 0:
+                fd = (system.bc(base + e, other) - system.bc(base - e, other)) / (2 * e[k])
+            else:
+                fd = (system.bc(other, base + e) - system.bc(other, base - e)) / (2 * e[k])
+            np.testing.assert_allclose(analytic[:, k], fd, rtol=1e-5, atol=1e-6)
+
+
+def test_lq_bvp_equals_closed_form_value_and_gradient():
+    game = make_game("lq")
+    solver = Solver(game, SolverSettings(tol=1e-6, strategies=("consistent",)))
+    t = np.linspace(0, game.horizon, 11)
+    for x0 in game.sample("gt", 4, np.random.default_rng(2)):
+        result = solver.solve(x0)
+        assert result.converged
+        out = resample(game, result.chosen.sol, t)
+        np.testing.assert_allclose(out["value"], game.value(t, out["x"]), rtol=1e-4, atol=1e-6)
+        np.testing.assert_allclose(out["costate"], game.costate(t, out["x"]), rtol=1e-4, atol=1e-6)
+        # decoupled costs: the PMP value gradient over nearby starts is the closed-form gradient too
+        assert len(result.equilibria) == 1
+
+
+def test_lq_costate_matches_finite_difference_of_resolved_values():
+    game = make_game("lq")
+    solver = Solver(game, SolverSettings(tol=1e-7, strategies=("consistent",)))
+    x0 = np.array([0.4, -0.3])
+    p0 = resample(game, solver.solve(x0).chosen.sol, np.array([0.0]))["costate"][0]
+    h = 1e-4
+    fd = np.stack([(solver.solve(x0 + h * e).chosen.values - solver.solve(x0 - h * e).chosen.values) / (2 * h)
+                   for e in np.eye(2)], axis=1)
+    np.testing.assert_allclose(p0, fd, rtol=1e-4, atol=1e-5)
+
+
+def _open_loop_costs(game, sol, x0, fine):
+    """Costs of both players from ``x0`` with the equilibrium's open-loop controls held fixed (RK4 on
+    state and accumulated running loss, controls linear between the points of ``fine``)."""
+    n = game.state_dim
+    P = sol.sol(fine)[n:3 * n].T.reshape(-1, 2, n)
+    controls = game.controls(P)
+
+    def f(z, u):
+        x = z[:, :n]
+        return np.concatenate([game.dynamics(x, u), game.running_loss(x, u)], axis=1)
+
+    z = np.concatenate([np.asarray(x0, float), np.zeros(2)])[None]
+    for k in range(len(fine) - 1):
+        h = fine[k + 1] - fine[k]
+        u0, u1 = [c[k:k + 1] for c in controls], [c[k + 1:k + 2] for c in controls]
+        um = [(a + b) / 2 for a, b in zip(u0, u1)]
+        k1 = f(z, u0)
+        k2 = f(z + h / 2 * k1, um)
+        k3 = f(z + h / 2 * k2, um)
+        k4 = f(z + h * k3, u1)
+        z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return z[0, n:] + game.terminal_loss(z[:, :n])[0]
+
+
+@pytest.mark.parametrize("name", ["intersection", "narrow_road"])
+def test_costate_is_open_loop_sensitivity_of_value(name):
+    """p_i(0) = dV_i/dx0 with both players' open-loop controls held fixed (the adjoint identity).
+
+    With coupled costs this is *not* the gradient of the re-solved equilibrium value over nearby
+    starts (the other player's plan changes with x0): see the README, 'open-loop versus feedback'.
+    """
+    game = make_game(name)
+    solver = Solver(game, SolverSettings(tol=1e-5, max_nodes=20000, strategies=("consistent",)))
+    x0 = np.array(REFERENCE_VECTORS[0][0]) if name == "intersection" else game.sample("gt", 1,
+                                                                                     np.random.default_rng(3))[0]
+    sol = solver.solve(x0).chosen.sol
+    p0 = resample(game, sol, np.array([0.0]))["costate"][0]
+    fine = np.linspace(0, game.horizon, 3001)
+    fd = np.zeros_like(p0)
+    for k in range(game.state_dim):
+        e = np.zeros(game.state_dim)
+        e[k] = 1e-4
+        fd[:, k] = -(_open_loop_costs(game, sol, x0 + e, fine) - _open_loop_costs(game, sol, x0 - e, fine)) / 2e-4
+    np.testing.assert_allclose(p0, fd, rtol=2e-3, atol=2e-3 * (1 + np.abs(p0).max()))
+
+
+@pytest.mark.parametrize("x0,expected", REFERENCE_VECTORS)
+def test_reference_vectors_reached(x0, expected):
+    game = make_game("intersection", types=("a", "a"))
+    result = Solver(game, SolverSettings()).solve(np.array(x0))
+    assert result.converged
+    v = result.chosen.values
+    # the reference's equilibrium, or one with a higher welfare
+    assert v.sum() >= sum(expected) - 0.05 * abs(sum(expected))
+    if abs(v.sum() - sum(expected)) < 0.05 * abs(sum(expected)):
+        np.testing.assert_allclose(v, expected, rtol=2e-3, atol=0.05)
+    # the chosen trajectory stays out of the collision box
+    fine = np.linspace(0, game.horizon, 601)
+    assert not np.any(game.collides(result.chosen.sol.sol(fine)[:4].T))
+
+
+@pytest.mark.parametrize("name", ["intersection", "narrow_road"])
+def test_saved_value_is_integrated_running_loss_plus_terminal(name):
+    game = make_game(name)
+    solver = Solver(game, SolverSettings(tol=1e-4, max_nodes=20000, strategies=("consistent",)))
+    x0 = game.sample("gt", 1, np.random.default_rng(4))[0]
+    t = np.linspace(0, game.horizon, 1201)
+    out = resample(game, solver.solve(x0).chosen.sol, t)
+    l = game.running_loss(out["x"], out["controls"])
+    for k in (0, 600):
+        integral = simpson(l[k:], x=t[k:], axis=0) + game.terminal_loss(out["x"][-1])
+        np.testing.assert_allclose(out["value"][k], -integral, rtol=2e-3, atol=2e-3)
+
+
+@pytest.mark.parametrize("name", ["intersection", "narrow_road"])
+def test_saved_controls_are_closed_form_of_saved_costates(name):
+    game = make_game(name)
+    solver = Solver(game, SolverSettings(strategies=("consistent",)))
+    t = np.linspace(0, game.horizon, 31)
+    out = resample(game, solver.solve(game.sample("gt", 1, np.random.default_rng(5))[0]).chosen.sol, t)
+    for i in range(2):
+        own = out["costate"][:, i, game.driven_indices(i)]
+        expected = np.clip(own / (2 * np.array(game.effort_weights[i])), game.control_lower[i], game.control_upper[i])
+        np.testing.assert_allclose(out["controls"][i], expected)
+    # and they maximise the Hamiltonian over a grid of the control box
+    h = game.hamiltonian(out["x"], out["costate"], out["controls"])
+    rng = np.random.default_rng(6)
+    for _ in range(50):
+        trial = [c.copy() for c in out["controls"]]
+        i = rng.integers(2)
+        lo, hi = np.array(game.control_lower[i]), np.array(game.control_upper[i])
+        trial[i] = lo + rng.random(trial[i].shape) * (hi - lo)
+        assert np.all(game.hamiltonian(out["x"], out["costate"], trial)[:, i] <= h[:, i] + 1e-9)
