@@ -46,7 +46,7 @@ class NarrowRoad(DifferentialGame):
     control_upper = ((1.0, 10.0), (1.0, 10.0))
     driven_states = ((2, 3), (2, 3))
     pmp_strategies = ("continuation",)
-    pmp_fallback = ("consistent", "homotopy", "reference")
+    pmp_fallback = ("homotopy", "reference")
     domains = {"gt": Box((15, 34.25, -math.pi / 180, 18) * 2, (20, 35.75, math.pi / 180, 25) * 2),
                "hj": Box((15, 32, -0.15, 18) * 2, (90, 38, 0.18, 25) * 2)}
 
@@ -110,17 +110,15 @@ class NarrowRoad(DifferentialGame):
         return grad, hess
 
     def plans(self, t, x0):
-        """Seeds for the Pontryagin solver: both orders of swerving apart before the cars meet (steer
-        by +-w for tau, back by -+w for tau: about 1 m of lateral offset each, heading restored), then
-        the default constant-acceleration plans. Straight plans alone converge to the costly
-        drive-through equilibria."""
+        """Seeds for the Pontryagin solver: both orders of swerving apart before the cars meet (steer by
+        +-w for tau, back by -+w for tau: about 1 m of lateral offset each, heading restored). Straight
+        plans converge to the costly drive-through equilibria (V ~ -600)."""
         v = max(x0[3] + x0[7], 1.0)
         tau = float(np.clip((self.R - x0[0] - x0[4]) / v / 2, 0.1, 1.0))
         w = float(np.clip(1.0 / (0.5 * v * tau**2), 0.0, 1.0))
         steer = np.where(t < tau, w, np.where(t < 2 * tau, -w, 0.0))
         zero = np.zeros_like(t)
-        swerves = [(np.stack([s1 * steer, zero], -1), np.stack([-s1 * steer, zero], -1)) for s1 in (1.0, -1.0)]
-        return swerves + super().plans(t, x0)[:2]
+        return [(np.stack([s1 * steer, zero], -1), np.stack([-s1 * steer, zero], -1)) for s1 in (1.0, -1.0)]
 
     def collides(self, x):
         return self.distance(x) <= self.eta

@@ -12,8 +12,8 @@ builder; all use ``scipy.integrate.solve_bvp`` with the exact Jacobians of :mod:
 ``consistent``  the same plans, but costates and costs integrated backward along the planned path (then
                 ``sweeps`` forward-backward passes with the controls the costates imply): guesses that
                 already satisfy the costate equations, one per plan (e.g. per ordering of the players);
-``continuation``  per plan, the consistent guess solved with the penalty scaled by
-                ``continuation_scales[0]``, then scaled up to its full weight through the other scales,
+``continuation``  per plan, states along the plan with resting costates (~ alpha) on the ``guess_nodes``
+                mesh, solved with the penalty scaled by ``continuation_scales[0]``, then scaled up to its full weight through the other scales,
                 each solve warm-started from the previous (follows a branch of equilibria in the weight);
 ``homotopy``    the penalty switched off (a unique, decoupled solution from a resting guess), then scaled
                 up through ``homotopy_scales``;
@@ -207,7 +207,7 @@ class Solver:
                     if self._done(result):
                         break
                     self._continue(result, f"continuation:{k}", x0, s.continuation_scales,
-                                   lambda stage, plan=plan: (t_guess, _consistent_guess(stage, t_guess, plan, s.sweeps)))
+                                   lambda stage, plan=plan: (t_guess, _reference_guess(stage, t_guess, plan)))
             elif strategy == "homotopy":
                 rest = [np.tile(a, (len(t_guess), 1)) for a in _resting_actions(game)]
                 self._continue(result, "homotopy", x0, s.homotopy_scales,
