@@ -30,7 +30,7 @@ def main() -> None:
     params = {"types": tuple(args.types.split(","))} if args.game == "intersection" else {}
     game = make_game(args.game, **params)
     starts = game.sample(args.domain, args.n, np.random.default_rng(args.seed))
-    names = ["neighbour", "consistent", "reference", "continuation"]
+    names = ["neighbour", "consistent", "reference", "planned", "homotopy"]
     solvers = {s: Solver(game, SolverSettings(strategies=(s,), fallback=())) for s in names}
     found = {s: [] for s in names}  # per start: best welfare found by s (or -inf)
     seconds = {s: 0.0 for s in names}

@@ -45,7 +45,7 @@ class NarrowRoad(DifferentialGame):
     control_lower = ((-1.0, -5.0), (-1.0, -5.0))
     control_upper = ((1.0, 10.0), (1.0, 10.0))
     driven_states = ((2, 3), (2, 3))
-    pmp_strategies = ("continuation",)
+    pmp_strategies = ("planned",)
     pmp_fallback = ("homotopy", "reference")
     domains = {"gt": Box((15, 34.25, -math.pi / 180, 18) * 2, (20, 35.75, math.pi / 180, 25) * 2),
                "hj": Box((15, 32, -0.15, 18) * 2, (90, 38, 0.18, 25) * 2)}

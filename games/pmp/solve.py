@@ -12,9 +12,10 @@ builder; all use ``scipy.integrate.solve_bvp`` with the exact Jacobians of :mod:
 ``consistent``  the same plans, but costates and costs integrated backward along the planned path (then
                 ``sweeps`` forward-backward passes with the controls the costates imply): guesses that
                 already satisfy the costate equations, one per plan (e.g. per ordering of the players);
-``continuation``  per plan, states along the plan with resting costates (~ alpha) on the ``guess_nodes``
-                mesh, solved with the penalty scaled by ``continuation_scales[0]``, then scaled up to its full weight through the other scales,
-                each solve warm-started from the previous (follows a branch of equilibria in the weight);
+``planned``     per plan, states along the plan with resting costates (~ alpha) on the ``guess_nodes``
+                mesh (fine enough to hold a manoeuvre); solved directly by default, or with the penalty
+                scaled through ``continuation_scales`` (e.g. ``(0.3, 1.0)``), each stage warm-started
+                from the previous (following a branch of equilibria in the penalty weight);
 ``homotopy``    the penalty switched off (a unique, decoupled solution from a resting guess), then scaled
                 up through ``homotopy_scales``;
 ``neighbour``   the best solution of the previously solved start of the same shard, shifted to this start.
@@ -36,7 +37,7 @@ from scipy.integrate import solve_bvp
 from games.base import DifferentialGame
 from games.pmp.bvp import PMPSystem
 
-STRATEGIES = ("neighbour", "consistent", "reference", "continuation", "homotopy")
+STRATEGIES = ("neighbour", "consistent", "reference", "planned", "homotopy")
 
 
 @dataclass(frozen=True)
@@ -51,7 +52,7 @@ class SolverSettings:
     fallback: tuple[str, ...] | None = None
     sweeps: int = 1
     guess_nodes: int = 16
-    continuation_scales: tuple[float, ...] = (0.1, 1.0)
+    continuation_scales: tuple[float, ...] = (1.0,)
     homotopy_scales: tuple[float, ...] = (0.0, 0.01, 0.1, 0.3, 1.0)
     #: two equilibria are distinct when their (V1, V2) at t=0 differ by more than this (relative to 1+|V|)
     distinct_tol: float = 1e-2
@@ -202,11 +203,11 @@ class Solver:
                         y = _consistent_guess(system, t_guess, plan, s.sweeps)
                         sol = self._bvp(system, t_guess, y)
                     self._accept(sol, result, f"{strategy}:{k}")
-            elif strategy == "continuation":
+            elif strategy == "planned":
                 for k, plan in enumerate(game.plans(t_guess, x0)):
                     if self._done(result):
                         break
-                    self._continue(result, f"continuation:{k}", x0, s.continuation_scales,
+                    self._continue(result, f"planned:{k}", x0, s.continuation_scales,
                                    lambda stage, plan=plan: (t_guess, _reference_guess(stage, t_guess, plan)))
             elif strategy == "homotopy":
                 rest = [np.tile(a, (len(t_guess), 1)) for a in _resting_actions(game)]

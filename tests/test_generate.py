@@ -1,0 +1,185 @@
+"""`nashlab generate`: datasets, resume after a real kill, parallel = serial, dask, bad input."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from games.pmp.dataset import column_names, load_dataset, trajectories
+from games.pmp.generate import GenerationConfig, generate
+from games.registry import make_game
+from service.cli import main
+
+SMALL = ["intersection", "--types", "a,a", "--n", "6", "--seed", "3", "--shard-size", "2", "--no-progress"]
+
+
+def _cli(*args, env=None, check=True):
+    proc = subprocess.run([sys.executable, "-m", "service.cli", *args], capture_output=True, text=True,
+                          env={**os.environ, **(env or {})}, timeout=600)
+    if check:
+        assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+def test_dataset_layout_manifest_and_columns(tmp_path):
+    out = tmp_path / "ds"
+    assert main(["generate", *SMALL, "--out", str(out)]) == 0
+    manifest, frame = load_dataset(out, verify=True)
+    game = make_game("intersection")
+    assert list(frame.columns) == column_names(game)
+    assert manifest["counts"]["requested"] == 6 and manifest["counts"]["converged"] == 6
+    assert manifest["n_time"] == 31 and len(frame) == 6 * 31
+    for key in ("game", "types", "constants", "domain", "seed", "solver", "package_version", "content_hash",
+                "seconds", "failures", "equilibria", "strategy_wins", "initial_states"):
+        assert key in manifest
+    assert manifest["constants"]["b"] == 1e4 and manifest["types"] == ["a", "a"]
+    arrays = trajectories(frame, game)
+    assert arrays["x"].shape == (6, 31, 4) and arrays["costate"].shape == (6, 31, 2, 4)
+    np.testing.assert_allclose(arrays["x"][:, 0], np.array(manifest["initial_states"]), atol=1e-9)
+    np.testing.assert_allclose(arrays["t"], np.linspace(0, 3, 31))
+    # the value at the final time is minus the terminal loss
+    np.testing.assert_allclose(arrays["value"][:, -1], game.terminal_value(arrays["x"][:, -1]), atol=1e-6)
+
+
+def test_parallel_output_is_bit_identical_to_serial(tmp_path):
+    config = GenerationConfig(game="intersection", game_params={"types": ("a", "na")}, n=6, seed=5, shard_size=2)
+    serial = generate(config, tmp_path / "serial", jobs=1, progress=False)
+    parallel = generate(config, tmp_path / "parallel", jobs=2, progress=False)
+    assert serial["content_hash"] == parallel["content_hash"]
+    assert serial["shard_hashes"] == parallel["shard_hashes"]
+    a = pd.read_parquet(tmp_path / "serial" / "shards" / "shard-00001.parquet")
+    b = pd.read_parquet(tmp_path / "parallel" / "shards" / "shard-00001.parquet")
+    pd.testing.assert_frame_equal(a, b, check_exact=True)
+
+
+def test_killed_generation_resumes_to_the_same_content(tmp_path):
+    args = ["generate", "intersection", "--types", "a,a", "--n", "8", "--seed", "11", "--shard-size", "1",
+            "--no-progress"]
+    reference = tmp_path / "reference"
+    _cli(*args, "--out", str(reference))
+    expected = json.loads((reference / "manifest.json").read_text())["content_hash"]
+
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "service.cli", *args, "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 300
+    while time.time() < deadline and len(list((out / "shards").glob("*.json")) if (out / "shards").exists() else []) < 2:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)  # a real kill, mid-run
+    proc.wait()
+    done = len(list((out / "shards").glob("*.json")))
+    assert 2 <= done < 8, "the kill should land mid-run"
+    assert not (out / "manifest.json").exists()
+    # a half-written file left by the kill is never read as a shard
+    (out / "shards" / "shard-00007.parquet.tmp-99999").write_bytes(b"PAR1 half written")
+    _cli(*args, "--out", str(out))
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["content_hash"] == expected
+    assert not list((out / "shards").glob("*.tmp-*"))
+
+
+def test_dask_backend_matches_loky(tmp_path):
+    distributed = pytest.importorskip("distributed", reason="dask.distributed is a pinned dependency")
+    config = GenerationConfig(game="intersection", n=4, seed=2, shard_size=2)
+    local = generate(config, tmp_path / "loky", jobs=1, progress=False)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        remote = generate(config, tmp_path / "dask", jobs=2, scheduler=cluster.scheduler_address, progress=False)
+    assert remote["content_hash"] == local["content_hash"]
+
+
+def test_initial_states_csv(tmp_path):
+    csv = tmp_path / "starts.csv"
+    pd.DataFrame([[16.4721, 24.8473, 17.1302, 22.2621], [19.7366, 23.9812, 19.4668, 19.4082]],
+                 columns=["d1", "v1", "d2", "v2"]).to_csv(csv, index=False)
+    out = tmp_path / "ds"
+    assert main(["generate", "intersection", "--initial-states", str(csv), "--out", str(out), "--no-progress"]) == 0
+    manifest, frame = load_dataset(out)
+    assert manifest["domain"] == "initial_states"
+    v0 = frame[frame["t"] == 0][["V1", "V2"]].to_numpy()
+    np.testing.assert_allclose(v0, [[-65.150, -28.637], [-17.511, -12.628]], rtol=2e-3, atol=0.05)
+
+
+def test_failed_starts_are_listed_with_their_reason(tmp_path):
+    out = tmp_path / "ds"
+    # a mesh limit of 4 nodes cannot resolve any equilibrium: every start must be reported, none dropped
+    assert main(["generate", *SMALL[:-3], "--shard-size", "3", "--max-nodes", "4", "--out", str(out),
+                 "--no-progress"]) == 0
+    manifest, frame = load_dataset(out)
+    assert manifest["counts"]["failed"] == 6 and len(frame) == 0
+    assert len(manifest["failures"]) == 6
+    assert all("mesh nodes" in f["reason"] for f in manifest["failures"])
+
+
+@pytest.mark.parametrize("args,field", [
+    (["nosuchgame"], "game"),
+    (["intersection", "--types", "a,x"], "types"),
+    (["intersection", "--box", "20:15,18:25,15:20,18:25"], "range"),
+    (["intersection", "--domain", "nowhere"], "domain"),
+    (["intersection", "--n", "0"], "n"),
+    (["intersection", "--dt", "0.07"], "dt"),
+    (["intersection", "--strategies", "magic"], "strategies"),
+    (["intersection", "--param", "bogus=1"], "bogus"),
+])
+def test_bad_input_is_one_line_exit_2(tmp_path, args, field):
+    proc = _cli("generate", *args, "--n" if "--n" not in args else "--seed", "2" if "--n" not in args else "0",
+                "--out", str(tmp_path / "ds"), check=False)
+    assert proc.returncode == 2
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and field in lines[0], proc.stderr
+    assert not (tmp_path / "ds").exists()
+
+
+def _write_csv(path: Path, rows, columns):
+    pd.DataFrame(rows, columns=columns).to_csv(path, index=False)
+
+
+@pytest.mark.parametrize("rows,columns,field", [
+    ([[16.0, 20.0, 17.0]], ["d1", "v1", "d2"], "v2"),
+    ([[16.0, 20.0, float("nan"), 21.0]], ["d1", "v1", "d2", "v2"], "d2"),
+    ([[16.0, 20.0, 17.0, 21.0, 1.0]], ["d1", "v1", "d2", "v2", "extra"], "extra"),
+])
+def test_bad_csv_is_one_line_exit_2(tmp_path, rows, columns, field):
+    csv = tmp_path / "starts.csv"
+    _write_csv(csv, rows, columns)
+    proc = _cli("generate", "intersection", "--initial-states", str(csv), "--out", str(tmp_path / "ds"), check=False)
+    assert proc.returncode == 2 and field in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_existing_directory_of_another_configuration_is_refused_untouched(tmp_path):
+    out = tmp_path / "ds"
+    assert main(["generate", "intersection", "--n", "2", "--seed", "1", "--out", str(out), "--no-progress"]) == 0
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    proc = _cli("generate", "intersection", "--n", "2", "--seed", "2", "--out", str(out), check=False)
+    assert proc.returncode == 2 and "different configuration" in proc.stderr and "seed" in proc.stderr
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+
+
+def test_unwritable_directory_is_refused(tmp_path):
+    if os.geteuid() == 0:
+        target = Path("/proc/nashlab-cannot-write-here")  # even root cannot create files in /proc
+    else:
+        locked = tmp_path / "locked"
+        locked.mkdir(mode=0o500)
+        target = locked / "ds"
+    proc = _cli("generate", "intersection", "--n", "1", "--out", str(target), check=False)
+    assert proc.returncode == 2 and "out" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_narrow_road_dataset(tmp_path):
+    out = tmp_path / "nr"
+    assert main(["generate", "narrow_road", "--n", "2", "--seed", "0", "--out", str(out), "--no-progress"]) == 0
+    manifest, frame = load_dataset(out, verify=True)
+    assert manifest["counts"]["converged"] == 2
+    assert {"omega1", "u1", "omega2", "u2", "costate2_psi2"} <= set(frame.columns)
+    # the chosen equilibria swerve apart (values of a few units) rather than drive through (V ~ -600)
+    v0 = frame[frame["t"] == 0][["V1", "V2"]].to_numpy()
+    assert np.all(v0 > -100), v0
