@@ -72,11 +72,14 @@ def test_killed_generation_resumes_to_the_same_content(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "service.cli", *args, "--out", str(out)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.time() + 300
-    while time.time() < deadline and len(list((out / "shards").glob("*.json")) if (out / "shards").exists() else []) < 2:
+    def finished() -> int:
+        return len(list((out / "shards").glob("*.json"))) if (out / "shards").exists() else 0
+
+    while time.time() < deadline and finished() < 2:
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGKILL)  # a real kill, mid-run
     proc.wait()
-    done = len(list((out / "shards").glob("*.json")))
+    done = finished()
     assert 2 <= done < 8, "the kill should land mid-run"
     assert not (out / "manifest.json").exists()
     # a half-written file left by the kill is never read as a shard

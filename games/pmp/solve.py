@@ -56,6 +56,8 @@ class SolverSettings:
     homotopy_scales: tuple[float, ...] = (0.0, 0.01, 0.1, 0.3, 1.0)
     #: two equilibria are distinct when their (V1, V2) at t=0 differ by more than this (relative to 1+|V|)
     distinct_tol: float = 1e-2
+    #: exact Jacobians (fun_jac, bc_jac); False: scipy's finite differences (the reference's way)
+    analytic_jacobians: bool = True
     #: stop trying further strategies once this many distinct equilibria were found (0: try all)
     early_stop: int = 0
 
@@ -132,7 +134,9 @@ class Solver:
         s = self.settings
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore")
-            return solve_bvp(system.fun, system.bc, t, y, fun_jac=system.fun_jac, bc_jac=system.bc_jac,
+            exact = s.analytic_jacobians
+            return solve_bvp(system.fun, system.bc, t, y, fun_jac=system.fun_jac if exact else None,
+                             bc_jac=system.bc_jac if exact else None,
                              tol=s.tol, bc_tol=s.bc_tol if s.bc_tol is not None else s.tol,
                              max_nodes=s.max_nodes, verbose=0)
 
@@ -212,7 +216,7 @@ class Solver:
             elif strategy == "homotopy":
                 rest = [np.tile(a, (len(t_guess), 1)) for a in _resting_actions(game)]
                 self._continue(result, "homotopy", x0, s.homotopy_scales,
-                               lambda stage: (t_guess, _reference_guess(stage, t_guess, rest)))
+                               lambda stage, rest=rest: (t_guess, _reference_guess(stage, t_guess, rest)))
         if result.equilibria:
             result.chosen = max(result.equilibria, key=lambda e: e.welfare)
             self._previous = (x0, result.chosen.sol)
