@@ -1,0 +1,193 @@
+"""One evaluation: a value model on a test set -> per-trajectory table, summary, arrays, MLflow logging.
+
+Used by ``nashlab evaluate`` and by the report. Outputs of :func:`write_outputs` in ``DIR``:
+
+* ``trajectories.csv``: one row per start: ``traj_id``, the start (the game's state names), ``collided``,
+  ``collided_continuous``, ``gt_collided``, ``avoidable``, ``avoidable_continuous``, ``min_separation``
+  (and ``min_distance`` for the narrow road), the model's and the actual closed-loop values at ``t = 0``,
+  and where ground truth exists ``V1_gt_t0, V2_gt_t0, value_mae, value_t0_abs_error, control_mae``;
+* ``summary.json``: model, test set, settings, rates with Wilson intervals, error statistics, timings;
+* ``rollout.npz``: closed-loop ``t, x, value`` (actual), flags, and the ground truth's ``gt_t, gt_x,
+  gt_value`` (float32), which the report's figures read back;
+* ``trajectories.png`` (Case 1) or ``distance.png`` (Case 2), the single-model figure.
+
+Logged to a run (:func:`log_to_mlflow`): metrics ``eval/<label>/<name>`` (the flat ``summary["metrics"]``),
+tags ``eval/<label>/test_path``, ``eval/<label>/test_hash``, ``eval/game``, ``eval/types``, and the
+files above as artifacts under ``evaluation/<label>/``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from evaluation import metrics as M
+from evaluation.closed_loop import autograd_costates, rollout
+from evaluation.models import LoadedModel
+from evaluation.testset import TestSet
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class EvalSettings:
+    """Closed-loop settings; the defaults are the reference's (spec 2.6, 4.5)."""
+
+    dt: float = 0.02
+    steps: int | None = None  # round(horizon / dt): 150 for the 3 s games
+    integrator: str = "semi_implicit"
+    hold: bool = True
+    value_rule: str = "reference"
+    continuous: bool = True
+    device: str = "cpu"
+
+
+@dataclass
+class Evaluation:
+    summary: dict
+    table: pd.DataFrame
+    arrays: dict
+
+
+def _rate_metrics(prefix: str, rate: M.Rate | None) -> dict:
+    if rate is None:
+        return {}
+    return {f"{prefix}s": rate.count, f"{prefix}_rate": rate.rate, f"{prefix}_rate_lo": rate.lo,
+            f"{prefix}_rate_hi": rate.hi}
+
+
+def evaluate(model: LoadedModel, test: TestSet, settings: EvalSettings = EvalSettings(),
+             disjointness: dict | None = None) -> Evaluation:
+    """Roll out every start of ``test`` under ``model`` and score it (see the module docstring)."""
+    game = test.game
+    oracle = autograd_costates(model.module)
+    t0 = time.perf_counter()
+    roll = rollout(game, oracle, test.starts, dt=settings.dt, steps=settings.steps, integrator=settings.integrator,
+                   hold=settings.hold, value_rule=settings.value_rule, device=settings.device).numpy()
+    seconds = {"rollout": time.perf_counter() - t0}
+    x = roll["x"]
+    collided = M.collided_sampled(game, x)
+    gt_x = test.gt["x"] if test.gt is not None else None
+    gt_collided = M.collided_sampled(game, gt_x) if gt_x is not None else None
+    rates = M.safety(collided, gt_collided)
+    rates_c, cont = None, None
+    if settings.continuous:
+        cont = M.collided_continuous(game, x)
+        rates_c = M.safety(cont, M.collided_continuous(game, gt_x) if gt_x is not None else None)
+    sep = M.separation(game, x).min(axis=1)
+
+    table = pd.DataFrame({"traj_id": test.traj_id})
+    for k, name in enumerate(game.state_names):
+        table[name] = test.starts[:, k]
+    table["collided"] = collided
+    table["collided_continuous"] = cont if cont is not None else np.nan
+    table["gt_collided"] = gt_collided if gt_collided is not None else np.nan
+    table["avoidable"] = rates["avoidable_flags"] if gt_collided is not None else np.nan
+    table["avoidable_continuous"] = rates_c["avoidable_flags"] if rates_c and gt_collided is not None else np.nan
+    table["min_separation"] = sep
+    if hasattr(game, "distance"):
+        table["min_distance"] = np.asarray(game.distance(x)).min(axis=1)
+    for i in range(2):
+        table[f"V{i + 1}_model_t0"] = roll["model_value"][:, 0, i]
+        table[f"V{i + 1}_actual_t0"] = roll["value"][:, 0, i]
+
+    flat = {"n_starts": int(len(test.starts)), **_rate_metrics("collision", rates["collision"]),
+            **_rate_metrics("avoidable_collision", rates["avoidable"]),
+            **_rate_metrics("gt_collision", rates["gt_collision"]),
+            "min_separation": float(sep.min()), "rollout_seconds": seconds["rollout"]}
+    if rates_c:
+        flat.update(_rate_metrics("collision_continuous", rates_c["collision"]))
+        flat.update(_rate_metrics("avoidable_collision_continuous", rates_c["avoidable"]))
+    errors = None
+    if test.gt is not None:
+        t1 = time.perf_counter()
+        errors = M.ground_truth_errors(game, oracle, test.gt)
+        seconds["ground_truth_errors"] = time.perf_counter() - t1
+        for i in range(2):
+            table[f"V{i + 1}_gt_t0"] = test.gt["value"][:, 0, i]
+        for key, values in errors["per_trajectory"].items():
+            table[key] = values
+        flat.update({k: v for k, v in errors.items() if isinstance(v, float)})
+        flat.update({f"control_mae_{k}": v for k, v in errors["control_mae_by_name"].items()})
+
+    info = model.info
+    summary = {
+        "model": {"source": info.source, "kind": info.kind, "run_id": info.run_id, **_jsonable(info.identity())},
+        "test": test.describe(),
+        "settings": asdict(settings),
+        "rates": {name: (r.as_dict() if r is not None else None) for name, r in
+                  (("collision", rates["collision"]), ("avoidable_collision", rates["avoidable"]),
+                   ("gt_collision", rates["gt_collision"]),
+                   ("collision_continuous", rates_c["collision"] if rates_c else None),
+                   ("avoidable_collision_continuous", rates_c["avoidable"] if rates_c else None))},
+        "errors": None if errors is None else {k: v for k, v in errors.items() if k != "per_trajectory"},
+        "metrics": flat,
+        "disjointness": disjointness,
+        "seconds": seconds,
+    }
+    arrays = {"t": roll["t"], "x": x.astype(np.float32), "value": roll["value"].astype(np.float32),
+              "collided": collided, "avoidable": table["avoidable"].to_numpy(dtype=float)}
+    if gt_x is not None:
+        arrays.update(gt_t=test.gt["t"], gt_x=gt_x.astype(np.float32),
+                      gt_value=np.asarray(test.gt["value"], dtype=np.float32), gt_collided=gt_collided)
+    return Evaluation(summary=summary, table=table, arrays=arrays)
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def write_outputs(evaluation: Evaluation, out, game, figure: bool = True) -> list[Path]:
+    """Write the files of the module docstring into ``out``; returns their paths."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / "trajectories.csv", out / "summary.json", out / "rollout.npz"]
+    evaluation.table.to_csv(paths[0], index=False)
+    paths[1].write_text(json.dumps(_jsonable(evaluation.summary), indent=2, sort_keys=True) + "\n")
+    np.savez_compressed(paths[2], **evaluation.arrays)
+    if figure:
+        from evaluation import report
+
+        title = evaluation.summary["model"].get("method") or Path(evaluation.summary["model"]["source"]).stem
+        domain = game.domains.get(evaluation.summary["test"]["domain"] or "")
+        path = report.single_model_figure(game, evaluation.arrays, title, out, domain)
+        if path is not None:
+            paths.append(path)
+    return paths
+
+
+def log_to_mlflow(evaluation: Evaluation, run_id: str, tracking_uri: str | None, paths: list[Path]) -> None:
+    """Metrics, tags and artifacts of the module docstring on run ``run_id``."""
+    from mlflow.entities import Metric, RunTag
+    from mlflow.tracking import MlflowClient
+
+    client = MlflowClient(tracking_uri=tracking_uri)
+    label = evaluation.summary["test"]["label"]
+    now = int(time.time() * 1000)
+    metrics = [Metric(f"eval/{label}/{k}", float(v), now, 0) for k, v in evaluation.summary["metrics"].items()
+               if isinstance(v, int | float) and math.isfinite(float(v))]
+    test = evaluation.summary["test"]
+    tags = [RunTag(f"eval/{label}/test_path", str(test["path"])), RunTag(f"eval/{label}/test_hash",
+                                                                         str(test["content_hash"])),
+            RunTag("eval/game", test["game"]), RunTag("eval/types", ",".join(test["types"]))]
+    for i in range(0, len(metrics), 900):
+        client.log_batch(run_id, metrics=metrics[i:i + 900], tags=tags if i == 0 else [])
+    for path in paths:
+        client.log_artifact(run_id, str(path), artifact_path=f"evaluation/{label}")

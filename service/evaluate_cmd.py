@@ -1,0 +1,155 @@
+"""``nashlab evaluate``: closed-loop safety and ground-truth errors of value models on test sets.
+
+All inputs are checked before the first evaluation starts. Several ``--model`` and ``--test`` values
+evaluate every model on each test set of its game and types in one process (a whole Table I at once).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import re
+from pathlib import Path
+
+from configs.workdir import default_tracking_uri, resolve_workdir
+from evaluation.closed_loop import INTEGRATORS, VALUE_RULES
+from evaluation.models import check_state_dimension, load_model, parse_types
+from evaluation.pipeline import EvalSettings, evaluate, log_to_mlflow, write_outputs
+from evaluation.testset import check_compatible, check_disjoint, load_test_set, select, starts_from_csv
+from games.registry import make_game
+
+log = logging.getLogger(__name__)
+
+
+def _game_for_csv(args, info):
+    name = args.game or info.game
+    if not name:
+        raise ValueError("game: the model records no game; pass --game (and --types) with --initial-states")
+    types = parse_types(args.types) if args.types else info.types
+    return make_game(name, **({"types": tuple(types)} if types else {}))
+
+
+def _line(name: str, rate: dict | None) -> str:
+    if not rate or not rate["n"]:
+        return f"{name}: n/a"
+    return (f"{name}: {rate['count']}/{rate['n']} = {100 * rate['rate']:.2f}% "
+            f"[95% CI {100 * rate['lo']:.2f}, {100 * rate['hi']:.2f}]")
+
+
+def _pairs(args, models, tests):
+    """(model, test) pairs to evaluate: each model on every test set of its game and types.
+
+    With one model and one test set a mismatch is an error at once; with several, a model is paired with
+    the matching test sets, and one that matches none is an error naming the field.
+    """
+    pairs = []
+    for spec, model in models:
+        matching, first_error = [], None
+        for test in tests:
+            try:
+                check_compatible(test, model.info)
+                check_state_dimension(model.module, test.game, device=args.device)
+            except ValueError as exc:
+                first_error = first_error or exc
+                continue
+            matching.append(test)
+        if not matching:
+            raise first_error
+        pairs += [(spec, model, test) for test in matching]
+    return pairs
+
+
+def _report(spec, test, result, logged: bool, out: Path) -> None:
+    s = result.summary
+    rates = s["rates"]
+    who = " ".join(str(v) for v in (s["model"].get("method"), ",".join(s["test"]["types"]) or None) if v)
+    print(f"{spec} {who} on {test.label} ({s['test']['n']} starts, rollout {s['seconds']['rollout']:.2f} s)")
+    print("  " + _line("collisions", rates["collision"]))
+    print("  " + _line("avoidable collisions", rates["avoidable_collision"]))
+    for key in ("collision_continuous", "avoidable_collision_continuous"):
+        if rates.get(key):
+            print("  " + _line(key.replace("_", " "), rates[key]))
+    if s["errors"]:
+        e = s["errors"]
+        print(f"  value MAE {e['value_mae']:.3f} (median {e['value_median_ae']:.4f}); control MAE "
+              f"{e['control_mae']:.3f} (variance {e['control_abs_error_variance']:.3f})")
+    print(f"  wrote {out}" + (f"; logged to run {s['model']['run_id']}" if logged else ""))
+
+
+def run(args) -> int:
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    workdir = resolve_workdir(args.workdir)
+    tracking_uri = args.tracking_uri or default_tracking_uri(workdir)
+    models = []
+    for spec in args.model:
+        model = load_model(spec, tracking_uri=tracking_uri, device=args.device)
+        if args.game:
+            model.info.game = args.game
+        if args.types:
+            model.info.types = parse_types(args.types)
+        models.append((spec, model))
+    if args.test:
+        tests = [select(load_test_set(path, label=args.label), args.collision_free, args.limit) for path in args.test]
+    else:
+        game = _game_for_csv(args, models[0][1].info)
+        tests = [select(starts_from_csv(args.initial_states, game, label=args.label), args.collision_free, args.limit)]
+    pairs = _pairs(args, models, tests)
+    disjoint = [check_disjoint(test, model.info.training_data, force=args.force) for _, model, test in pairs]
+    settings = EvalSettings(dt=args.dt, steps=args.steps, integrator=args.integrator, hold=not args.rk4_feedback,
+                            value_rule=args.value_rule, continuous=not args.no_continuous, device=args.device)
+    single = len(pairs) == 1
+    for (spec, model, test), check in zip(pairs, disjoint):
+        result = evaluate(model, test, settings, disjointness=check)
+        stem = model.info.run_id or re.sub(r"[^A-Za-z0-9_.-]", "_", Path(spec).stem)
+        if args.out:
+            out = Path(args.out) if single else Path(args.out) / f"{stem}-{test.label}"
+        else:
+            out = workdir / "evaluations" / f"{stem}-{test.label}"
+        paths = write_outputs(result, out, test.game, figure=not args.no_figure)
+        logged = bool(model.info.run_id) and not args.no_log
+        if logged:
+            log_to_mlflow(result, model.info.run_id, tracking_uri, paths)
+        _report(spec, test, result, logged, out)
+    return 0
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("evaluate", help="closed-loop safety and value/control errors of a value model",
+                       description="Roll out both players under a value model from every start of a test set "
+                                   "(batched), count (avoidable) collisions with Wilson intervals and measure value "
+                                   "and control errors on the ground truth. Writes trajectories.csv, summary.json, "
+                                   "rollout.npz and a figure; logs them to the model's MLflow run.")
+    p.add_argument("--model", required=True, nargs="+",
+                   help="MLflow run id(s), Lightning checkpoint(s) or TorchScript file(s)")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--test", nargs="+", help="ground-truth test set directory(ies) (from `nashlab generate --dt "
+                                               "0.02`); each model is evaluated on those of its game and types")
+    src.add_argument("--initial-states", help="CSV of starts (columns = the game's state names); no ground truth")
+    p.add_argument("--collision-free", action="store_true",
+                   help="only starts whose ground truth is collision-free (the paper's Case-2 test set)")
+    p.add_argument("--limit", type=int, help="only the first N starts (after --collision-free)")
+    p.add_argument("--game", help="the model's game when it records none (needed with --initial-states)")
+    p.add_argument("--types", help="the model's player types when it records none, e.g. a,a")
+    p.add_argument("--label", help="name of the test set in metric keys eval/LABEL/... (default: its domain)")
+    p.add_argument("--tracking-uri", help="MLflow tracking URI (default: sqlite in the work directory)")
+    p.add_argument("--workdir", help="work directory (default ./nashlab-work or NASHLAB_WORKDIR)")
+    p.add_argument("--out", help="output directory (default WORKDIR/evaluations/MODEL-LABEL; with several "
+                                 "evaluations OUT/MODEL-LABEL)")
+    p.add_argument("--dt", type=float, default=0.02, help="closed-loop step in seconds (default 0.02)")
+    p.add_argument("--steps", type=int, help="closed-loop steps (default horizon/dt: 150)")
+    p.add_argument("--integrator", choices=INTEGRATORS, default="semi_implicit",
+                   help="semi_implicit (reference, default), euler, rk4, trapezoid")
+    p.add_argument("--rk4-feedback", action="store_true", help="with rk4: recompute controls at every stage")
+    p.add_argument("--value-rule", choices=VALUE_RULES, default="reference",
+                   help="actual-value Riemann sum: reference (right-inclusive) or left")
+    p.add_argument("--no-continuous", action="store_true", help="skip the continuous-time collision check")
+    p.add_argument("--device", default="cpu", help="torch device (cpu, cuda, cuda:1, ...)")
+    p.add_argument("--threads", type=int, help="torch intra-op threads (default: torch's; 1 is much faster for "
+                                               "rollouts on a machine whose cores are busy)")
+    p.add_argument("--force", action="store_true", help="evaluate even if the test set shares starts with training")
+    p.add_argument("--no-log", action="store_true", help="do not log to the model's MLflow run")
+    p.add_argument("--no-figure", action="store_true", help="do not draw the figure")
+    p.set_defaults(func=run)

@@ -1,0 +1,164 @@
+"""`nashlab evaluate` on MLflow runs and `nashlab report` from two tiny runs in a real sqlite store."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import pandas as pd
+import pytest
+from eval_helpers import save_model, tiny_model
+
+from games.registry import make_game
+from service.cli import main
+
+
+def _make_run(client, exp_id, tmp_path, method, seed, params):
+    game = make_game("intersection")
+    folder = tmp_path / f"{method}-{seed}"
+    folder.mkdir()
+    path = save_model(tiny_model(game, seed=seed), folder / "value_model.pt")
+    run = client.create_run(exp_id, tags={"game": "intersection", "types": "a,a", "method": method},
+                            run_name=f"{method}-{seed}")
+    for key, value in {"network.activation": "tanh", "seed": seed, **params}.items():
+        client.log_param(run.info.run_id, key, value)
+    client.log_artifact(run.info.run_id, str(path))
+    client.set_terminated(run.info.run_id)
+    return run.info.run_id
+
+
+@pytest.fixture
+def two_runs(tracking_uri, tmp_path):
+    from mlflow.tracking import MlflowClient
+
+    client = MlflowClient(tracking_uri=tracking_uri)
+    exp_id = client.create_experiment("case1", artifact_location=(tmp_path / "artifacts").as_uri())
+    return client, {"HL": _make_run(client, exp_id, tmp_path, "hybrid", 0, {"method.boundary_norm": "l1"}),
+                    "SL": _make_run(client, exp_id, tmp_path, "supervised", 1, {})}
+
+
+def test_evaluate_runs_then_report_fills_every_cell(two_runs, tracking_uri, real_test_set, tmp_path, capsys):
+    client, runs = two_runs
+    workdir = tmp_path / "wd"
+    for method, run_id in runs.items():
+        rc = main(["evaluate", "--model", run_id, "--test", str(real_test_set), "--tracking-uri", tracking_uri,
+                   "--workdir", str(workdir)])
+        assert rc == 0, capsys.readouterr().err
+        out = capsys.readouterr().out
+        assert re.search(r"avoidable collisions: \d+/3 = [\d.]+% \[95% CI [\d.]+, [\d.]+\]", out)
+        run = client.get_run(run_id)
+        assert run.data.metrics["eval/gt/n_starts"] == 3
+        for key in ("avoidable_collision_rate", "avoidable_collision_rate_hi", "value_mae", "control_mae",
+                    "control_abs_error_variance", "collision_continuous_rate"):
+            assert f"eval/gt/{key}" in run.data.metrics
+        names = {f.path for f in client.list_artifacts(run_id, "evaluation/gt")}
+        assert {f"evaluation/gt/{n}" for n in ("trajectories.csv", "summary.json", "rollout.npz",
+                                                "trajectories.png")} <= names
+        summary = json.loads((workdir / "evaluations" / f"{run_id}-gt" / "summary.json").read_text())
+        assert summary["model"]["method"] == method and summary["test"]["types"] == ["a", "a"]
+        table = pd.read_csv(workdir / "evaluations" / f"{run_id}-gt" / "trajectories.csv")
+        assert len(table) == 3 and {"collided", "avoidable", "min_separation", "value_mae"} <= set(table.columns)
+
+    out = tmp_path / "report"
+    assert main(["report", "--tracking-uri", tracking_uri, "--out", str(out), "--workdir", str(workdir)]) == 0
+    printed = capsys.readouterr().out
+    assert "Col.% (avoidable)" in printed and "Hybrid" in printed
+    for name in ("table1", "table2"):
+        for ext in ("md", "tex", "csv"):
+            assert (out / f"{name}.{ext}").stat().st_size > 0
+        md = (out / f"{name}.md").read_text()
+        rows = [line for line in md.splitlines() if line.startswith("| ") and "---" not in line][1:]
+        assert rows, name
+        for row in rows:
+            cells = [c.strip() for c in row.strip("|").split("|")]
+            assert all(c and c != "n/a" and c.lower() != "nan" for c in cells), (name, row)
+    t1 = pd.read_csv(out / "table1.csv")
+    assert list(t1["method"]) == ["SL", "HL"] and set(t1["domain"]) == {"gt"} and set(t1["types"]) == {"a,a"}
+    assert t1[["value_mae", "control_mae", "avoidable_rate", "avoidable_lo", "avoidable_hi"]].notna().all().all()
+    assert list(t1["seeds"].astype(str)) == ["1", "0"] and list(t1["runs"]) == [1, 1]
+    assert "\\toprule" in (out / "table1.tex").read_text()
+    assert not (out / "table3.md").exists()  # Table III needs models of all four type pairs
+    figures = {p.name for p in out.glob("*.png")}
+    assert {"trajectories_a_a_gt.png", "value_curves_intersection_a_a.png"} <= figures
+
+    report_exp = client.get_experiment_by_name("nashlab-reports")
+    assert report_exp.artifact_location.startswith(workdir.as_uri())  # nothing written under the cwd
+    report_runs = client.search_runs([report_exp.experiment_id])
+    logged = {f.path for f in client.list_artifacts(report_runs[0].info.run_id)}
+    assert {"table1.md", "table2.tex", "trajectories_a_a_gt.png", "report.md"} <= logged
+
+
+def test_report_without_evaluations_fails_clearly(tracking_uri, tmp_path, capsys):
+    rc = main(["report", "--tracking-uri", tracking_uri, "--out", str(tmp_path / "r"), "--workdir", str(tmp_path)])
+    assert rc == 2
+    assert "no run" in capsys.readouterr().err
+
+
+def test_evaluate_unknown_run_id_fails(tracking_uri, real_test_set, tmp_path, capsys):
+    rc = main(["evaluate", "--model", "0" * 32, "--test", str(real_test_set), "--tracking-uri", tracking_uri,
+               "--workdir", str(tmp_path)])
+    assert rc == 2
+    assert "model: no MLflow run" in capsys.readouterr().err
+
+
+def test_table4_and_distance_figure(tmp_path):
+    import numpy as np
+
+    from evaluation.closed_loop import autograd_costates, rollout
+    from evaluation.report import Record, distance_panels, table4
+
+    def record(method, collisions):
+        return Record(run_id=method, label="gt", game="narrow_road", types=None, method=method, activation="tanh",
+                      boundary_norm=None, seed="0",
+                      metrics={"n_starts": 600, "collisions": collisions, "avoidable_collisions": collisions})
+
+    table = table4([record("HL", 10), record("SL", 13), record("VH", 574)])
+    assert list(table.display.columns) == ["", "HL", "SL", "VH"]
+    assert table.display.iloc[0].tolist()[1:] == ["1.67% [0.91, 3.04]", "2.17% [1.27, 3.67]",
+                                                  "95.67% [93.73, 97.03]"]
+    game = make_game("narrow_road")
+    roll = rollout(game, autograd_costates(tiny_model(game)), game.sample("gt", 2, np.random.default_rng(0)))
+    path = distance_panels(game, [("tiny", roll.numpy())], tmp_path / "distance_gt.png")
+    assert path.stat().st_size > 1000
+
+
+def test_hardening_and_training_curves(tracking_uri, tmp_path):
+    from mlflow.entities import Metric
+    from mlflow.tracking import MlflowClient
+
+    from evaluation.report import history_figures
+
+    client = MlflowClient(tracking_uri=tracking_uri)
+    exp = client.create_experiment("vh", artifact_location=(tmp_path / "a").as_uri())
+    run = client.create_run(exp, tags={"game": "intersection", "types": "a,a", "method": "value_hardening"})
+    metrics = [Metric("train/hardening_gamma", 0.001 + 0.1 * k, 0, k) for k in range(6)]
+    metrics += [Metric("val/value_mae", 10.0 / (k + 1), 0, k) for k in range(6)]
+    client.log_batch(run.info.run_id, metrics=metrics)
+    paths = history_figures(client, [client.get_run(run.info.run_id)], tmp_path)
+    assert [p.name for p in paths] == ["training_value_mae.png", "hardening.png"]
+    assert all(p.stat().st_size > 1000 for p in paths)
+
+
+def test_report_builds_table3_from_runs_of_all_four_type_pairs(tracking_uri, tmp_path):
+    from mlflow.tracking import MlflowClient
+
+    from evaluation.report import Record, ReportSettings, _belief_table
+
+    client = MlflowClient(tracking_uri=tracking_uri)
+    exp = client.create_experiment("pairs", artifact_location=(tmp_path / "a").as_uri())
+    game = make_game("intersection")
+    records = []
+    for k, types in enumerate((("a", "a"), ("a", "na"), ("na", "a"), ("na", "na"))):
+        run = client.create_run(exp, tags={"game": "intersection", "types": ",".join(types), "method": "hybrid"})
+        folder = tmp_path / f"m{k}" / "model"
+        folder.mkdir(parents=True)
+        save_model(tiny_model(game, seed=k), folder / "value_model.pt")
+        client.log_artifact(run.info.run_id, str(folder / "value_model.pt"), artifact_path="model")
+        records.append(Record(run_id=run.info.run_id, label="gt", game="intersection", types=types, method="HL",
+                              activation="tanh", boundary_norm="L1", seed="0", metrics={}))
+    table = _belief_table(client, records, ReportSettings(belief_n=4), tmp_path / "scratch")
+    assert list(table.display.columns) == ["True types", "Initial common belief (p1, p2)", "Hybrid", "Hybrid (NE)"]
+    assert table.display["Initial common belief (p1, p2)"].tolist() == ["(0.8, 0.8)", "(0.2, 0.2)"] * 2
+    assert not table.display.isin(["n/a", ""]).any().any()
+    assert set(table.numbers["n"]) == {4}
+    assert _belief_table(client, records[:3], ReportSettings(belief_n=4), tmp_path / "scratch2") is None
