@@ -32,6 +32,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=24, help="starts per case for the shipped solver and the jobs test")
     ap.add_argument("--n-fd", type=int, default=6, help="starts per case for the finite-difference baseline")
+    ap.add_argument("--n-jobs", type=int, default=64, help="starts per case for the --jobs scaling test "
+                    "(worker start-up costs about 2 s, so small runs do not scale)")
     args = ap.parse_args()
     cases = [GenerationConfig(game="intersection", game_params={"types": ("a", "a")}, n=args.n, seed=101),
              GenerationConfig(game="narrow_road", n=args.n, seed=101)]
@@ -44,7 +46,7 @@ def main() -> None:
         name = f"{config.game} {','.join(config.game_params.get('types', ()))}"
         print(f"{name:24s} {shipped:8.3f} {conv:6.0%} {fd:10.3f} {fd_conv:8.0%} {fd / shipped:8.1f}x")
     for config in cases:
-        config = dataclasses.replace(config, shard_size=max(1, args.n // 8))
+        config = dataclasses.replace(config, n=args.n_jobs, shard_size=max(1, args.n_jobs // 16))
         times = {}
         for jobs in (1, 2):
             with tempfile.TemporaryDirectory() as tmp:
@@ -52,7 +54,7 @@ def main() -> None:
                 generate(config, tmp, jobs=jobs, progress=False)
                 times[jobs] = time.perf_counter() - t0
         print(f"{config.game:24s} generate --jobs 1: {times[1]:.1f} s, --jobs 2: {times[2]:.1f} s, "
-              f"speed-up {times[1] / times[2]:.2f}x ({args.n / times[2]:.2f} traj/s on 2 cores)")
+              f"speed-up {times[1] / times[2]:.2f}x ({args.n_jobs / times[2]:.2f} traj/s on 2 cores)")
 
 
 if __name__ == "__main__":
