@@ -35,7 +35,7 @@ def main() -> None:
     found = {s: [] for s in names}  # per start: best welfare found by s (or -inf)
     seconds = {s: 0.0 for s in names}
     best_sol = None
-    for k, x0 in enumerate(starts):
+    for x0 in starts:
         results = {}
         for s in names:
             if s == "neighbour":

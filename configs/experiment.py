@@ -1,0 +1,238 @@
+"""The typed, frozen configuration of one training run.
+
+An :class:`ExperimentConfig` is built from a YAML preset (see :mod:`configs.loader`) and validated
+completely before any work starts: unknown keys, wrong types, unknown choices (activation, boundary norm,
+method), a game parameter the game does not know, a schedule that does not reach its end within
+``trainer.max_steps``, and inconsistent sizes are all ``ValueError`` naming the field and the fix.
+
+Sections:
+
+* ``game``: registry name and constructor parameters (``types``, ``penalty``, ...); ``toy`` is the paper's
+  1-D example (:class:`games.toy.Toy1D`).
+* ``network``: width, number of activated layers, activation, SIREN frequency, output scale ``s`` (the
+  network predicts ``s V``), and how one network serves both players (``swap`` or ``two_head``).
+* ``method``: one of ``supervised``, ``self_supervised``, ``hybrid``, ``value_hardening`` with its loss
+  normalisers (each term is a *sum* over points divided by its normaliser, as in the reference), its
+  boundary norm, phase boundary (hybrid) and hardening schedule (value hardening).
+* ``data``: ground-truth dataset, validation split (by trajectory), point counts per step, time window.
+* ``optimiser``: Adam with a learning-rate schedule, optional gradient clipping.
+* ``trainer``: steps, seed, validation / checkpoint / logging cadence, accelerator.
+
+Counting convention: a "point" is one joint state ``(t, x_1, x_2)``. With the swap network each point
+gives two network rows (ego 1 and ego 2), so the reference's "61 000 per player (122 k)" is
+``collocation_points: 61000``.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import Field, model_validator
+
+from configs.schedules import Frozen, Schedule, TimeWindow
+
+ACTIVATION_NAMES = ("tanh", "relu", "sine", "gelu")
+METHOD_NAMES = ("supervised", "self_supervised", "hybrid", "value_hardening")
+TOY_GAME = "toy"
+
+
+class GameConfig(Frozen):
+    name: str
+    params: dict[str, Any] = Field(default_factory=dict)
+
+    def build(self):
+        """The game object (a :class:`games.base.DifferentialGame`, or :class:`games.toy.Toy1D` for ``toy``)."""
+        params = {k: tuple(v) if isinstance(v, list) else v for k, v in self.params.items()}
+        if self.name == TOY_GAME:
+            import dataclasses
+
+            from games.toy import Toy1D
+
+            known = {f.name for f in dataclasses.fields(Toy1D)}
+            unknown = sorted(set(params) - known)
+            if unknown:
+                raise ValueError(f"game.params.{unknown[0]}: unknown for toy; known: {sorted(known)}")
+            return Toy1D(**params)
+        from games.registry import make_game
+
+        return make_game(self.name, **params)
+
+
+class NetworkConfig(Frozen):
+    width: int = Field(default=64, gt=0)
+    #: activated layers: the reference's in->64 plus 3 x 64->64 (its "num_hidden_layers = 3") is depth 4
+    depth: int = Field(default=4, gt=0)
+    activation: Literal["tanh", "relu", "sine", "gelu"] = "tanh"
+    #: SIREN frequency: the sine layers compute sin(omega_0 z)
+    sine_omega_0: float = Field(default=30.0, gt=0)
+    #: the network predicts s*V (and s*costate); every control and every reported value divides by s
+    output_scale: float = Field(default=1.0, gt=0)
+    #: "swap": one scalar network, player 2's value is V(t, x_2, x_1) (the paper's way; right only for
+    #: swap-symmetric games); "two_head": one network on (t, x_1, x_2) with an output per player
+    players: Literal["swap", "two_head"] = "swap"
+
+
+# ----------------------------------------------------------------------------- methods
+class SupervisedNormalisers(Frozen):
+    value: Schedule
+    costate: Schedule
+
+
+class PhysicsNormalisers(Frozen):
+    boundary: Schedule
+    hji: Schedule
+
+
+class HybridNormalisers(Frozen):
+    value: Schedule
+    costate: Schedule
+    boundary: Schedule
+    hji: Schedule
+
+
+class SupervisedMethod(Frozen):
+    """SL: value and costate errors on ground-truth points, every step."""
+
+    name: Literal["supervised"]
+    normalisers: SupervisedNormalisers
+
+
+class SelfSupervisedMethod(Frozen):
+    """SSL: terminal (Dirichlet) error plus HJI residual on collocation points from the time window."""
+
+    name: Literal["self_supervised"]
+    normalisers: PhysicsNormalisers
+    boundary_norm: Literal["l1", "l2"] = "l1"
+
+
+class HybridMethod(Frozen):
+    """HL: SL for ``supervised_steps``, then SL plus the SSL terms."""
+
+    name: Literal["hybrid"]
+    normalisers: HybridNormalisers
+    boundary_norm: Literal["l1", "l2"] = "l2"
+    #: phase boundary: steps [0, supervised_steps) are SL only
+    supervised_steps: int = Field(ge=0)
+
+
+class ValueHardeningMethod(Frozen):
+    """VH: SSL whose collision-penalty shape gamma follows ``hardening_gamma``."""
+
+    name: Literal["value_hardening"]
+    normalisers: PhysicsNormalisers
+    boundary_norm: Literal["l1", "l2"] = "l1"
+    hardening_gamma: Schedule
+
+
+Method = Annotated[
+    SupervisedMethod | SelfSupervisedMethod | HybridMethod | ValueHardeningMethod, Field(discriminator="name")
+]
+
+
+def uses_supervised(method) -> bool:
+    return method.name in ("supervised", "hybrid")
+
+
+def uses_collocation(method) -> bool:
+    return method.name != "supervised"
+
+
+# -------------------------------------------------------------------------------- data
+class DataConfig(Frozen):
+    #: a `nashlab generate` dataset directory (train and, unless validation_dataset is set, validation)
+    dataset: str | None = None
+    #: a separate dataset used only for validation; when set, all of ``dataset`` trains
+    validation_dataset: str | None = None
+    #: share of ``dataset``'s trajectories held out for validation (whole trajectories, never single points);
+    #: used when no validation_dataset is given
+    validation_share: float = Field(default=0.1, ge=0.0, lt=1.0)
+    #: ground-truth points per step; None = all of them every step (the reference's full batch)
+    supervised_batch: int | None = Field(default=None, gt=0)
+    #: collocation points per step, uniform in X_HJ x [0, window * T]
+    collocation_points: int = Field(default=0, ge=0)
+    #: of those, how many are pinned at the terminal time t = T (time to go 0); the reference pins 1000
+    terminal_points: int = Field(default=0, ge=0)
+    time_window: TimeWindow = TimeWindow()
+    #: fixed collocation points (full window) on which validation reports HJI residual statistics
+    validation_collocation_points: int = Field(default=4096, ge=0)
+
+    @model_validator(mode="after")
+    def _sizes(self):
+        if self.terminal_points > self.collocation_points:
+            raise ValueError(f"data.terminal_points: {self.terminal_points} exceeds data.collocation_points "
+                             f"{self.collocation_points}; lower it or raise collocation_points")
+        return self
+
+
+# ---------------------------------------------------------------------- optimiser/trainer
+class OptimiserConfig(Frozen):
+    name: Literal["adam"] = "adam"
+    learning_rate: Schedule = Field(default=2e-5, validate_default=True)
+    betas: tuple[float, float] = (0.9, 0.999)
+    eps: float = Field(default=1e-8, gt=0)
+    weight_decay: float = Field(default=0.0, ge=0)
+    #: clip the global gradient norm to this value; None = no clipping (the reference)
+    gradient_clip_norm: float | None = Field(default=None, gt=0)
+
+
+class TrainerConfig(Frozen):
+    max_steps: int = Field(gt=0)
+    seed: int = 0
+    validate_every_steps: int = Field(default=1000, gt=0)
+    checkpoint_every_steps: int = Field(default=1000, gt=0)
+    log_every_steps: int = Field(default=50, gt=0)
+    accelerator: Literal["auto", "cpu", "gpu"] = "auto"
+    #: intra-op CPU threads for the run (torch.set_num_threads); None = torch's default (all cores). On a
+    #: shared or small machine 1 can be much faster than 2: idle OpenMP threads spin against other work
+    cpu_threads: int | None = Field(default=None, gt=0)
+
+
+# ---------------------------------------------------------------------------- experiment
+class ExperimentConfig(Frozen):
+    name: str = "custom"
+    description: str = ""
+    game: GameConfig
+    network: NetworkConfig = NetworkConfig()
+    method: Method
+    data: DataConfig = DataConfig()
+    optimiser: OptimiserConfig = OptimiserConfig()
+    trainer: TrainerConfig
+
+    def schedules(self) -> dict[str, Any]:
+        """Every step-dependent quantity of this run, by its config path."""
+        out = {"optimiser.learning_rate": self.optimiser.learning_rate}
+        for term, schedule in self.method.normalisers:
+            out[f"method.normalisers.{term}"] = schedule
+        if uses_collocation(self.method):
+            out["data.time_window"] = self.data.time_window
+        if self.method.name == "value_hardening":
+            out["method.hardening_gamma"] = self.method.hardening_gamma
+        return out
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        try:
+            game = self.game.build()
+        except (ValueError, TypeError) as exc:  # unknown game, parameter or type
+            raise ValueError(f"game ({self.game.name}): {exc}") from None
+        max_steps = self.trainer.max_steps
+        for path, schedule in self.schedules().items():
+            end = schedule.end_step
+            if end is not None and end > max_steps:
+                raise ValueError(f"{path}: the schedule reaches its end at step {end}, after trainer.max_steps = "
+                                 f"{max_steps}; raise trainer.max_steps to {end} or shorten the schedule")
+        method = self.method
+        if method.name == "hybrid" and method.supervised_steps >= max_steps:
+            raise ValueError(f"method.supervised_steps: {method.supervised_steps} leaves no hybrid phase before "
+                             f"trainer.max_steps = {max_steps}; lower it or raise trainer.max_steps")
+        if uses_collocation(method) and self.data.collocation_points == 0:
+            raise ValueError(f"data.collocation_points: {method.name} needs collocation points; set it > 0")
+        if not uses_collocation(method) and self.data.collocation_points > 0:
+            raise ValueError("data.collocation_points: supervised learning uses none; set it to 0")
+        if self.game.name == TOY_GAME:
+            if self.network.players != "swap":
+                raise ValueError("network.players: the toy has a single value; leave it at 'swap'")
+        elif self.network.players == "swap" and game.player_dims[0] != game.player_dims[1]:
+            raise ValueError(f"network.players: 'swap' needs equal player state sizes, {self.game.name} has "
+                             f"{game.player_dims}; use 'two_head'")
+        return self

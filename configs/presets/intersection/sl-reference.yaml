@@ -1,0 +1,20 @@
+# Supervised learning (SL), Case 1, types (a,a): the reference schedule (spec 1.5-1.7, 2.3-2.5.1).
+# 100 000 full-batch iterations on every training trajectory (the reference: 1 700 trajectories,
+# 105.4 k player rows), Adam lr 2e-5, E_v / 40 + E_lambda / 120 (sums over points, not means), s = 1.
+description: SL, intersection (a,a), reference schedule
+game:
+  name: intersection
+  params: {types: [a, a]}
+network: {width: 64, depth: 4, activation: tanh, output_scale: 1.0, players: swap}
+method:
+  name: supervised
+  normalisers: {value: 40, costate: 120}
+data:
+  supervised_batch: null
+  collocation_points: 0
+optimiser:
+  learning_rate: 2.0e-5
+trainer:
+  max_steps: 100000
+  validate_every_steps: 1000
+  checkpoint_every_steps: 1000

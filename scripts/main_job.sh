@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# The main job on the embedded default (no servers; everything under $NASHLAB_WORKDIR, default ./nashlab-work):
+# Case 1 (a,a) ground truth (1000 training and 600 test trajectories), HL training on a wall-clock budget,
+# closed-loop evaluation of the trained model. Rerunning resumes the ground truth where it stopped.
+#   MAX_TIME=15m  training budget        N_TRAIN=1000 / N_TEST=600  trajectory counts
+set -euo pipefail
+cd "$(dirname "$0")/.."
+. .venv/bin/activate
+export NASHLAB_WORKDIR=${NASHLAB_WORKDIR:-$PWD/nashlab-work}
+data=$NASHLAB_WORKDIR/data
+nashlab generate intersection --types a,a --n "${N_TRAIN:-1000}" --domain gt --seed 0 --jobs 2 --out "$data/case1_aa_train"
+nashlab generate intersection --types a,a --n "${N_TEST:-600}" --domain gt --seed 1000 --dt 0.02 --jobs 2 \
+  --out "$data/case1_aa_test_gt"
+nashlab train intersection/hl-fast --data "$data/case1_aa_train" --max-time "${MAX_TIME:-15m}"
+run=$(python - <<'PY'
+import os
+from mlflow.tracking import MlflowClient
+from configs.workdir import default_tracking_uri, resolve_workdir
+client = MlflowClient(default_tracking_uri(resolve_workdir()))
+runs = client.search_runs([e.experiment_id for e in client.search_experiments()], order_by=["attributes.start_time DESC"],
+                          filter_string="attributes.status = 'FINISHED' and tags.method = 'hl'", max_results=1)
+print(runs[0].info.run_id)
+PY
+)
+nashlab evaluate --model "$run" --test "$data/case1_aa_test_gt"
+echo "browse: mlflow ui --backend-store-uri sqlite:///$NASHLAB_WORKDIR/mlflow.db"

@@ -1,0 +1,142 @@
+"""Training runs end to end: exact resume, MLflow tracking read back, the CLI, every preset, budgets."""
+
+from __future__ import annotations
+
+from datetime import timedelta
+
+import pytest
+import torch
+
+from configs import list_presets, load_config
+from datamodules.synthetic import write_synthetic_dataset
+from service.cli import main
+from service.train_cmd import parse_duration, train
+
+
+@pytest.mark.parametrize("preset, extra", [
+    ("intersection/hl-reference", ["method.supervised_steps=3", "data.time_window={start_step: 3, growth_steps: 4}",
+                                   "data.supervised_batch=64",
+                                   "optimiser.learning_rate={kind: cosine, start: 1e-3, end: 1e-4, steps: 10}"]),
+    ("narrow_road/vh-reference", ["data.time_window={start_step: 1, growth_steps: 3}",
+                                  "method.hardening_gamma={kind: geometric, start: 0.01, end: 5, n_values: 5, "
+                                  "steps_per_value: 2}"]),
+])
+def test_resume_from_a_mid_run_checkpoint_gives_the_uninterrupted_weights(preset, extra, quick_config, tmp_path,
+                                                                         request):
+    data = request.getfixturevalue("intersection_data" if preset.startswith("intersection") else "narrow_road_data")
+    config = quick_config(preset, data, extra=extra + ["trainer.max_steps=10", "trainer.checkpoint_every_steps=4",
+                                                       "trainer.validate_every_steps=3"])
+    whole = train(config, workdir=tmp_path / "whole", track=False, progress=False)
+    killed = train(config, workdir=tmp_path / "killed", track=False, progress=False, stop_after_steps=6)
+    mid_run = killed.checkpoint.parent / "step-4.ckpt"  # the periodic checkpoint written inside the loop
+    assert torch.load(mid_run, weights_only=False)["global_step"] == 4
+    resumed = train(config, workdir=tmp_path / "resumed", track=False, progress=False, resume_from=str(mid_run))
+    assert whole.steps == resumed.steps == 10
+    expected = torch.load(whole.checkpoint, weights_only=False)
+    got = torch.load(resumed.checkpoint, weights_only=False)
+    for name, value in expected["state_dict"].items():
+        assert torch.equal(value, got["state_dict"][name]), name
+    for a, b in zip(expected["optimizer_states"][0]["state"].values(), got["optimizer_states"][0]["state"].values()):
+        assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_cli_run_is_tracked_in_mlflow_with_params_metrics_artifacts_inputs_and_tags(intersection_data, workdir,
+                                                                                   quick_config):
+    from mlflow import MlflowClient
+
+    from configs import flatten
+    from modules.export import load_value_model
+
+    quick = ["--set", "trainer.max_steps=6", "method.supervised_steps=3",
+             "data.time_window={start_step: 3, growth_steps: 2}", "data.collocation_points=256",
+             "data.terminal_points=16", "trainer.validate_every_steps=3", "trainer.log_every_steps=1",
+             "data.validation_share=0.34"]
+    assert main(["train", "intersection/hl-reference", "--data", str(intersection_data), "--workdir", str(workdir),
+                 *quick]) == 0
+    vh = ["--set", "trainer.max_steps=4", "data.time_window={start_step: 1, growth_steps: 2}",
+          "method.hardening_gamma={kind: linear, start: 1, end: 5, n_values: 2, steps_per_value: 2}",
+          "data.collocation_points=256", "data.terminal_points=16", "trainer.log_every_steps=1",
+          "trainer.validate_every_steps=2"]
+    assert main(["train", "intersection/vh-reference", "--data", str(intersection_data), "--workdir", str(workdir),
+                 "--max-time", "10m", *vh]) == 0
+
+    client = MlflowClient(f"sqlite:///{workdir / 'mlflow.db'}")
+    experiment = client.get_experiment_by_name("nashlab")
+    runs = {r.data.tags["method"]: r for r in client.search_runs([experiment.experiment_id])}
+    assert set(runs) == {"hybrid", "value_hardening"} and all(r.info.status == "FINISHED" for r in runs.values())
+    hl = runs["hybrid"]
+    config = load_config("intersection/hl-reference", [q for q in quick[1:]] + [f"data.dataset={intersection_data}"])
+    for key, value in flatten(config).items():
+        assert hl.data.params[key] == value, key
+    assert len(hl.data.params["run.training_content_hash"]) == 64
+    assert {"train/loss", "train/loss_value", "train/loss_costate", "train/loss_boundary", "train/loss_hji",
+            "train/time_window", "train/lr", "val/value_mae", "val/value_median_abs_error", "val/costate_mae",
+            "val/hji_residual_mean_abs", "val/hji_residual_median_abs",
+            "val/hji_residual_max_abs"} <= set(hl.data.metrics)
+    assert len(client.get_metric_history(hl.info.run_id, "train/loss")) == 6
+    assert "train/hardening_gamma" in runs["value_hardening"].data.metrics
+    assert runs["value_hardening"].data.params["run.max_time"] == "0:10:00"
+    assert hl.data.tags["game"] == "intersection" and hl.data.tags["types"] == "a,a"
+    assert len(hl.data.tags["mlflow.source.git.commit"]) in (40, len("unknown"))
+    artifacts = {a.path for a in client.list_artifacts(hl.info.run_id)}
+    artifacts |= {a.path for top in ("checkpoints", "model") for a in client.list_artifacts(hl.info.run_id, top)}
+    assert {"config.yaml", "checkpoints/final.ckpt", "model/value_model.pt"} <= artifacts
+    inputs = hl.inputs.dataset_inputs
+    assert len(inputs) == 1 and inputs[0].tags[0].value == "training,validation"  # split by trajectory
+    assert inputs[0].dataset.digest == hl.data.params["run.training_content_hash"][:32]
+
+    model_file = client.download_artifacts(hl.info.run_id, "model/value_model.pt", str(workdir / "download"))
+    ckpt_file = client.download_artifacts(hl.info.run_id, "checkpoints/final.ckpt", str(workdir / "download"))
+    x, t = torch.tensor([[16.0, 20.0, 17.0, 21.0], [60.0, 30.0, 40.0, 18.0]]), torch.tensor([0.0, 2.0])
+    assert torch.allclose(load_value_model(model_file)(t, x), load_value_model(ckpt_file)(t, x))
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["train", "intersection/nope"], ["preset", "intersection/hl-reference"]),
+    (["train", "toy/sl", "--set", "network.activation=swish"], ["network.activation", "swish"]),
+    (["train", "toy/sl", "--set", "trainer.max_steps=x"], ["trainer.max_steps", "integer"]),
+    (["train", "intersection/sl-reference"], ["data.dataset", "--data DIR"]),
+    (["train", "toy/sl", "--max-time", "soon"], ["--max-time", "20m"]),
+    (["train", "toy/sl", "--resume", "missing.ckpt"], ["--resume", "missing.ckpt"]),
+])
+def test_cli_input_errors_are_one_line_with_exit_code_2(argv, words, workdir, capsys):
+    assert main([*argv, "--workdir", str(workdir)]) == 2
+    message = capsys.readouterr().err
+    assert message.count("\n") == 1 and all(w in message for w in words), message
+    assert not (workdir / "mlflow.db").exists()  # refused before any run was created
+
+
+def test_parse_duration():
+    assert parse_duration("20m") == timedelta(minutes=20) and parse_duration("1h30m") == timedelta(minutes=90)
+    assert parse_duration("90s") == timedelta(seconds=90) and parse_duration("01:00:05") == timedelta(seconds=3605)
+
+
+def test_max_time_stops_the_run_and_still_exports(quick_config, intersection_data, workdir):
+    config = quick_config("intersection/sl-reference", intersection_data, extra=["trainer.validate_every_steps=1000"])
+    result = train(config, workdir=workdir, track=False, progress=False, max_time=timedelta(seconds=2))
+    assert 0 < result.steps < config.trainer.max_steps and result.value_model.exists()
+
+
+@pytest.fixture(scope="session")
+def synthetic_data(tmp_path_factory):
+    """A synthetic dataset per game configuration (presets only need the format, not the truth)."""
+    made = {}
+
+    def get(config):
+        key = (config.game.name, repr(sorted(config.game.params.items())))
+        if key not in made:
+            made[key] = tmp_path_factory.mktemp("synthetic")
+            write_synthetic_dataset(made[key], config.game.build(), 4)
+        return made[key]
+
+    return get
+
+
+@pytest.mark.parametrize("preset", list_presets())
+def test_every_shipped_preset_runs_two_steps(preset, quick_config, synthetic_data, workdir):
+    config = load_config(preset)
+    dataset = None if config.game.name == "toy" else synthetic_data(config)
+    if config.game.name != "toy":
+        config = quick_config(preset, dataset)
+    result = train(config, workdir=workdir, track=False, progress=False, stop_after_steps=2)
+    assert result.steps == 2 and result.checkpoint.exists()
