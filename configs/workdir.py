@@ -23,3 +23,26 @@ def default_tracking_uri(workdir: Path) -> str:
 
 def default_artifact_root(workdir: Path) -> str:
     return (Path(workdir) / "mlartifacts").as_uri()
+
+
+def initialise_tracking_store(tracking_uri: str) -> None:
+    """Create an embedded (sqlite) MLflow store's schema once, under a file lock.
+
+    Two processes that open a fresh sqlite store at the same moment both run its migrations and one
+    fails ("table ... already exists"); the lock makes the first create it and the others find it.
+    Other stores (servers, PostgreSQL) are left alone.
+    """
+    if not tracking_uri.startswith("sqlite:///"):
+        return
+    import fcntl
+
+    from mlflow.tracking import MlflowClient
+
+    db = Path(tracking_uri.removeprefix("sqlite:///"))
+    db.parent.mkdir(parents=True, exist_ok=True)
+    with open(db.with_name(db.name + ".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            MlflowClient(tracking_uri=tracking_uri).search_experiments(max_results=1)
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)

@@ -128,10 +128,12 @@ def _start_tracking(config, datamodule, workdir: Path, tracking_uri: str | None,
     from pytorch_lightning.loggers import MLFlowLogger
 
     from configs.loader import flatten
-    from configs.workdir import default_artifact_root, default_tracking_uri
+    from configs.workdir import default_artifact_root, default_tracking_uri, initialise_tracking_store
 
+    tracking_uri = tracking_uri or default_tracking_uri(workdir)
+    initialise_tracking_store(tracking_uri)
     logger = MLFlowLogger(experiment_name=experiment, run_name=config.name.replace("/", "-"),
-                          tracking_uri=tracking_uri or default_tracking_uri(workdir),
+                          tracking_uri=tracking_uri,
                           artifact_location=default_artifact_root(workdir), tags=_tags(config))
     params = {**flatten(config), **{f"run.{k}": str(v) for k, v in run_params.items()}}
     summary = datamodule.dataset_summary()

@@ -140,3 +140,19 @@ def test_every_shipped_preset_runs_two_steps(preset, quick_config, synthetic_dat
         config = quick_config(preset, dataset)
     result = train(config, workdir=workdir, track=False, progress=False, stop_after_steps=2)
     assert result.steps == 2 and result.checkpoint.exists()
+
+
+def test_fresh_sqlite_store_initialised_by_two_processes_at_once(tmp_path):
+    """Two trainings started together on a new work directory both get their store (a real race)."""
+    import subprocess
+    import sys
+
+    from configs.workdir import default_tracking_uri
+
+    uri = default_tracking_uri(tmp_path)
+    code = ("import sys; from configs.workdir import initialise_tracking_store as i; i(sys.argv[1]); "
+            "from mlflow.tracking import MlflowClient as C; C(sys.argv[1]).create_experiment(sys.argv[2])")
+    procs = [subprocess.Popen([sys.executable, "-c", code, uri, f"e{k}"], stderr=subprocess.PIPE, text=True)
+             for k in range(3)]
+    errors = [p.communicate(timeout=300)[1] for p in procs]
+    assert all(p.returncode == 0 for p in procs), errors
