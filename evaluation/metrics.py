@@ -214,3 +214,9 @@ def ground_truth_errors(game, oracle, gt: dict) -> dict:
             "control_mae": u_err.mean(axis=(1, 2)),
         },
     }
+
+
+def count_key(prefix: str) -> str:
+    """Metric name of a rate's count: ``collision`` -> ``collisions``, ``collision_continuous`` ->
+    ``collisions_continuous``, ``avoidable_collision`` -> ``avoidable_collisions``."""
+    return prefix.replace("collision", "collisions", 1)

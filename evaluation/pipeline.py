@@ -59,7 +59,7 @@ class Evaluation:
 def _rate_metrics(prefix: str, rate: M.Rate | None) -> dict:
     if rate is None:
         return {}
-    return {f"{prefix}s": rate.count, f"{prefix}_rate": rate.rate, f"{prefix}_rate_lo": rate.lo,
+    return {M.count_key(prefix): rate.count, f"{prefix}_rate": rate.rate, f"{prefix}_rate_lo": rate.lo,
             f"{prefix}_rate_hi": rate.hi}
 
 

@@ -45,7 +45,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from evaluation.metrics import Rate
+from evaluation.metrics import Rate, count_key
 from evaluation.models import download_value_model, parse_types, run_identity
 
 log = logging.getLogger(__name__)
@@ -79,7 +79,7 @@ class Record:
         return ",".join(self.types) if self.types else "-"
 
     def rate(self, name: str) -> Rate | None:
-        count, n = self.metrics.get(f"{name}s"), self.metrics.get("n_starts")
+        count, n = self.metrics.get(count_key(name)), self.metrics.get("n_starts")
         if count is None or n is None:
             return None
         return Rate.from_counts(int(round(count)), int(round(n)))

@@ -18,7 +18,7 @@ from mlflow.tracking import MlflowClient
 from configs.workdir import default_tracking_uri, resolve_workdir
 client = MlflowClient(default_tracking_uri(resolve_workdir()))
 runs = client.search_runs([e.experiment_id for e in client.search_experiments()], order_by=["attributes.start_time DESC"],
-                          filter_string="attributes.status = 'FINISHED' and tags.method = 'hl'", max_results=1)
+                          filter_string="attributes.status = 'FINISHED' and tags.preset = 'intersection/hl-fast'", max_results=1)
 print(runs[0].info.run_id)
 PY
 )
