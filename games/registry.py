@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 from games.base import DifferentialGame
 from games.intersection import Intersection
 from games.lq import LinearQuadratic
@@ -19,10 +21,25 @@ def make_game(name: str, **params) -> DifferentialGame:
     if name not in GAMES:
         raise ValueError(f"game: {name!r} is not a registered game; choose one of {sorted(GAMES)}")
     cls = GAMES[name]
-    import dataclasses
-
-    fields = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(params) - fields)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(params) - set(fields))
     if unknown:
         raise ValueError(f"game parameter {unknown[0]!r} is unknown for {name}; known: {sorted(fields)}")
-    return cls(**params)
+    return cls(**{k: _coerce(name, fields[k], v) for k, v in params.items()})
+
+
+def _coerce(game: str, field: dataclasses.Field, value):
+    """A parameter value as its field's type (CLI and YAML values arrive as strings, lists, ints)."""
+    kind = field.type if isinstance(field.type, str) else getattr(field.type, "__name__", "")
+    try:
+        if kind == "float":
+            if isinstance(value, bool):
+                raise TypeError
+            return float(value)  # accepts "inf"
+        if kind == "str":
+            if not isinstance(value, str):
+                raise TypeError
+            return value
+    except (TypeError, ValueError):
+        raise ValueError(f"game parameter {field.name}: {value!r} is not a {kind} (game {game})") from None
+    return value

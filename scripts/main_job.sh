@@ -11,16 +11,8 @@ data=$NASHLAB_WORKDIR/data
 nashlab generate intersection --types a,a --n "${N_TRAIN:-1000}" --domain gt --seed 0 --jobs 2 --out "$data/case1_aa_train"
 nashlab generate intersection --types a,a --n "${N_TEST:-600}" --domain gt --seed 1000 --dt 0.02 --jobs 2 \
   --out "$data/case1_aa_test_gt"
-nashlab train intersection/hl-fast --data "$data/case1_aa_train" --max-time "${MAX_TIME:-15m}"
-run=$(python - <<'PY'
-import os
-from mlflow.tracking import MlflowClient
-from configs.workdir import default_tracking_uri, resolve_workdir
-client = MlflowClient(default_tracking_uri(resolve_workdir()))
-runs = client.search_runs([e.experiment_id for e in client.search_experiments()], order_by=["attributes.start_time DESC"],
-                          filter_string="attributes.status = 'FINISHED' and tags.preset = 'intersection/hl-fast'", max_results=1)
-print(runs[0].info.run_id)
-PY
-)
+nashlab train intersection/hl-fast --data "$data/case1_aa_train" --max-time "${MAX_TIME:-15m}" | tee "$NASHLAB_WORKDIR/train.out"
+run=$(sed -n 's/^mlflow_run_id=//p' "$NASHLAB_WORKDIR/train.out" | tail -n 1)
+[ -n "$run" ] || { echo "main_job: training reported no MLflow run" >&2; exit 1; }
 nashlab evaluate --model "$run" --test "$data/case1_aa_test_gt"
 echo "browse: mlflow ui --backend-store-uri sqlite:///$NASHLAB_WORKDIR/mlflow.db"

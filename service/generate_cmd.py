@@ -89,9 +89,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tol", type=float, default=5e-3, help="collocation and boundary tolerance (default 5e-3)")
     p.add_argument("--max-nodes", type=int, default=1500, help="mesh size limit (default 1500)")
     p.add_argument("--strategies", help=f"guess strategies tried on every start, comma list from "
-                   f"{', '.join(STRATEGIES)} (default consistent)")
-    p.add_argument("--fallback", help="strategies tried only where none converged (default continuation,reference; "
-                   "'' for none)")
+                   f"{', '.join(STRATEGIES)} (default: the game's; Case 1 consistent, Case 2 planned)")
+    p.add_argument("--fallback", help="strategies tried only where none converged (default: the game's, "
+                   "homotopy,reference for both cases; '' for none)")
     p.add_argument("--shard-size", type=int, default=25, help="starts per shard (default 25)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--backend", default="loky", help="joblib backend (default loky)")

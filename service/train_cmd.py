@@ -230,6 +230,8 @@ def run(args) -> int:
                    resume_from=args.resume, experiment=args.experiment)
     summary = ", ".join(f"{k} {v:.4g}" for k, v in result.metrics.items())
     log.info("run %s: %d steps; %s; model %s", result.run_id, result.steps, summary, result.value_model)
+    if result.run_id:
+        print(f"mlflow_run_id={result.run_id}")  # for scripts: the run this command trained
     return 0
 
 

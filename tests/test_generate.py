@@ -131,6 +131,10 @@ def test_failed_starts_are_listed_with_their_reason(tmp_path):
     (["intersection", "--dt", "0.07"], "dt"),
     (["intersection", "--strategies", "magic"], "strategies"),
     (["intersection", "--param", "bogus=1"], "bogus"),
+    (["intersection", "--param", "gamma=abc"], "gamma"),
+    (["intersection", "--param", "gamma=inf"], "gamma"),
+    (["intersection", "--tol", "nan"], "tol"),
+    (["intersection", "--jobs", "0"], "jobs"),
 ])
 def test_bad_input_is_one_line_exit_2(tmp_path, args, field):
     proc = _cli("generate", *args, "--n" if "--n" not in args else "--seed", "2" if "--n" not in args else "0",
@@ -186,3 +190,28 @@ def test_narrow_road_dataset(tmp_path):
     # the chosen equilibria swerve apart (values of a few units) rather than drive through (V ~ -600)
     v0 = frame[frame["t"] == 0][["V1", "V2"]].to_numpy()
     assert np.all(v0 > -100), v0
+
+
+def test_a_run_killed_before_its_first_shard_locks_nothing(tmp_path):
+    out = tmp_path / "ds"
+    out.mkdir()
+    # what a run of another configuration leaves when it dies before finishing a shard
+    (out / "config.json").write_text(json.dumps({"fingerprint": "another", "config": {"seed": 99}}))
+    (out / "shards").mkdir()
+    assert main(["generate", "intersection", "--n", "2", "--seed", "1", "--out", str(out), "--no-progress"]) == 0
+    assert json.loads((out / "manifest.json").read_text())["counts"]["converged"] == 2
+
+
+def test_duplicate_equilibrium_credits_the_strategy_of_the_kept_solution():
+    from games.pmp.solve import Solver, SolverSettings, StartResult
+
+    game = make_game("intersection")
+    solver = Solver(game, SolverSettings())
+    x0 = np.array([16.4721, 24.8473, 17.1302, 22.2621])
+    sol = solver.solve(x0).chosen.sol
+    result = StartResult(x0=x0, chosen=None)
+    # the same equilibrium with slightly larger costs to go (lower values): found first, then replaced
+    worse = type("Sol", (), {"status": 0, "y": sol.y + np.r_[np.zeros(len(sol.y) - 2), [1e-3, 1e-3]][:, None]})()
+    assert solver._accept(worse, result, "first")
+    assert solver._accept(sol, result, "second")
+    assert len(result.equilibria) == 1 and result.equilibria[0].strategy == "second"

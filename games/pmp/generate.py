@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import math
 import os
 import time
 from dataclasses import asdict, dataclass, field
@@ -46,6 +47,9 @@ class GenerationConfig:
 
     def __post_init__(self):
         game = make_game(self.game, **self.game_params)  # validates game name and parameters
+        if not math.isfinite(game.gamma):
+            raise ValueError("gamma: the PMP solver needs a finite penalty shape (the soft penalty); "
+                             "the hard penalty (gamma=inf) has no derivatives")
         if self.initial_states is None and self.n < 1:
             raise ValueError(f"n: {self.n} starts requested; give --n 1 or more")
         if self.box is not None:
@@ -138,14 +142,15 @@ def _check_directory(out: Path, config: GenerationConfig) -> None:
     cfg_path = out / "config.json"
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(f"out: {out} exists and is not a directory; choose another --out")
-    if cfg_path.exists():
+    started = (out / "shards").exists() and any((out / "shards").glob("shard-*.json"))
+    if cfg_path.exists() and started:
         existing = json.loads(cfg_path.read_text())
         if existing.get("fingerprint") != config.fingerprint():
             old, new = existing.get("config", {}), config.to_dict()
             diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
             raise FileExistsError(f"out: {out} holds a dataset of a different configuration (differs in "
                                   f"{', '.join(diff) or 'settings'}); choose another --out or rerun with its settings")
-    elif out.exists() and any(out.iterdir()):
+    elif out.exists() and any(p.name not in ("config.json", "shards") for p in out.iterdir()):
         raise FileExistsError(f"out: {out} is not empty and is not a nashlab dataset; choose another --out")
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -154,8 +159,8 @@ def _check_directory(out: Path, config: GenerationConfig) -> None:
         probe.unlink()
     except OSError as exc:
         raise PermissionError(f"out: cannot write to {out} ({exc.strerror}); choose a writable --out") from None
-    if not cfg_path.exists():
-        ds.atomic_write_json(cfg_path, {"fingerprint": config.fingerprint(), "config": config.to_dict()})
+    # (re)written until the first shard exists: a run that failed before solving anything locks nothing
+    ds.atomic_write_json(cfg_path, {"fingerprint": config.fingerprint(), "config": config.to_dict()})
     for stale in (out / "shards").glob("*.tmp-*") if (out / "shards").exists() else []:
         stale.unlink()  # leftovers of a killed run; never read
 
@@ -167,11 +172,13 @@ def generate(config: GenerationConfig, out: str | os.PathLike, jobs: int = 1, ba
     from tqdm import tqdm
 
     out = Path(out)
-    _check_directory(out, config)
+    if jobs == 0 or jobs < -1:
+        raise ValueError(f"jobs: {jobs}; give a positive number of workers (or -1 for one per core)")
     starts = config.starts()
     game = config.build_game()
     if starts.ndim != 2 or starts.shape[1] != game.state_dim:
         raise ValueError(f"initial_states: need {game.state_dim} columns ({', '.join(game.state_names)})")
+    _check_directory(out, config)
     size = config.shard_size
     n_shards = (len(starts) + size - 1) // size
     todo = [i for i in range(n_shards) if ds.read_shard_sidecar(out, i) is None]

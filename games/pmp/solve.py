@@ -67,8 +67,13 @@ class SolverSettings:
             raise ValueError(f"strategies: {unknown[0]!r} is unknown; choose from {STRATEGIES}")
         if self.strategies is not None and not self.strategies:
             raise ValueError("strategies: give at least one strategy")
-        if self.tol <= 0 or self.max_nodes < 4:
-            raise ValueError("tol must be > 0 and max_nodes >= 4")
+        if not self.tol > 0 or not (self.bc_tol is None or self.bc_tol > 0):
+            raise ValueError(f"tol: {self.tol} (bc_tol {self.bc_tol}) must be a positive number")
+        if self.max_nodes < 4 or self.guess_nodes < 2 or self.sweeps < 0:
+            raise ValueError("max_nodes must be >= 4, guess_nodes >= 2 and sweeps >= 0")
+        if not self.continuation_scales or not self.homotopy_scales or \
+                self.continuation_scales[-1] != 1.0 or self.homotopy_scales[-1] != 1.0:
+            raise ValueError("continuation_scales and homotopy_scales must end at the full penalty, 1.0")
 
 
 @dataclass
@@ -151,8 +156,8 @@ class Solver:
         tol = self.settings.distinct_tol
         for other in result.equilibria:
             if np.all(np.abs(other.values - values) <= tol * (1 + np.abs(values))):
-                if eq.welfare > other.welfare:  # same equilibrium; keep the more accurate-looking one
-                    other.sol, other.values = sol, values
+                if eq.welfare > other.welfare:  # same equilibrium; keep the better solution and its finder
+                    other.sol, other.values, other.strategy = sol, values, strategy
                 return True
         result.equilibria.append(eq)
         return True
@@ -230,11 +235,3 @@ def resample(game: DifferentialGame, sol, t: np.ndarray) -> dict[str, np.ndarray
     Y = sol.sol(t).T
     P = Y[:, n:3 * n].reshape(-1, 2, n)
     return {"x": Y[:, :n], "costate": P, "controls": game.controls(P), "value": -Y[:, 3 * n:]}
-
-
-def distinct_count(result: StartResult) -> int:
-    return len(result.equilibria)
-
-
-__all__ = ["SolverSettings", "Solver", "StartResult", "Equilibrium", "resample",
-           "STRATEGIES", "distinct_count"]
