@@ -24,6 +24,7 @@ derivatives the Pontryagin solver needs. Every method accepts numpy arrays or to
 
 from __future__ import annotations
 
+import abc
 import math
 from dataclasses import dataclass
 
@@ -51,7 +52,7 @@ class Box:
         return np.all((x >= np.asarray(self.lower)) & (x <= np.asarray(self.upper)), axis=-1)
 
 
-class DifferentialGame:
+class DifferentialGame(abc.ABC):
     """Base class; subclasses set the class attributes and the game-specific methods."""
 
     name: str
@@ -85,9 +86,9 @@ class DifferentialGame:
         """Exchange the player blocks: ``(x_1, x_2) -> (x_2, x_1)`` on the last axis."""
         return ops.cat([x[..., self.block(1)], x[..., self.block(0)]], axis=-1)
 
+    @abc.abstractmethod
     def constants(self) -> dict:
         """Every constant that defines this game instance (recorded in manifests and runs)."""
-        raise NotImplementedError
 
     @property
     def types(self) -> tuple[str, ...]:
@@ -95,37 +96,37 @@ class DifferentialGame:
         return ()
 
     # ------------------------------------------------------ game-specific maths
+    @abc.abstractmethod
     def drift(self, x):
         """``a(x)``, the control-free part of the dynamics, ``[..., n]``."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def drift_jacobian(self, x):
         """``da/dx``, ``[..., n, n]`` (numpy)."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def drift_curvature(self, x, p):
         """``sum_k p_k d^2 a_k / dx^2`` for one costate ``p[..., n]``, ``[..., n, n]`` (numpy)."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def state_cost(self, x, gamma=None):
         """``q_i(x; gamma)`` for both players, ``[..., 2]``; ``gamma=inf`` is the hard penalty."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def state_cost_derivatives(self, x, gamma=None):
         """Gradient ``[..., 2, n]`` and Hessian ``[..., 2, n, n]`` of the soft state cost (numpy)."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def terminal_loss(self, x):
         """``c_i(x)`` for both players, ``[..., 2]``."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def terminal_derivatives(self, x):
         """Gradient ``[..., 2, n]`` and Hessian ``[..., 2, n, n]`` of the terminal loss (numpy)."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def collides(self, x):
         """Boolean collision test on states ``[..., n]`` -> ``[...]``."""
-        raise NotImplementedError
 
     # ------------------------------------------------------------ generic maths
     def _gamma(self, gamma):
