@@ -91,7 +91,8 @@ def test_killed_generation_resumes_to_the_same_content(tmp_path):
 
 
 def test_dask_backend_matches_loky(tmp_path):
-    distributed = pytest.importorskip("distributed", reason="dask.distributed is a pinned dependency")
+    import distributed  # a pinned dependency: its absence is a failure, not a skip
+
     config = GenerationConfig(game="intersection", n=4, seed=2, shard_size=2)
     local = generate(config, tmp_path / "loky", jobs=1, progress=False)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:

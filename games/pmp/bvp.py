@@ -114,18 +114,14 @@ class PMPSystem:
         return dya, dyb
 
     # ------------------------------------------------------- integration
-    def sweep(self, t: np.ndarray, controls: list[np.ndarray], substeps: int = 2) -> np.ndarray:
-        """One forward-backward pass: states forward under the given controls ``u_i[len(t), m_i]``
-        (piecewise constant on the mesh ``t``), then costates and costs backward along that path.
-
-        Returns the augmented ``y[3n+2, len(t)]``: a guess whose costates and costs are consistent
-        with its states (only the controls implied by the costates may disagree with ``controls``).
-        """
-        game, n, s = self.game, self.n, self.scale
-        S = substeps
+    def propagate(self, t: np.ndarray, controls: list[np.ndarray], substeps: int = 2):
+        """States from ``x0`` under the controls ``u_i[len(t), m_i]`` (piecewise constant on the mesh ``t``,
+        RK4 with ``substeps`` steps per interval): ``x[len(t), n]`` and the states at every sub-step's start
+        and midpoint, ``[len(t) - 1, substeps, 2, n]``."""
+        game, n, S = self.game, self.n, substeps
         xs = np.empty((len(t), n))
         xs[0] = self.x0
-        mids = np.empty((len(t) - 1, S, 2, n))  # states at sub-step starts and midpoints
+        mids = np.empty((len(t) - 1, S, 2, n))
         for k in range(len(t) - 1):
             h, uk, z = (t[k + 1] - t[k]) / S, [c[k:k + 1] for c in controls], xs[k:k + 1]
             for j in range(S):
@@ -136,6 +132,17 @@ class PMPSystem:
                 mids[k, j, 0], mids[k, j, 1] = z[0], (z + h / 2 * k2)[0]
                 z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
             xs[k + 1] = z[0]
+        return xs, mids
+
+    def sweep(self, t: np.ndarray, controls: list[np.ndarray], substeps: int = 2) -> np.ndarray:
+        """One forward-backward pass: states forward under the given controls (:meth:`propagate`), then
+        costates and costs backward along that path.
+
+        Returns the augmented ``y[3n+2, len(t)]``: a guess whose costates and costs are consistent
+        with its states (only the controls implied by the costates may disagree with ``controls``).
+        """
+        game, n, s, S = self.game, self.n, self.scale, substeps
+        xs, mids = self.propagate(t, controls, substeps)
         # the costate/cost ODE is linear along a fixed path: evaluate its coefficients in one batch
         pts = np.concatenate([mids.reshape(-1, n), xs[-1:]])
         gq, _ = game.state_cost_derivatives(pts, self.gamma)

@@ -109,7 +109,7 @@ def _resting_actions(game: DifferentialGame):
 def _reference_guess(system: PMPSystem, t: np.ndarray, plan) -> np.ndarray:
     game, n = system.game, system.n
     y = np.zeros((system.size, len(t)))
-    xs = system.sweep(t, list(plan))[:n]
+    xs = system.propagate(t, list(plan))[0].T  # states only: the costates are set to ~alpha below
     y[:n] = xs
     alpha = 1e-6
     for i in (0, 1):
