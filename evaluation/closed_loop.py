@@ -39,6 +39,7 @@ that were actually applied (``V(t_K)`` is then the terminal value).
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -221,8 +222,14 @@ def actual_values(game, x: torch.Tensor, controls, dt: float, value_rule: str = 
 
 def rollout(game, oracle: CostateOracle, x0, dt: float = 0.02, steps: int | None = None,
             integrator: str = "semi_implicit", hold: bool = True, value_rule: str = "reference",
-            gamma: float | None = None, state_bounds=None, device=None, dtype=torch.float64) -> Rollout:
+            gamma: float | None = None, state_bounds=None, device=None, dtype=torch.float64,
+            costate_gain: float = 1.0) -> Rollout:
     """Closed-loop trajectories of every start in ``x0[N, n]`` at once.
+
+    ``costate_gain`` multiplies the costates before the Hamiltonian maximiser (``u = controls(gain p)``);
+    1 is the correct feedback law. The reference's tanh closed-loop script divides the network's scaled
+    gradient by a hard-wired 10 whatever the model's output scale ``s`` (spec 2.6, 9), i.e. its
+    ``gain = s / 10``: 0.1 for the (a,a) SL/HL models (s = 1). Setting it reproduces that script's numbers.
 
     ``steps`` defaults to ``round(horizon / dt)`` (150 for the 3 s games at 0.02 s). The state is kept in
     ``dtype`` (float64 by default; the oracle casts to the model's dtype); ``device`` defaults to the
@@ -243,15 +250,18 @@ def rollout(game, oracle: CostateOracle, x0, dt: float = 0.02, steps: int | None
     masks = _masks(game, x)
     n = x.shape[0]
 
+    if not (math.isfinite(costate_gain) and costate_gain > 0):
+        raise ValueError(f"costate_gain: {costate_gain!r} must be a positive finite number (1 = the feedback law)")
+
     def controls_at(t, y):
-        return game.controls(oracle(t, y)[1])
+        return game.controls(costate_gain * oracle(t, y)[1])
 
     xs, us, vs = [x], [], []
     with torch.no_grad():
         for k in range(steps + 1):
             tk = torch.full((n,), k * dt, dtype=dtype, device=x.device)
             v, p = oracle(tk, x)
-            u = game.controls(p)
+            u = game.controls(p if costate_gain == 1.0 else costate_gain * p)
             us.append(u)
             vs.append(v)
             if k == steps:

@@ -47,6 +47,8 @@ class EvalSettings:
     value_rule: str = "reference"
     continuous: bool = True
     device: str = "cpu"
+    # 1 = the feedback law; 0.1 reproduces the reference tanh script's hard-wired inverse scale for s = 1
+    costate_gain: float = 1.0
 
 
 @dataclass
@@ -70,7 +72,8 @@ def evaluate(model: LoadedModel, test: TestSet, settings: EvalSettings = EvalSet
     oracle = autograd_costates(model.module)
     t0 = time.perf_counter()
     roll = rollout(game, oracle, test.starts, dt=settings.dt, steps=settings.steps, integrator=settings.integrator,
-                   hold=settings.hold, value_rule=settings.value_rule, device=settings.device).numpy()
+                   hold=settings.hold, value_rule=settings.value_rule, device=settings.device,
+                   costate_gain=settings.costate_gain).numpy()
     seconds = {"rollout": time.perf_counter() - t0}
     x = roll["x"]
     collided = M.collided_sampled(game, x)

@@ -99,7 +99,8 @@ def run(args) -> int:
     pairs = _pairs(args, models, tests)
     disjoint = [check_disjoint(test, model.info.training_data, force=args.force) for _, model, test in pairs]
     settings = EvalSettings(dt=args.dt, steps=args.steps, integrator=args.integrator, hold=not args.rk4_feedback,
-                            value_rule=args.value_rule, continuous=not args.no_continuous, device=args.device)
+                            value_rule=args.value_rule, continuous=not args.no_continuous, device=args.device,
+                            costate_gain=args.costate_gain)
     single = len(pairs) == 1
     for (spec, model, test), check in zip(pairs, disjoint):
         result = evaluate(model, test, settings, disjointness=check)
@@ -145,6 +146,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rk4-feedback", action="store_true", help="with rk4: recompute controls at every stage")
     p.add_argument("--value-rule", choices=VALUE_RULES, default="reference",
                    help="actual-value Riemann sum: reference (right-inclusive) or left")
+    p.add_argument("--costate-gain", type=float, default=1.0,
+                   help="multiply the value gradients before the controls (default 1, the feedback law); 0.1 "
+                        "reproduces the reference tanh script's fixed inverse scale of 10 for (a,a) SL/HL (s = 1)")
     p.add_argument("--no-continuous", action="store_true", help="skip the continuous-time collision check")
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda, cuda:1, ...)")
     p.add_argument("--threads", type=int, help="torch intra-op threads (default: torch's; 1 is much faster for "

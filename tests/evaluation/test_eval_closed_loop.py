@@ -193,3 +193,31 @@ def test_costates_are_each_players_gradient(batched_grad):
         (g,) = torch.autograd.grad(model(t.float(), xi)[:, i].sum(), xi)
         np.testing.assert_allclose(p[:, i].numpy(), g.numpy(), rtol=1e-5, atol=1e-7)
     np.testing.assert_allclose(v.numpy(), model(t.float(), x.float()).detach().numpy(), rtol=1e-6)
+
+
+class _Scaled(torch.nn.Module):
+    def __init__(self, inner: torch.nn.Module, factor: float):
+        super().__init__()
+        self.inner, self.factor = inner, factor
+
+    def forward(self, t: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        return self.inner(t, x) * self.factor
+
+
+def test_costate_gain_acts_like_a_scaled_value_for_the_controls():
+    """The reference script's fixed inverse scale (gain s/10) is the feedback law of the value scaled by the
+    gain: same trajectories and controls; the model's own values stay unscaled; the default gain is the law."""
+    game = make_game("intersection")
+    model = tiny_model(game)
+    x0 = game.sample("gt", 8, np.random.default_rng(3))
+    buggy = rollout(game, autograd_costates(model), x0, costate_gain=0.1)
+    scaled = rollout(game, autograd_costates(_Scaled(model, 0.1)), x0)
+    plain = rollout(game, autograd_costates(model), x0)
+    torch.testing.assert_close(buggy.x, scaled.x)
+    torch.testing.assert_close(buggy.controls[0], scaled.controls[0])
+    torch.testing.assert_close(buggy.model_value, scaled.model_value / 0.1)  # values are not rescaled
+    assert not torch.allclose(buggy.x, plain.x)
+    torch.testing.assert_close(rollout(game, autograd_costates(model), x0, costate_gain=1.0).x, plain.x)
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="costate_gain"):
+            rollout(game, autograd_costates(model), x0, costate_gain=bad)
