@@ -2,7 +2,7 @@
 
     python bench/train.py speed [--steps 5] [--threads 2]
     python bench/train.py quality --data TRAIN_DIR --test TEST_DIR [--minutes 5] \
-        [--presets intersection/hl-fast,intersection/hl-reference]
+        [--presets intersection/hl-quick,intersection/hl-reference]
 
 ``speed``: Case 1 (a,a) at the reference's sizes (spec 2.3, 6): SL on 1 000 trajectories (31 000 points,
 62 k network rows), HL's phase 2 (the same plus 30 000 collocation points: 122 k rows) and SSL (61 000
@@ -152,7 +152,7 @@ def main(argv=None) -> int:
     curve = sub.add_parser("quality", help="value error against wall-clock time")
     curve.add_argument("--data", required=True, help="training ground truth (nashlab generate, dt 0.1)")
     curve.add_argument("--test", required=True, help="test ground truth (X_GT, dt 0.02)")
-    curve.add_argument("--presets", default="intersection/hl-fast,intersection/hl-reference")
+    curve.add_argument("--presets", default="intersection/hl-quick,intersection/hl-reference")
     curve.add_argument("--minutes", type=float, default=5.0)
     curve.add_argument("--validate-every", type=int, default=500, help="steps between validations")
     curve.add_argument("--threads", type=int, default=os.cpu_count() or 1)

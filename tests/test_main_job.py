@@ -12,7 +12,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def test_main_job_runs_end_to_end(tmp_path):
     env = {**os.environ, "NASHLAB_WORKDIR": str(tmp_path / "work"), "N_TRAIN": "6", "N_TEST": "3",
-           "MAX_TIME": "20s"}
+           "MAX_TIME": "20s", "THREADS": "1"}
     proc = subprocess.run(["bash", str(ROOT / "scripts" / "main_job.sh")], capture_output=True, text=True, env=env,
                           timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
