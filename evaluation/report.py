@@ -561,6 +561,8 @@ def history_figures(client, runs, out: Path, value_key=r"val.*value_mae", gamma_
 @dataclass(frozen=True)
 class ReportSettings:
     experiments: tuple[str, ...] | None = None
+    #: only these run ids (of the experiments above); every one must exist
+    runs: tuple[str, ...] | None = None
     belief: bool = True
     belief_methods: tuple[str, ...] | None = None  # every method with all four type pairs by default
     belief_starts: np.ndarray | None = field(default=None, compare=False)
@@ -617,6 +619,11 @@ def build_report(tracking_uri: str, out, settings: ReportSettings = ReportSettin
     client = MlflowClient(tracking_uri=tracking_uri)
     runs = search_all_runs(client, settings.experiments)
     runs = [r for r in runs if r.data.tags.get("nashlab.kind") != "report"]
+    if settings.runs:
+        missing = sorted(set(settings.runs) - {r.info.run_id for r in runs})
+        if missing:
+            raise ValueError(f"run: no such training run in {tracking_uri}: {', '.join(missing)}")
+        runs = [r for r in runs if r.info.run_id in set(settings.runs)]
     records = records_from_runs(runs)
     if not records:
         raise ValueError(f"tracking-uri: no run in {tracking_uri} carries evaluation metrics (eval/...); "

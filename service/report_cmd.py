@@ -28,7 +28,8 @@ def run(args) -> int:
 
         starts = np.asarray(read_initial_states(args.belief_starts, make_game("intersection")))
     settings = ReportSettings(
-        experiments=tuple(args.experiment) if args.experiment else None, belief=not args.no_belief,
+        experiments=tuple(args.experiment) if args.experiment else None,
+        runs=tuple(args.run) if args.run else None, belief=not args.no_belief,
         belief_methods=tuple(m.strip() for m in args.belief_methods.split(",")) if args.belief_methods else None,
         belief_starts=starts, belief_n=args.belief_n, belief_seed=args.belief_seed, figures=not args.no_figures,
         log_to_mlflow=not args.no_log, artifact_location=default_artifact_root(workdir))
@@ -50,6 +51,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workdir", help="work directory (default ./nashlab-work or NASHLAB_WORKDIR)")
     p.add_argument("--out", help="output directory (default WORKDIR/report)")
     p.add_argument("--experiment", action="append", help="only runs of this experiment (repeatable; default all)")
+    p.add_argument("--run", action="extend", nargs="+", metavar="RUN_ID",
+                   help="only these training runs (default: every evaluated run)")
     p.add_argument("--no-belief", action="store_true", help="skip Table III (incomplete information)")
     p.add_argument("--belief-methods", help="methods for Table III, e.g. HL,SL (default: all with four type pairs)")
     p.add_argument("--belief-starts", help="CSV of the Table III starts (d1,v1,d2,v2; default: --belief-n from X_GT)")

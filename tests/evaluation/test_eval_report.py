@@ -87,6 +87,16 @@ def test_evaluate_runs_then_report_fills_every_cell(two_runs, tracking_uri, real
     logged = {f.path for f in client.list_artifacts(report_runs[0].info.run_id)}
     assert {"table1.md", "table2.tex", "trajectories_a_a_gt.png", "report.md"} <= logged
 
+    # --run keeps the named runs only; an unknown id is refused, naming it
+    only = tmp_path / "report-hl"
+    assert main(["report", "--tracking-uri", tracking_uri, "--out", str(only), "--workdir", str(workdir),
+                 "--run", runs["HL"], "--no-figures", "--no-log"]) == 0
+    capsys.readouterr()
+    assert list(pd.read_csv(only / "table1.csv")["method"]) == ["HL"]
+    assert main(["report", "--tracking-uri", tracking_uri, "--out", str(only), "--workdir", str(workdir),
+                 "--run", "f" * 32, "--no-log"]) == 2
+    assert "f" * 32 in capsys.readouterr().err
+
 
 def test_report_without_evaluations_fails_clearly(tracking_uri, tmp_path, capsys):
     rc = main(["report", "--tracking-uri", tracking_uri, "--out", str(tmp_path / "r"), "--workdir", str(tmp_path)])
