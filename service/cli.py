@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import os
 import sys
 
 #: subcommand modules, in the order ``nashlab --help`` lists them
@@ -42,6 +43,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser(positional[0] if positional and positional[0] in known else None)
     args = parser.parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    # MLflow's per-artifact download bars would interleave with the commands' own output; a user's setting wins
+    os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
     try:
         return int(args.func(args) or 0)
     except (ValueError, FileNotFoundError, FileExistsError, PermissionError, NotADirectoryError) as exc:
