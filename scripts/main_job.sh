@@ -2,7 +2,7 @@
 # The main job on the embedded default (no servers; everything under $NASHLAB_WORKDIR, default ./nashlab-work):
 # Case 1 (a,a) ground truth (1000 training and 600 test trajectories), HL training on a wall-clock budget,
 # closed-loop evaluation of the trained model. Rerunning resumes the ground truth where it stopped.
-# On an idle 2-core machine: ground truth about 2 + 1.5 minutes, training about 14 minutes (2 threads).
+# On an idle 2-core machine: ground truth about 2 + 1.5 minutes, training about 15 minutes (2 threads).
 #   MAX_TIME=25m  training cap   THREADS=2  torch threads (1 on a shared machine)   N_TRAIN=1000 / N_TEST=600
 set -euo pipefail
 cd "$(dirname "$0")/.."
