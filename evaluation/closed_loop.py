@@ -238,6 +238,8 @@ def rollout(game, oracle: CostateOracle, x0, dt: float = 0.02, steps: int | None
     """
     if integrator not in INTEGRATORS:
         raise ValueError(f"integrator: {integrator!r} is unknown; choose one of {INTEGRATORS}")
+    if not (math.isfinite(costate_gain) and costate_gain > 0):
+        raise ValueError(f"costate_gain: {costate_gain!r} must be a positive finite number (1 = the feedback law)")
     x = torch.as_tensor(np.asarray(x0) if not torch.is_tensor(x0) else x0, dtype=dtype,
                         device=device or getattr(x0, "device", "cpu"))
     if x.ndim != 2 or x.shape[1] != game.state_dim:
@@ -250,18 +252,18 @@ def rollout(game, oracle: CostateOracle, x0, dt: float = 0.02, steps: int | None
     masks = _masks(game, x)
     n = x.shape[0]
 
-    if not (math.isfinite(costate_gain) and costate_gain > 0):
-        raise ValueError(f"costate_gain: {costate_gain!r} must be a positive finite number (1 = the feedback law)")
+    def controls_of(p):
+        return game.controls(costate_gain * p)
 
     def controls_at(t, y):
-        return game.controls(costate_gain * oracle(t, y)[1])
+        return controls_of(oracle(t, y)[1])
 
     xs, us, vs = [x], [], []
     with torch.no_grad():
         for k in range(steps + 1):
             tk = torch.full((n,), k * dt, dtype=dtype, device=x.device)
             v, p = oracle(tk, x)
-            u = game.controls(p if costate_gain == 1.0 else costate_gain * p)
+            u = controls_of(p)
             us.append(u)
             vs.append(v)
             if k == steps:

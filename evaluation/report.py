@@ -620,10 +620,11 @@ def build_report(tracking_uri: str, out, settings: ReportSettings = ReportSettin
     runs = search_all_runs(client, settings.experiments)
     runs = [r for r in runs if r.data.tags.get("nashlab.kind") != "report"]
     if settings.runs:
-        missing = sorted(set(settings.runs) - {r.info.run_id for r in runs})
+        wanted = set(settings.runs)
+        missing = sorted(wanted - {r.info.run_id for r in runs})
         if missing:
             raise ValueError(f"run: no such training run in {tracking_uri}: {', '.join(missing)}")
-        runs = [r for r in runs if r.info.run_id in set(settings.runs)]
+        runs = [r for r in runs if r.info.run_id in wanted]
     records = records_from_runs(runs)
     if not records:
         raise ValueError(f"tracking-uri: no run in {tracking_uri} carries evaluation metrics (eval/...); "
