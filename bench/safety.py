@@ -5,10 +5,11 @@
 
 ``--generate N`` times ``nashlab generate intersection --types a,a --n N --domain gt --seed 0 --jobs 2``
 into a fresh directory (the ground-truth share of the 20-minute budget); ``--train DIR`` reuses a set and
-reports no generation time. Each preset is then trained by ``nashlab train`` in its own process with one
-CPU thread (``--parallel`` of them at a time; two on this 2-core machine), and evaluated by
-``nashlab evaluate`` on ``TEST_DIR`` (600 X_GT trajectories, dt 0.02 s). Printed per preset: steps, training
-wall time, ground truth + training (the budget the target counts), value MAE and median, control MAE, and
+reports no generation time. Each preset is then trained by ``nashlab train`` in its own process with the
+preset's ``trainer.cpu_threads`` (one in the shipped presets; ``--set trainer.cpu_threads=2`` with
+``--parallel 1`` on an idle machine), ``--parallel`` of them at a time, and evaluated by ``nashlab evaluate``
+on ``TEST_DIR`` (600 X_GT trajectories, dt 0.02 s). Printed per preset: training wall time, ground truth +
+training (the budget the target counts), value MAE and median, control MAE, and
 avoidable collisions with their Wilson interval; the first preset is the baseline and the others' avoidable
 rates are printed as a ratio of it. Results go to ``bench/results/safety-*.json``.
 
@@ -69,7 +70,7 @@ def main(argv=None) -> int:
     p.add_argument("--presets", default="intersection/hl-quick,intersection/hl-fast",
                    help="comma-separated; the first is the baseline")
     p.add_argument("--set", nargs="*", default=[], help="overrides for every preset")
-    p.add_argument("--parallel", type=int, default=2, help="trainings at a time (one CPU thread each)")
+    p.add_argument("--parallel", type=int, default=2, help="trainings at a time (default 2: one per core)")
     p.add_argument("--workdir", help="work directory (default: a temporary one)")
     args = p.parse_args(argv)
 
