@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from evaluation import metrics as M
-from evaluation.closed_loop import actual_values, autograd_costates, prepare_model, rollout
+from evaluation.closed_loop import actual_values, autograd_costates, model_dtype, prepare_model, rollout
 from evaluation.models import load_torchscript
 from games.registry import make_game
 
@@ -58,7 +58,7 @@ class ReferenceNet(torch.nn.Module):
 
 def per_trajectory_loop(game, model, starts, dt=0.02, steps=150):
     """The reference's structure: one trajectory, one step, one player at a time."""
-    dtype = next(model.parameters()).dtype
+    dtype = model_dtype(model)
     out = []
     for x0 in starts:
         x = torch.as_tensor(x0, dtype=torch.float64)[None]

@@ -29,6 +29,8 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from evaluation.testset import sanitise_label
+
 RESULTS = Path(__file__).resolve().parent / "results"
 CLI = [sys.executable, "-m", "service.cli"]
 
@@ -49,7 +51,7 @@ def generate(n: int, out: Path, env: dict, logs: Path) -> float:
 
 
 def train_and_evaluate(preset: str, overrides: list[str], data: Path, test: Path, env: dict, logs: Path) -> dict:
-    stem = re.sub(r"[^A-Za-z0-9_.-]", "_", preset)
+    stem = sanitise_label(preset)
     cmd = [*CLI, "train", preset, "--data", str(data)] + (["--set", *overrides] if overrides else [])
     train_s, stdout = _run(cmd, env, logs / f"train-{stem}.log")
     run_id = re.findall(r"^mlflow_run_id=(\S+)$", stdout, flags=re.M)[-1]

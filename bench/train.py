@@ -80,7 +80,7 @@ def plain_loop(config, step: int, steps: int) -> tuple[float, float]:
         wall.append(time.perf_counter())
         process.append(time.process_time())
         terms = learner.loss_terms(batch, step)
-        loss = sum(term / learner.normaliser(name, step) for name, term in terms.items())
+        loss = learner.total_loss(terms, step)
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()

@@ -32,7 +32,6 @@ from pydantic import Field, model_validator
 from configs.schedules import Frozen, Schedule, TimeWindow
 
 ACTIVATION_NAMES = ("tanh", "relu", "sine", "gelu")
-METHOD_NAMES = ("supervised", "self_supervised", "hybrid", "value_hardening")
 TOY_GAME = "toy"
 
 

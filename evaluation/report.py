@@ -491,6 +491,8 @@ def value_curve_figure(game, models: dict, path: Path, points: int = 200) -> Pat
     """``V_1(0, x)`` of each model along the first state component, the others at the centre of X_GT."""
     import torch
 
+    from evaluation.closed_loop import model_dtype
+
     box = game.domain("gt")
     ranges = [game.domain(d) for d in game.domains if d != "hj"]
     lo = min(b.lower[0] for b in ranges)
@@ -501,7 +503,7 @@ def value_curve_figure(game, models: dict, path: Path, points: int = 200) -> Pat
     fig, axes = _figure(1, width=5, height=3.5)
     ax = axes[0, 0]
     for label, module in models.items():
-        dtype = next((p.dtype for p in module.parameters()), torch.float32)
+        dtype = model_dtype(module)
         with torch.no_grad():
             v = module(torch.zeros(points, dtype=dtype), torch.as_tensor(xs, dtype=dtype)).numpy()
         ax.plot(xs[:, 0], v[:, 0], label=label)

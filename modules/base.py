@@ -76,10 +76,14 @@ class ValueLearner(pl.LightningModule):
     def normaliser(self, term: str, step: int) -> float:
         return getattr(self.config.method.normalisers, term.removeprefix("loss_")).value_at(step)
 
+    def total_loss(self, terms: dict[str, torch.Tensor], step: int) -> torch.Tensor:
+        """The loss of a step: every term divided by its normaliser at ``step``, summed."""
+        return sum(term / self.normaliser(name, step) for name, term in terms.items())
+
     def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
         step = self.global_step
         terms = self.loss_terms(batch, step)
-        loss = sum(term / self.normaliser(name, step) for name, term in terms.items())
+        loss = self.total_loss(terms, step)
         if (step + 1) % self.config.trainer.log_every_steps == 0:  # the steps Lightning writes; self.log is slow
             metrics = self.step_metrics(step, loss, terms)
             self.log("train/loss", metrics.pop("train/loss"), prog_bar=True, batch_size=1)

@@ -8,14 +8,13 @@ from __future__ import annotations
 
 import argparse
 import logging
-import re
 from pathlib import Path
 
 from configs.workdir import default_tracking_uri, resolve_workdir
 from evaluation.closed_loop import INTEGRATORS, VALUE_RULES
 from evaluation.models import check_state_dimension, load_model, parse_types
 from evaluation.pipeline import EvalSettings, evaluate, log_to_mlflow, write_outputs
-from evaluation.testset import check_compatible, check_disjoint, load_test_set, select, starts_from_csv
+from evaluation.testset import check_compatible, check_disjoint, load_test_set, sanitise_label, select, starts_from_csv
 from games.registry import make_game
 
 log = logging.getLogger(__name__)
@@ -76,6 +75,17 @@ def _report(spec, test, result, logged: bool, out: Path) -> None:
     print(f"  wrote {out}" + (f"; logged to run {s['model']['run_id']}" if logged else ""))
 
 
+def _fill_unrecorded(info, spec: str, field: str, given) -> None:
+    """``--game``/``--types`` fill in what a model does not record; they never override what it does."""
+    recorded = getattr(info, field)
+    if given is None or recorded == given:
+        return
+    if recorded is not None:
+        raise ValueError(f"{field}: model {spec} records {recorded!r}; --{field} {given!r} applies only to models "
+                         f"that record none (drop --{field})")
+    setattr(info, field, given)
+
+
 def run(args) -> int:
     if args.threads:
         import torch
@@ -86,10 +96,8 @@ def run(args) -> int:
     models = []
     for spec in args.model:
         model = load_model(spec, tracking_uri=tracking_uri, device=args.device)
-        if args.game:
-            model.info.game = args.game
-        if args.types:
-            model.info.types = parse_types(args.types)
+        _fill_unrecorded(model.info, spec, "game", args.game)
+        _fill_unrecorded(model.info, spec, "types", parse_types(args.types) if args.types else None)
         models.append((spec, model))
     if args.test:
         tests = [select(load_test_set(path, label=args.label), args.collision_free, args.limit) for path in args.test]
@@ -104,7 +112,7 @@ def run(args) -> int:
     single = len(pairs) == 1
     for (spec, model, test), check in zip(pairs, disjoint):
         result = evaluate(model, test, settings, disjointness=check)
-        stem = model.info.run_id or re.sub(r"[^A-Za-z0-9_.-]", "_", Path(spec).stem)
+        stem = model.info.run_id or sanitise_label(Path(spec).stem)
         if args.out:
             out = Path(args.out) if single else Path(args.out) / f"{stem}-{test.label}"
         else:

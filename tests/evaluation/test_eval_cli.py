@@ -53,6 +53,14 @@ def test_bad_input_exits_2_naming_the_field(make, field, case1, real_test_set, t
     assert _error(capsys).startswith(f"nashlab evaluate: error: {field}")
 
 
+def test_game_and_types_flags_never_override_what_a_model_records(case1, real_test_set, tmp_path, capsys):
+    model = save_model(tiny_model(case1), tmp_path / "m.pt", {"game": "intersection", "types": "a,a"})
+    assert main(_evaluate("--model", model, "--test", real_test_set, "--types", "na,na", "--workdir", tmp_path)) == 2
+    assert _error(capsys).startswith("nashlab evaluate: error: types: ")
+    assert main(_evaluate("--model", model, "--test", real_test_set, "--types", "a,a", "--game", "intersection",
+                          "--workdir", tmp_path)) == 0  # agreeing flags are harmless
+
+
 def test_missing_test_set_exits_2(case1, tmp_path, capsys):
     model = save_model(tiny_model(case1), tmp_path / "m.pt")
     assert main(_evaluate("--model", model, "--test", tmp_path / "nowhere", "--workdir", tmp_path)) == 2

@@ -4,6 +4,7 @@ says, when it says."""
 from __future__ import annotations
 
 import pytest
+import pytorch_lightning as pl
 import torch
 
 from datamodules import build_datamodule
@@ -22,6 +23,7 @@ def test_every_method_runs_a_few_steps_on_cpu(game, method, quick_config, workdi
              "vh": ["data.time_window={start_step: 1, growth_steps: 2}",
                     "method.hardening_gamma={kind: linear, start: 0.5, end: 5, n_values: 3, steps_per_value: 2}"]}
     config = quick_config(f"{game}/{method}-reference", data, extra=extra.get(method, []) + ["trainer.max_steps=6"])
+    pl.seed_everything(config.trainer.seed, verbose=False)  # train() seeds the same way: its starting weights
     before = {k: v.clone() for k, v in build_learner(config).state_dict().items()}
     result = train(config, workdir=workdir, track=False, progress=False)
     assert result.steps == 6
@@ -63,7 +65,7 @@ def test_hybrid_loss_is_the_reference_sum_over_normalisers(quick_config, interse
     terms = learner.loss_terms(batch, step)
     expected = (terms["loss_value"] / 40 + terms["loss_costate"] / 120 + terms["loss_boundary"] / 15
                 + terms["loss_hji"] / 200)
-    total = sum(term / learner.normaliser(name, step) for name, term in terms.items())
+    total = learner.total_loss(terms, step)
     assert torch.allclose(total, expected)
     collocation = batch["collocation"]
     assert collocation["time_to_go"].max() <= 1.5 and (collocation["time_to_go"] == 0).sum() == 16  # window k/K
