@@ -178,11 +178,8 @@ def load_torchscript(path: Path, device="cpu") -> tuple[torch.nn.Module, dict]:
 
 
 def _load_checkpoint(path: Path, device) -> torch.nn.Module:
-    try:
-        from modules.export import load_value_model
-    except ImportError as exc:
-        raise ValueError(f"model: {path} is a checkpoint, but modules.export.load_value_model is not available "
-                         f"({exc}); pass the exported TorchScript value_model.pt instead") from None
+    from modules.export import load_value_model
+
     return load_value_model(path).to(device)
 
 
@@ -226,21 +223,20 @@ def load_model(spec: str, tracking_uri: str | None = None, device="cpu", downloa
     if path.exists():
         if path.is_dir():
             raise ValueError(f"model: {path} is a directory; give the value_model.pt file, a checkpoint or a run id")
-        if path.suffix == ".ckpt":
-            info = ModelInfo(source=spec, kind="checkpoint")
-            module = prepare_model(_load_checkpoint(path, device))
-            _info_from_meta(info, _checkpoint_meta(path))
-            return LoadedModel(module, info, path)
-        info = ModelInfo(source=spec, kind="torchscript")
-        try:
-            module, meta = load_torchscript(path, device)
-        except RuntimeError:
+        module, meta = None, None
+        if path.suffix != ".ckpt":  # anything else may be either kind: TorchScript first
             try:
-                info.kind = "checkpoint"
-                return LoadedModel(prepare_model(_load_checkpoint(path, device)), info, path)
+                module, meta = load_torchscript(path, device)
+            except RuntimeError:
+                pass
+        info = ModelInfo(source=spec, kind="torchscript" if module is not None else "checkpoint")
+        if module is None:
+            try:
+                module = _load_checkpoint(path, device)
             except Exception as exc:
                 raise ValueError(f"model: {path} is neither a TorchScript value model nor a Lightning checkpoint "
                                  f"({type(exc).__name__}: {str(exc).splitlines()[0][:120]})") from None
+            meta = _checkpoint_meta(path)  # a checkpoint of any name says what it was trained on
         _info_from_meta(info, meta)
         return LoadedModel(prepare_model(module), info, path)
     match = _RUN_ID.match(spec)

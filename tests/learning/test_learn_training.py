@@ -156,3 +156,18 @@ def test_fresh_sqlite_store_initialised_by_two_processes_at_once(tmp_path):
              for k in range(3)]
     errors = [p.communicate(timeout=300)[1] for p in procs]
     assert all(p.returncode == 0 for p in procs), errors
+
+
+def test_a_checkpoint_of_any_name_loads_with_what_it_was_trained_on(quick_config, intersection_data, workdir):
+    import shutil
+
+    from evaluation.models import load_model
+
+    config = quick_config("intersection/sl-reference", intersection_data, extra=["trainer.max_steps=2"])
+    result = train(config, workdir=workdir, track=False, progress=False)
+    renamed = shutil.copy(result.checkpoint, workdir / "model.pt")
+    for path in (result.checkpoint, renamed):
+        loaded = load_model(str(path))
+        assert loaded.info.kind == "checkpoint" and loaded.info.game == "intersection"
+        assert loaded.info.types == ("a", "a") and loaded.info.method == "SL"
+        assert [item["path"] for item in loaded.info.training_data] == [intersection_data]
