@@ -33,7 +33,9 @@ class GameDataModule(StepDataModule):
         if uses_supervised(config.method) and (self.train_truth is None or self.train_truth.n_trajectories == 0):
             raise ValueError(f"data.dataset: {config.method.name} needs ground-truth trajectories to train on; pass "
                              "--data DIR (a `nashlab generate` dataset) or --set data.dataset=DIR")
-        self._train_points = None if self.train_truth is None else self.train_truth.points(game.horizon)
+        # only methods that train on ground truth need its points (SSL and VH use the data for validation)
+        self._train_points = (self.train_truth.points(game.horizon)
+                              if self.train_truth is not None and uses_supervised(config.method) else None)
         self._on_device: dict = {}
 
     def _ground_truth(self) -> tuple[GroundTruth | None, GroundTruth | None]:
