@@ -1,0 +1,143 @@
+"""``nashlab sweep SPEC``: run (or resume) an Optuna study, every trial an MLflow child run.
+
+``SPEC`` is a shipped spec name (``nashlab sweep --list``) or a YAML file. The same command resumes an
+interrupted study: finished trials never rerun. ``nashlab compare`` (:mod:`service.compare_cmd`) shares
+everything here but the spec kind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import re
+import sys
+
+log = logging.getLogger(__name__)
+
+_BUDGET = re.compile(r"^\s*(?:(steps|points|seconds)\s*=\s*)?([0-9.eE+]+)\s*(steps|points|s|m|h)?\s*$")
+
+
+def parse_budget(text: str) -> dict:
+    """``--budget``: ``500s``, ``10m``, ``1h`` (wall-clock), ``2000steps``, ``steps=2000``, ``points=5e6``."""
+    match = _BUDGET.match(str(text))
+    if not match:
+        raise ValueError(f"--budget: {text!r}; write e.g. 600s, 10m, 2000steps or points=5000000")
+    mode, number, unit = match.groups()
+    try:
+        value = float(number)
+    except ValueError:
+        raise ValueError(f"--budget: {number!r} is not a number") from None
+    if value <= 0:
+        raise ValueError(f"--budget: {text!r} must be positive")
+    if unit in ("s", "m", "h"):
+        if mode not in (None, "seconds"):
+            raise ValueError(f"--budget: {text!r} mixes {mode} with a time unit")
+        return {"seconds": value * {"s": 1, "m": 60, "h": 3600}[unit]}
+    mode = mode or unit or "steps"
+    if mode == "seconds":
+        return {"seconds": value}
+    if value != int(value):
+        raise ValueError(f"--budget: {mode} must be a whole number, got {number}")
+    return {mode: int(value)}
+
+
+def load(args, kind: str):
+    """The spec of the command line (``--budget`` replacing the spec's budget), validated."""
+    from configs.sweep_spec import load_spec, parse_spec
+
+    spec = load_spec(args.spec, kind)
+    if args.budget:
+        raw = spec.model_dump(mode="json")
+        raw["budget"] = parse_budget(args.budget)
+        spec = parse_spec(raw, kind)
+    return spec
+
+
+def stores_of(args):
+    from configs.workdir import resolve_tracking_uri, resolve_workdir
+    from sweeps.runner import Stores
+    from sweeps.study import default_storage
+
+    workdir = resolve_workdir(args.workdir)
+    tracking_uri = resolve_tracking_uri(args.tracking_uri, workdir)
+    return Stores(workdir, args.storage or default_storage(workdir), tracking_uri, args.experiment)
+
+
+def browse_command(stores) -> str:
+    """The ``mlflow ui`` command that browses the stores (the GenAI job runner off: 2.5 GB otherwise)."""
+    if stores.tracking_uri.startswith(("http://", "https://")):
+        return f"open {stores.tracking_uri}"
+    return (f"MLFLOW_SERVER_ENABLE_JOB_EXECUTION=false mlflow ui --backend-store-uri {stores.tracking_uri} "
+            f"--host 127.0.0.1 --port 5000")
+
+
+def experiment_link(stores, base: str = "http://127.0.0.1:5000") -> str | None:
+    """The experiment's training-runs page (``workflowType=machine_learning``: MLflow 3 opens the GenAI
+    onboarding page otherwise)."""
+    from mlflow.tracking import MlflowClient
+
+    found = MlflowClient(tracking_uri=stores.tracking_uri).get_experiment_by_name(stores.experiment)
+    if found is None:
+        return None
+    root = stores.tracking_uri if stores.tracking_uri.startswith("http") else base
+    return f"{root.rstrip('/')}/#/experiments/{found.experiment_id}?workflowType=machine_learning"
+
+
+def run_study(args, kind: str) -> int:
+    from sweeps.runner import launch
+
+    spec = load(args, kind)
+    if args.validate_only:
+        print(f"{spec.kind} {spec.name}: valid")
+        return 0
+    if args.workers < 1:
+        raise ValueError(f"--workers: {args.workers}; give 1 or more")
+    stores = stores_of(args)
+
+    def report(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    tabulate = None
+    if kind == "comparison":
+        from service.compare_cmd import table_files
+
+        def tabulate(summary):
+            return table_files(stores, spec, summary)
+
+    summary, done, files = launch(spec, stores, workers=args.workers, threads=args.threads, report=report,
+                                  poll_seconds=args.progress_seconds, tabulate=tabulate)
+    if not summary.empty:
+        print(summary.to_string(index=False))
+    table = next((f for f in files if f.name == "table1.md"), None)
+    if table is not None:
+        print(table.read_text())
+        print(f"tables and figures: {table.parent}")
+    print(f"browse: {browse_command(stores)}")
+    link = experiment_link(stores)
+    if link:
+        print(f"then open: {link}")
+    return 0 if done else 1
+
+
+def add_study_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
+    parser.add_argument("--storage", help="Optuna storage: journal:PATH (default WORKDIR/optuna/journal.log) or "
+                                          "postgresql+psycopg://USER@HOST/DB")
+    parser.add_argument("--tracking-uri", help="MLflow tracking URI (default $MLFLOW_TRACKING_URI, else sqlite in "
+                                               "the work directory)")
+    parser.add_argument("--workdir", help="work directory (default ./nashlab-work or $NASHLAB_WORKDIR)")
+    parser.add_argument("--budget", help="replace the spec's budget: 600s, 10m, 2000steps, points=5000000")
+    parser.add_argument("--threads", type=int, help="torch threads per worker (1 on a shared machine)")
+    parser.add_argument("--experiment", default="nashlab", help="MLflow experiment (default nashlab)")
+    parser.add_argument("--progress-seconds", type=float, default=30.0, help="seconds between progress lines")
+    parser.add_argument("--validate-only", action="store_true", help="check the spec and stop")
+
+
+def add_parser(sub) -> None:
+    from configs.sweep_spec import list_specs
+
+    p = sub.add_parser("sweep", help="run or resume an Optuna sweep; each trial an MLflow child run",
+                       description=__doc__.splitlines()[0], epilog="shipped specs: " + ", ".join(list_specs()))
+    p.add_argument("spec", help="a shipped spec name or a YAML file")
+    add_study_arguments(p)
+    p.set_defaults(func=lambda args: run_study(args, "sweep"))

@@ -1,0 +1,147 @@
+"""Equal-budget comparisons: what each cell (method x types x seed) may spend, and on what.
+
+Budget modes (``budget`` of a :class:`~configs.sweep_spec.ComparisonSpec`):
+
+* ``seconds``: wall-clock per cell, **ground truth included** (the paper's sense). A method that trains on
+  PMP trajectories (SL, HL) pays the recorded solver seconds of exactly the trajectories it uses, whether
+  they were generated now or reused from the work directory, so a warm cache changes no result. It buys the
+  largest ``n`` (at most the pool's size) whose cost is at most ``ground_truth.max_share`` of the budget;
+  methods without ground truth (SSL, VH) pay nothing. The rest, less the few seconds spent measuring the
+  step rate, trains: the trainer measures its own seconds per step on this machine (each phase of a hybrid
+  run separately), schedules ``SAFETY`` of the steps that fit, rescales every schedule of the preset to
+  them, and caps the run at the remaining seconds (a cap that cuts the schedule is tagged on the run).
+* ``steps``: every cell trains that many gradient steps (schedules rescaled), ground truth free.
+* ``points``: every cell sees that many points (steps = points / rows per step of its preset).
+
+Everything decided here is recorded as ``budget.*`` params of the cell's MLflow run.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from dataclasses import dataclass
+from datetime import timedelta
+from pathlib import Path
+
+import numpy as np
+
+from configs.budget import points_per_step, scale_to_steps
+from configs.experiment import uses_supervised
+from configs.loader import load_config
+from configs.sweep_spec import ComparisonSpec, GroundTruthRule
+from sweeps.data import trajectory_seconds
+
+log = logging.getLogger(__name__)
+
+#: share of the steps that fit the measured rate that is scheduled (validation and checkpoints cost time too)
+SAFETY = 0.9
+#: steps timed per measurement (after a few warm-up steps)
+CALIBRATION_STEPS = 40
+
+
+@dataclass(frozen=True)
+class CellPlan:
+    config: object  # ExperimentConfig, every schedule rescaled to the cell's steps
+    params: dict[str, str]
+    max_time: timedelta | None
+
+
+def afford(seconds: list[float], budget_seconds: float, rule: GroundTruthRule) -> tuple[int, float]:
+    """``(n, cost)``: the most trajectories (a prefix of the pool) whose solver seconds fit the rule."""
+    cumulative = np.cumsum(seconds)
+    n = int(np.searchsorted(cumulative, rule.max_share * budget_seconds, side="right"))
+    if n < rule.min_trajectories:
+        cost = float(cumulative[min(rule.min_trajectories, len(seconds)) - 1])
+        raise ValueError(f"budget.seconds: {budget_seconds:g} s cannot pay for ground_truth.min_trajectories = "
+                         f"{rule.min_trajectories} trajectories ({cost:.1f} s > {rule.max_share:g} of the budget); "
+                         f"raise the budget or lower ground_truth.min_trajectories")
+    return n, float(cumulative[n - 1])
+
+
+def cell_config(spec: ComparisonSpec, cell: dict, datasets: dict[str, str], trajectories: int | None = None):
+    """The cell's config before budgeting: the method's preset, types, seed and data."""
+    method = next(m for m in spec.methods if m.label == cell["method"])
+    types = cell["types"] or None
+    overrides = [f"{k}={json.dumps(v)}" for k, v in method.overrides.items()]
+    if types:
+        overrides.append(f"game.params.types={json.dumps(types.split(','))}")
+    overrides += [f"trainer.seed={cell['seed']}", f"data.dataset={json.dumps(datasets[f'data/{types or '-'}'])}"]
+    validation = datasets.get(f"validation/{types or '-'}")
+    if validation:
+        overrides.append(f"data.validation_dataset={json.dumps(validation)}")
+    if trajectories is not None:
+        overrides.append(f"data.max_trajectories={trajectories}")
+    config = load_config(method.preset, overrides)
+    if config.game.name != spec.game:
+        raise ValueError(f"methods.{method.label}.preset: {method.preset} is a {config.game.name} preset, the "
+                         f"comparison's game is {spec.game}")
+    return config
+
+
+def seconds_per_step(config, workdir: Path) -> tuple[float, float]:
+    """Measured seconds per step of ``config`` on this machine (phase-weighted for hybrid) and the seconds
+    the measurement took."""
+    from sweeps.fit import fit
+    from sweeps.pruning import StepTimer
+
+    started = time.perf_counter()
+    probe = scale_to_steps(config, max(config.trainer.max_steps, 10 * CALIBRATION_STEPS))
+    variants = [(probe, 1.0)]
+    if config.method.name == "hybrid":  # the hybrid phase carries more rows than the supervised one
+        share = config.method.supervised_steps / config.trainer.max_steps
+        hybrid = probe.model_copy(update={"method": probe.method.model_copy(update={"supervised_steps": 0})})
+        variants = [(probe, share), (hybrid, 1.0 - share)]
+    cost = 0.0
+    for variant, weight in variants:
+        timer = StepTimer(warmup=5)
+        fit(variant, workdir=workdir, track=False, stop_after_steps=CALIBRATION_STEPS + 5, progress=False,
+            callbacks=[timer], export=False)
+        cost += weight * (timer.seconds_per_step or math.inf)
+    return cost, time.perf_counter() - started
+
+
+def spend(config, budget, workdir: Path, charged: float = 0.0, trajectories: int | None = None) -> CellPlan:
+    """``config`` rescaled to what ``budget`` buys, after ``charged`` seconds of ground truth (seconds mode)."""
+    params = {"budget.mode": budget_mode(budget)}
+    max_time = None
+    if budget.seconds is not None:
+        per_step, measuring = seconds_per_step(config, workdir)
+        training = budget.seconds - charged - measuring
+        steps = int(SAFETY * training / per_step)
+        if steps < 10:
+            raise ValueError(f"budget.seconds: {budget.seconds:g} s leaves {training:.0f} s of training "
+                             f"({per_step * 1e3:.1f} ms a step); raise the budget")
+        max_time = timedelta(seconds=training)
+        params.update({"budget.total_seconds": f"{budget.seconds:g}", "budget.ground_truth_seconds": f"{charged:.2f}",
+                       "budget.trajectories": str(trajectories or 0), "budget.measuring_seconds": f"{measuring:.2f}",
+                       "budget.training_seconds": f"{training:.2f}", "budget.seconds_per_step": f"{per_step:.6f}",
+                       "budget.safety": f"{SAFETY:g}"})
+    elif budget.steps is not None:
+        steps = budget.steps
+    else:
+        steps = max(1, budget.points // points_per_step(config))
+        params["budget.points"] = str(budget.points)
+    params["budget.steps"] = str(steps)
+    return CellPlan(scale_to_steps(config, steps), params, max_time)
+
+
+def plan_cell(spec: ComparisonSpec, cell: dict, datasets: dict[str, str], workdir: Path) -> CellPlan:
+    """How the cell spends the budget (see the module docstring)."""
+    config = cell_config(spec, cell, datasets)
+    charged, n = 0.0, None
+    if spec.budget.seconds is not None and uses_supervised(config.method):
+        pool = datasets[f"data/{cell['types'] or '-'}"]
+        n, charged = afford(trajectory_seconds(Path(pool)), spec.budget.seconds, spec.ground_truth)
+        config = cell_config(spec, cell, datasets, trajectories=n)
+    plan = spend(config, spec.budget, workdir, charged, n)
+    params = {**plan.params, "budget.cell": cell["slot"]}
+    if n is not None:
+        params["budget.rule"] = f"largest n with solver seconds <= {spec.ground_truth.max_share:g} x budget"
+    return CellPlan(plan.config, params, plan.max_time)
+
+
+def budget_mode(budget) -> str:
+    return next(m for m in ("seconds", "steps", "points") if getattr(budget, m) is not None)

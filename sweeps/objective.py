@@ -1,0 +1,116 @@
+"""One trial: build its config, train it as an MLflow child run, evaluate it, return the objective(s).
+
+A sweep trial samples the search space (:mod:`sweeps.space`) and is scored on the spec's validation set;
+a comparison trial takes its cell from the trial's ``slot`` (enqueued by the launcher), spends the budget
+as :mod:`sweeps.compare` plans, and is evaluated on every test set. A trial that finds no work (every
+cell taken, or the sweep's trial count reached by others) is marked ``surplus``, pruned and left out of
+every count and table.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import optuna
+from optuna.trial import TrialState
+
+from configs.sweep_spec import ComparisonSpec, SweepSpec
+from sweeps.study import process_identity
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class TrialContext:
+    """Where a worker's trials read and write."""
+
+    workdir: Path
+    tracking_uri: str
+    experiment: str
+    datasets: dict[str, str]
+    parent_run_id: str
+    device: str = "cpu"
+
+
+def _surplus(trial, why: str):
+    trial.set_user_attr("surplus", True)
+    trial.study.stop()
+    return optuna.TrialPruned(why)
+
+
+def _sweep_has_room(trial, spec: SweepSpec) -> bool:
+    taken = 0
+    for other in trial.study.get_trials(deepcopy=False):
+        if other.number == trial.number or other.user_attrs.get("surplus"):
+            continue
+        if other.state in (TrialState.COMPLETE, TrialState.PRUNED, TrialState.RUNNING):
+            taken += 1
+    return taken < spec.trials
+
+
+def _tests_of(spec, cell: dict | None, datasets: dict[str, str]) -> list[tuple[str, str]]:
+    if isinstance(spec, SweepSpec):
+        return [("validation", datasets["validation"])]
+    types = cell["types"] or "-"
+    return [(test.label or test.domain, datasets[f"tests/{types}/{test.label or test.domain}"]) for test in spec.tests]
+
+
+def _objectives(spec, results: dict[str, dict]) -> list[float]:
+    if isinstance(spec, ComparisonSpec):
+        first = next(iter(results.values()))
+        return [first["avoidable_collision_rate"]]
+    metrics = results["validation"]
+    values = [float(metrics.get(o.metric, math.nan)) for o in spec.objectives]
+    bad = [o.metric for o, v in zip(spec.objectives, values) if not math.isfinite(v)]
+    if bad:
+        raise RuntimeError(f"objective {bad[0]} is not finite (the validation set may lack ground truth)")
+    return values
+
+
+def run_trial(trial: optuna.Trial, spec: SweepSpec | ComparisonSpec, ctx: TrialContext):
+    """The Optuna objective of every nashlab trial."""
+    from sweeps.evaluate import evaluate_run
+    from sweeps.fit import fit
+
+    trial.set_user_attr("owner", process_identity())
+    cell = trial.user_attrs.get("cell")
+    tags = {"mlflow.parentRunId": ctx.parent_run_id, "nashlab.study": spec.name, "nashlab.trial": str(trial.number)}
+    callbacks = []
+    if isinstance(spec, ComparisonSpec):
+        from sweeps.compare import plan_cell
+
+        if cell is None:
+            raise _surplus(trial, "every cell of the comparison is taken")
+        plan = plan_cell(spec, cell, ctx.datasets, ctx.workdir)
+        config, params, max_time = plan.config, plan.params, plan.max_time
+        tags["nashlab.cell"] = cell["slot"]
+        run_name = f"{spec.name}-{cell['slot'].replace('|', '-')}"
+    else:
+        from sweeps.compare import spend
+        from sweeps.pruning import OptunaPruning
+        from sweeps.space import suggest, trial_config
+
+        if not _sweep_has_room(trial, spec):
+            raise _surplus(trial, f"the sweep's {spec.trials} trials are taken")
+        values = suggest(trial, spec)
+        config = trial_config(spec, values, None, dataset=ctx.datasets.get("data"),
+                              validation_dataset=ctx.datasets["validation"])
+        plan = spend(config, spec.budget, ctx.workdir)
+        config, params, max_time = plan.config, plan.params, plan.max_time
+        run_name = f"{spec.name}-{trial.number}"
+        if spec.pruner.name != "none":
+            callbacks.append(OptunaPruning(trial, spec.pruner.metric, spec.pruner.warmup_reports))
+    result = fit(config, workdir=ctx.workdir, tracking_uri=ctx.tracking_uri, experiment=ctx.experiment,
+                 max_time=max_time, progress=False, callbacks=callbacks, run_name=run_name, run_tags=tags,
+                 run_params=params, on_run=lambda run_id: trial.set_user_attr("mlflow_run_id", run_id))
+    results = {}
+    for label, path in _tests_of(spec, cell, ctx.datasets):
+        results[label] = evaluate_run(result.run_id, Path(path), label=label, tracking_uri=ctx.tracking_uri,
+                                      workdir=ctx.workdir, device=ctx.device)
+    trial.set_user_attr("results", results)
+    trial.set_user_attr("steps", result.steps)
+    values = _objectives(spec, results)
+    return values[0] if len(values) == 1 else tuple(values)

@@ -1,0 +1,91 @@
+"""The MLflow parent run of a study or comparison: one per study, holding the spec and, when the study has
+run, its summary table, Optuna's trial history and the parameter-importance and Pareto plots.
+
+Each trial is a child run (tag ``mlflow.parentRunId``), so the MLflow UI nests the trials under their
+study and compares them on params and metrics as it compares any runs.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import tempfile
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+PARENT_ATTR = "mlflow_parent_run_id"
+
+
+def ensure_parent_run(tracking_uri: str, experiment: str, study, spec) -> str:
+    """The study's parent run id, created on first use and recorded in the study's user attributes."""
+    from mlflow.tracking import MlflowClient
+
+    from sweeps.study import process_identity, spec_record
+
+    client = MlflowClient(tracking_uri=tracking_uri)
+    run_id = study.user_attrs.get(PARENT_ATTR)
+    if run_id:
+        client.update_run(run_id, status="RUNNING")
+        client.set_tag(run_id, "nashlab.owner", process_identity())
+        return run_id
+    found = client.get_experiment_by_name(experiment)
+    experiment_id = found.experiment_id if found else client.create_experiment(experiment)
+    run = client.create_run(experiment_id, run_name=spec.name, tags={
+        "nashlab.role": "study", "nashlab.study": spec.name, "nashlab.kind": spec.kind,
+        "nashlab.owner": process_identity(),
+        "mlflow.note.content": spec.description or f"nashlab {spec.kind} {spec.name}"})
+    client.log_dict(run.info.run_id, spec_record(spec), "spec.json")
+    client.log_params(run.info.run_id, {"spec.kind": spec.kind, "spec.name": spec.name,
+                                        **({"spec.base": spec.base, "spec.trials": spec.trials}
+                                           if spec.kind == "sweep" else
+                                           {"spec.game": spec.game, "spec.cells": len(spec.cells())})})
+    study.set_user_attr(PARENT_ATTR, run.info.run_id)
+    return run.info.run_id
+
+
+def _plots(study, out: Path) -> list[Path]:
+    """Optuna's history, parameter-importance and Pareto-front plots as PNG files (those that apply)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import optuna.visualization.matplotlib as ovm
+    from optuna.trial import TrialState
+
+    complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+    plots = []
+    multi = len(study.directions) > 1
+    jobs = [("pareto_front.png", lambda: ovm.plot_pareto_front(study))] if multi else \
+        [("history.png", lambda: ovm.plot_optimization_history(study))]
+    if len(complete) >= 2 and any(t.params for t in complete):
+        jobs.append(("param_importances.png", lambda: ovm.plot_param_importances(
+            study, target=(lambda t: t.values[0]) if multi else None)))
+    for name, draw in jobs:
+        try:
+            axes = draw()
+        except (ValueError, RuntimeError, ZeroDivisionError) as exc:  # too few distinct trials for this plot
+            log.info("study %s: no %s (%s)", study.study_name, name, exc)
+            continue
+        figure = axes.figure if hasattr(axes, "figure") else axes.flat[0].figure
+        figure.savefig(out / name, dpi=120, bbox_inches="tight")
+        plt.close(figure)
+        plots.append(out / name)
+    return plots
+
+
+def finish_parent_run(tracking_uri: str, run_id: str, study, summary, tabulated: list[str], done: bool,
+                      extra: list[Path] = ()) -> None:
+    """Log the summary table, trial history and plots to the parent run; FINISHED once every trial is done."""
+    from mlflow.tracking import MlflowClient
+
+    client = MlflowClient(tracking_uri=tracking_uri)
+    with tempfile.TemporaryDirectory() as scratch:
+        out = Path(scratch)
+        summary.to_csv(out / "summary.csv", index=False)
+        study.trials_dataframe().to_csv(out / "optuna_trials.csv", index=False)
+        for path in [out / "summary.csv", out / "optuna_trials.csv", *_plots(study, out), *extra]:
+            client.log_artifact(run_id, str(path))
+    client.set_tag(run_id, "nashlab.runs", json.dumps(tabulated)[:5000])
+    if done:
+        client.set_terminated(run_id, "FINISHED")

@@ -1,0 +1,53 @@
+"""Optuna pruning and step-rate measurement as small Lightning callbacks on ``pytorch_lightning``.
+
+optuna-integration's pruning callback imports ``lightning.pytorch``, a different namespace from the
+``pytorch_lightning`` nashlab trains with, so it is never called there; this one is.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import pytorch_lightning as pl
+
+
+class OptunaPruning(pl.Callback):
+    """Report ``metric`` to the trial after each validation; raise ``optuna.TrialPruned`` when told to.
+
+    The first ``warmup_reports`` reports are never pruned on (early validation values say little)."""
+
+    def __init__(self, trial, metric: str = "val/value_mae", warmup_reports: int = 1):
+        self.trial, self.metric, self.warmup_reports = trial, metric, warmup_reports
+        self.reports = 0
+
+    def on_validation_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        import optuna
+
+        value = trainer.callback_metrics.get(self.metric)
+        if value is None:
+            return
+        value = float(value)
+        if not math.isfinite(value):
+            raise optuna.TrialPruned(f"{self.metric} is {value} at step {trainer.global_step}")
+        self.trial.report(value, step=trainer.global_step)
+        self.reports += 1
+        if self.reports > self.warmup_reports and self.trial.should_prune():
+            raise optuna.TrialPruned(f"pruned at step {trainer.global_step}: {self.metric} = {value:.4g}")
+
+
+class StepTimer(pl.Callback):
+    """Wall-clock seconds per training step, measured after ``warmup`` steps (for converting seconds to steps)."""
+
+    def __init__(self, warmup: int = 10):
+        self.warmup = warmup
+        self.t0: float | None = None
+        self.step0 = 0
+        self.seconds_per_step: float | None = None
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        step = trainer.global_step
+        if step == self.warmup:
+            self.t0, self.step0 = time.perf_counter(), step
+        elif self.t0 is not None and step > self.step0:
+            self.seconds_per_step = (time.perf_counter() - self.t0) / (step - self.step0)

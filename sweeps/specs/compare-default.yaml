@@ -1,0 +1,20 @@
+# The default equal-budget comparison (Table I, Case 1 (a,a)): SL, SSL, HL and VH, three seeds, each cell
+# 500 s of wall-clock that includes the ground truth it trains on (SL and HL pay the recorded solver
+# seconds of their trajectories, SSL and VH pay nothing). 12 cells; with --workers 2 about an hour here.
+kind: comparison
+name: compare-default
+description: SL vs SSL vs HL vs VH on Case 1 (a,a), equal wall-clock budget with ground truth charged
+game: intersection
+methods:
+  - {label: SL, preset: intersection/sl-fast}
+  - {label: SSL, preset: intersection/ssl-fast}
+  - {label: HL, preset: intersection/hl-fast}
+  - {label: VH, preset: intersection/vh-fast}
+types: [a,a]
+seeds: [0, 1, 2]
+budget: {seconds: 500}
+ground_truth: {max_share: 0.5, min_trajectories: 50}
+data: {n: 1000, domain: gt, seed: 0}
+tests:
+  - {label: gt, n: 600, domain: gt, seed: 1000, dt: 0.02}
+  - {label: xp, n: 500, domain: xp, seed: 2000, dt: 0.02}

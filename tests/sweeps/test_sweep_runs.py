@@ -1,0 +1,171 @@
+"""Sweeps and comparisons end to end: real Optuna stores, real MLflow, real worker processes."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+
+import optuna
+import pytest
+from mlflow.tracking import MlflowClient
+
+from configs.sweep_spec import list_specs, parse_spec
+from service.compare_cmd import table_files
+from sweeps import study as st
+from sweeps.runner import Stores, launch
+from tests.sweeps.conftest import shrink
+
+SHIPPED = list_specs()
+
+
+def _children(stores, parent_id):
+    client = MlflowClient(tracking_uri=stores.tracking_uri)
+    experiment = client.get_experiment_by_name(stores.experiment)
+    return client.search_runs([experiment.experiment_id], f"tags.mlflow.parentRunId = '{parent_id}'")
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_every_shipped_spec_runs_two_tiny_trials(name, stores):
+    spec = shrink(name, seeds=[0], trials=2)
+    if spec.kind == "comparison":  # two cells are enough: two methods, one seed
+        raw = spec.model_dump(mode="json")
+        raw["methods"] = raw["methods"][:2]
+        spec = parse_spec(raw)
+    summary, done, _ = launch(spec, stores, workers=1, poll_seconds=1)
+    assert done
+    complete = summary[summary["state"] == "COMPLETE"]
+    assert len(complete) == 2, summary.to_string()
+    study = optuna.load_study(study_name=spec.name, storage=st.open_storage(stores.storage_url))
+    parent = study.user_attrs["mlflow_parent_run_id"]
+    children = _children(stores, parent)
+    assert {r.info.run_id for r in children} == set(complete["mlflow_run_id"])
+    client = MlflowClient(tracking_uri=stores.tracking_uri)
+    assert client.get_run(parent).info.status == "FINISHED"
+    artifacts = {a.path for a in client.list_artifacts(parent)}
+    assert {"spec.json", "summary.csv", "optuna_trials.csv"} <= artifacts
+    for run in children:
+        assert run.info.status == "FINISHED"
+        assert run.data.tags["nashlab.study"] == spec.name
+        assert any(k.startswith("eval/") for k in run.data.metrics)
+
+
+def test_rerunning_a_finished_sweep_runs_nothing(stores):
+    spec = shrink("table2-boundary-norm", trials=2)
+    launch(spec, stores, workers=1, poll_seconds=1)
+    before = optuna.load_study(study_name=spec.name, storage=st.open_storage(stores.storage_url)).get_trials()
+    summary, done, _ = launch(spec, stores, workers=1, poll_seconds=1)
+    after = optuna.load_study(study_name=spec.name, storage=st.open_storage(stores.storage_url)).get_trials()
+    assert done and len(after) == len(before) == 2
+
+
+def test_a_pruned_trial_is_pruned_in_optuna_and_killed_in_mlflow(stores):
+    raw = shrink("hl-fast-tuning", trials=1, steps=40).model_dump(mode="json")
+    raw["pruner"] = {"name": "threshold", "upper": 1e-12, "warmup_reports": 0, "metric": "val/value_mae"}
+    raw["overrides"]["trainer.validate_every_steps"] = 10
+    spec = parse_spec(raw)
+    summary, done, _ = launch(spec, stores, workers=1, poll_seconds=1)
+    assert list(summary["state"]) == ["PRUNED"]
+    run = MlflowClient(tracking_uri=stores.tracking_uri).get_run(summary["mlflow_run_id"].iloc[0])
+    assert run.info.status == "KILLED"
+
+
+def _comparison():
+    return shrink("compare-default", seeds=[0, 1])  # 4 methods x 2 seeds = 8 cells
+
+
+def _complete_cells(stores, name):
+    study = optuna.load_study(study_name=name, storage=st.open_storage(stores.storage_url))
+    complete = [t.user_attrs["slot"] for t in study.get_trials() if t.state == optuna.trial.TrialState.COMPLETE]
+    return complete
+
+
+def test_comparison_with_two_workers_gives_one_complete_trial_per_cell_and_a_table(stores):
+    spec = _comparison()
+    summary, done, files = launch(spec, stores, workers=2, poll_seconds=1,
+                                  tabulate=lambda s: table_files(stores, spec, s))
+    assert done
+    complete = _complete_cells(stores, spec.name)
+    assert sorted(complete) == sorted(c["slot"] for c in spec.cells())
+    table = next(f for f in files if f.name == "table1.csv")
+    import pandas as pd
+
+    frame = pd.read_csv(table)
+    assert set(frame["Method"].str.split().str[0]) >= {"SL", "SSL", "HL", "VH"}
+
+
+def test_a_comparison_killed_mid_run_resumes_to_the_same_cells(stores, tmp_path):
+    spec = _comparison()
+    spec_file = tmp_path / "spec.json"
+    spec_file.write_text(json.dumps(spec.model_dump(mode="json")))
+    cmd = [sys.executable, "-m", "service.cli", "compare", str(spec_file), "--workdir", str(stores.workdir),
+           "--workers", "1", "--progress-seconds", "1"]
+    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.time() + 240
+    while time.time() < deadline:
+        try:
+            if _complete_cells(stores, spec.name):
+                break
+        except KeyError:  # the study is not created yet
+            pass
+        time.sleep(0.5)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    partial = _complete_cells(stores, spec.name)
+    assert 1 <= len(partial) < len(spec.cells())
+    rerun = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert rerun.returncode == 0, rerun.stderr[-2000:]
+    complete = _complete_cells(stores, spec.name)
+    assert sorted(complete) == sorted(c["slot"] for c in spec.cells())
+    assert set(partial) <= set(complete)
+
+
+@pytest.fixture
+def postgres_url():
+    """A fresh PostgreSQL database on the machine's server, dropped afterwards."""
+    import psycopg
+
+    name = f"nashlab_test_{uuid.uuid4().hex[:10]}"
+    with psycopg.connect("postgresql://postgres@127.0.0.1:5432/postgres", autocommit=True) as conn:
+        conn.execute(f'CREATE DATABASE "{name}"')
+    yield f"postgresql+psycopg://postgres@127.0.0.1:5432/{name}"
+    with psycopg.connect("postgresql://postgres@127.0.0.1:5432/postgres", autocommit=True) as conn:
+        conn.execute(f'DROP DATABASE "{name}" WITH (FORCE)')
+
+
+def test_the_same_comparison_on_postgresql_gives_the_same_cells(stores, postgres_url):
+    spec = _comparison()
+    pg = Stores(stores.workdir, postgres_url, stores.tracking_uri)
+    summary, done, _ = launch(spec, pg, workers=2, poll_seconds=1)
+    assert done
+    study = optuna.load_study(study_name=spec.name, storage=st.open_storage(postgres_url))
+    complete = [t.user_attrs["slot"] for t in study.get_trials() if t.state == optuna.trial.TrialState.COMPLETE]
+    assert sorted(complete) == sorted(c["slot"] for c in spec.cells())
+
+
+def test_a_reused_dataset_is_charged_its_recorded_cost(stores):
+    """The wall-clock budget charges SL and HL the solver seconds the data recorded, generated now or reused."""
+    from sweeps.compare import afford, plan_cell
+    from sweeps.data import trajectory_seconds
+    from sweeps.runner import prepare_datasets
+
+    spec = shrink("compare-default", seeds=[0], budget={"seconds": 30})
+    datasets = prepare_datasets(spec, stores.workdir, jobs=1)
+    seconds = trajectory_seconds(datasets["data/a,a"])
+    n, cost = afford(seconds, 30, spec.ground_truth.model_copy(update={"min_trajectories": 1}))
+    assert 1 <= n <= len(seconds) and cost == pytest.approx(sum(seconds[:n]))
+    raw = spec.model_dump(mode="json")
+    raw["ground_truth"]["min_trajectories"] = 1
+    spec = parse_spec(raw)
+    hl = next(c for c in spec.cells() if c["method"] == "HL")
+    first = plan_cell(spec, hl, datasets, stores.workdir)
+    again = plan_cell(spec, hl, prepare_datasets(spec, stores.workdir, jobs=1), stores.workdir)  # reused now
+    assert first.params["budget.ground_truth_seconds"] == again.params["budget.ground_truth_seconds"]
+    assert float(first.params["budget.ground_truth_seconds"]) == pytest.approx(cost, abs=0.01)
+    assert int(first.params["budget.trajectories"]) == n == first.config.data.max_trajectories
+    ssl = next(c for c in spec.cells() if c["method"] == "SSL")
+    assert plan_cell(spec, ssl, datasets, stores.workdir).params["budget.ground_truth_seconds"] == "0.00"

@@ -1,0 +1,155 @@
+"""Spec validation, budgets, the search space and the study bookkeeping (no training)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import optuna
+import pytest
+
+from configs.sweep_spec import ComparisonSpec, SweepSpec, list_specs, load_spec, load_spec_text, parse_spec
+from service.sweep_cmd import parse_budget
+from sweeps import study as st
+from sweeps.space import check_space, suggest, trial_config
+
+SHIPPED = list_specs()
+
+
+def test_every_kind_of_spec_is_shipped():
+    kinds = {load_spec(name).kind for name in SHIPPED}
+    assert kinds == {"sweep", "comparison"}
+    assert {"table2-activation", "table2-boundary-norm", "vh-hardening", "hl-fast-tuning", "compare-default"} \
+        <= set(SHIPPED)
+
+
+@pytest.mark.parametrize("name", [n for n in SHIPPED if load_spec(n).kind == "sweep"])
+def test_shipped_sweep_spaces_fit_their_presets(name):
+    check_space(load_spec(name))
+
+
+def _sweep(**changes) -> dict:
+    raw = load_spec("table2-boundary-norm").model_dump(mode="json")
+    raw.update(changes)
+    return raw
+
+
+@pytest.mark.parametrize("change, field", [
+    ({"trials": 0}, "trials"),
+    ({"samplr": {"name": "tpe"}}, "samplr"),
+    ({"sampler": {"name": "cmaes"}}, "sampler.name"),
+    ({"search_space": {"network.width": {"kind": "int", "low": 8, "high": 4}}}, "search_space.network.width"),
+    ({"search_space": {"network.width": {"kind": "int", "low": 8, "high": 64}}}, "sampler.name"),  # grid + range
+    ({"search_space": {"network.sine_omega_0": {"kind": "choice", "values": [10.0], "when": {"x": 1}}}},
+     "search_space.network.sine_omega_0.when"),
+    ({"validation": {"n": 10, "domain": "gt", "seed": 0}}, "validation.seed"),  # same starts as data
+    ({"name": "has space"}, "name"),
+    ({"objectives": []}, "objectives"),
+    ({"budget": {"steps": 0}}, "budget"),
+    ({"pruner": {"name": "threshold"}}, "pruner"),
+])
+def test_bad_sweep_specs_are_refused_naming_the_field(change, field):
+    with pytest.raises(ValueError) as err:
+        parse_spec(_sweep(**change))
+    assert str(err.value).startswith(field), str(err.value)
+
+
+def test_a_search_space_the_preset_refuses_is_named_before_any_trial():
+    spec = parse_spec(_sweep(search_space={"network.activaton": {"kind": "choice", "values": ["tanh", "relu"]}}))
+    with pytest.raises(ValueError, match=r"^search_space\.network\.activaton"):
+        check_space(spec)
+
+
+def test_yaml_python_tags_are_refused():
+    with pytest.raises(ValueError, match="^spec: not valid YAML"):
+        load_spec_text("kind: sweep\nname: !!python/object/apply:os.system ['true']\n")
+
+
+def test_comparison_cells_and_disjoint_sets():
+    spec = load_spec("compare-default")
+    assert isinstance(spec, ComparisonSpec)
+    cells = spec.cells()
+    assert len(cells) == 12 and len({c["slot"] for c in cells}) == 12
+    raw = spec.model_dump(mode="json")
+    raw["tests"][1]["seed"] = raw["data"]["seed"]
+    raw["tests"][1]["domain"] = raw["data"]["domain"]
+    with pytest.raises(ValueError, match=r"^tests\[1\]\.seed"):
+        parse_spec(raw)
+
+
+@pytest.mark.parametrize("text, budget", [("600s", {"seconds": 600}), ("10m", {"seconds": 600}),
+                                          ("2000steps", {"steps": 2000}), ("steps=2000", {"steps": 2000}),
+                                          ("points=5e6", {"points": 5_000_000}), ("1500", {"steps": 1500})])
+def test_budget_flag(text, budget):
+    assert parse_budget(text) == budget
+
+
+@pytest.mark.parametrize("text", ["", "ten minutes", "-5s", "steps=1.5", "points=2m"])
+def test_bad_budget_flag(text):
+    with pytest.raises(ValueError, match="^--budget"):
+        parse_budget(text)
+
+
+def test_conditional_parameters_and_hardening_keys():
+    raw = load_spec("vh-hardening").model_dump(mode="json")
+    raw["search_space"]["network.activation"] = {"kind": "choice", "values": ["sine"]}
+    raw["search_space"]["network.sine_omega_0"] = {"kind": "float", "low": 5.0, "high": 40.0,
+                                                  "when": {"network.activation": "sine"}}
+    spec = parse_spec(raw)
+    assert isinstance(spec, SweepSpec)
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=3), directions=["minimize"] * 2)
+    values = suggest(study.ask(), spec)
+    assert "network.sine_omega_0" in values
+    config = trial_config(spec, values, 600)
+    gamma = config.method.hardening_gamma
+    assert gamma.n_values == values["hardening.levels"]
+    assert gamma.kind == values["hardening.spacing"]
+    assert gamma.levels()[0] == pytest.approx(values["hardening.gamma_start"])
+    assert gamma.levels()[-1] == pytest.approx(values["hardening.gamma_end"])
+    assert config.network.sine_omega_0 == values["network.sine_omega_0"]
+    assert config.trainer.max_steps == 600 and gamma.end_step <= 600
+
+
+def test_enqueue_is_idempotent_and_retries_failed_cells(tmp_path):
+    storage = st.open_storage(st.default_storage(tmp_path))
+    spec = load_spec("compare-default")
+    study = st.open_study(spec, storage)
+    assert st.enqueue_cells(study, spec.cells()) == 12
+    assert st.enqueue_cells(study, spec.cells()) == 0
+    trial = study.ask()  # takes the first waiting cell
+    study.tell(trial, state=optuna.trial.TrialState.FAIL)
+    assert st.enqueue_cells(study, spec.cells()) == 1
+    assert st.counts(study)["waiting"] == 12
+
+
+def test_a_study_of_the_same_name_with_another_spec_is_refused(tmp_path):
+    storage = st.open_storage(st.default_storage(tmp_path))
+    st.open_study(load_spec("compare-default"), storage)
+    raw = load_spec("compare-default").model_dump(mode="json")
+    raw["seeds"] = [0]
+    with pytest.raises(ValueError, match=r"^spec: .*differs in: seeds"):
+        st.open_study(parse_spec(raw), storage)
+
+
+def test_reaper_fails_trials_of_dead_processes_only(tmp_path):
+    storage = st.open_storage(st.default_storage(tmp_path))
+    study = st.open_study(load_spec("compare-default"), storage)
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead_owner = st.process_identity(dead.pid)
+    dead.wait()
+    orphan, alive = study.ask(), study.ask()
+    orphan.set_user_attr("owner", dead_owner)
+    alive.set_user_attr("owner", st.process_identity())
+    assert st.owner_alive(dead_owner) is False and st.owner_alive(st.process_identity()) is True
+    assert st.reap(study, storage) == [orphan.number]
+    states = {t.number: t.state for t in study.get_trials()}
+    assert states[orphan.number] == optuna.trial.TrialState.FAIL
+    assert states[alive.number] == optuna.trial.TrialState.RUNNING
+
+
+def test_storage_urls():
+    with pytest.raises(ValueError, match="^--storage: SQLite"):
+        st.open_storage("sqlite:///x.db")
+    with pytest.raises(ValueError, match="^--storage: "):
+        st.open_storage("redis://x")
+    assert st.mask("postgresql+psycopg://u:secret@h/db") == "postgresql+psycopg://u:***@h/db"
