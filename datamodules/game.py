@@ -42,7 +42,7 @@ class GameDataModule(StepDataModule):
         data = self.config.data
         truth = load_ground_truth(data.dataset, self.game) if data.dataset else None
         if data.validation_dataset:
-            return truth, load_ground_truth(data.validation_dataset, self.game)
+            return truth, load_ground_truth(data.validation_dataset, self.game, "data.validation_dataset")
         if truth is None:
             return None, None
         train, validation = split_by_trajectory(truth.n_trajectories, data.validation_share, self.config.trainer.seed)

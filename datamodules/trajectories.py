@@ -53,22 +53,23 @@ def _canonical(obj) -> str:
     return json.dumps(obj, sort_keys=True, default=str)
 
 
-def load_ground_truth(directory: str | Path, game) -> GroundTruth:
-    """Read a dataset and check that it was generated for ``game`` (same name and constants)."""
-    manifest, frame = load_dataset(Path(directory))
+def load_ground_truth(directory: str | Path, game, field: str = "data.dataset") -> GroundTruth:
+    """Read (and verify) a dataset and check that it was generated for ``game`` (same name and constants);
+    errors start with ``field``, the config key that named the directory."""
+    manifest, frame = load_dataset(Path(directory), field)
     saved = json.loads(_canonical(manifest.get("constants") or {}))
     wanted = json.loads(_canonical(game.constants()))
     differ = sorted(k for k in set(saved) | set(wanted) if saved.get(k) != wanted.get(k))
     if manifest.get("game") != game.name or differ:
         detail = ", ".join(f"{k} {saved.get(k)!r} there, {wanted.get(k)!r} here" for k in differ)
-        raise ValueError(f"data.dataset: {directory} holds {manifest.get('game')} ground truth that does not match the "
+        raise ValueError(f"{field}: {directory} holds {manifest.get('game')} ground truth that does not match the "
                          f"config's {game.name} ({detail or 'another game'}); generate a matching dataset or fix "
                          "game.params")
     if frame.empty:
-        raise ValueError(f"data.dataset: {directory} holds no converged trajectory; regenerate it")
+        raise ValueError(f"{field}: {directory} holds no converged trajectory; regenerate it")
     n_trajectories = frame["traj_id"].nunique()
     if len(frame) % n_trajectories or frame.groupby("traj_id")["t"].size().nunique() != 1:
-        raise ValueError(f"data.dataset: the trajectories of {directory} are not on one shared time grid; "
+        raise ValueError(f"{field}: the trajectories of {directory} are not on one shared time grid; "
                          "regenerate it with `nashlab generate` (uniform --dt)")
     arrays = trajectories(frame, game)
     return GroundTruth(manifest, arrays["t"], arrays["x"], arrays["value"], arrays["costate"], arrays["traj_id"])

@@ -84,10 +84,7 @@ def load_test_set(path, label: str | None = None, **game_overrides) -> TestSet:
     path = Path(path)
     if not path.is_dir():
         raise FileNotFoundError(f"test: {path} is not a dataset directory (generate one with `nashlab generate`)")
-    try:
-        manifest, frame = ds.load_dataset(path)
-    except FileNotFoundError as exc:
-        raise FileNotFoundError(f"test: {exc}") from None
+    manifest, frame = ds.load_dataset(path, "test")  # verified: a damaged shard is refused, naming the file
     game = game_from_manifest(manifest, **game_overrides)
     if frame.empty:
         raise ValueError(f"test: {path} holds no converged trajectory")

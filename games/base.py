@@ -52,6 +52,16 @@ class Box:
         return np.all((x >= np.asarray(self.lower)) & (x <= np.asarray(self.upper)), axis=-1)
 
 
+def _number(value) -> float:
+    """``value`` as a float, NaN for anything that is not a number (a bool included)."""
+    if isinstance(value, bool):
+        return math.nan
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return math.nan
+
+
 class DifferentialGame(abc.ABC):
     """Base class; subclasses set the class attributes and the game-specific methods."""
 
@@ -71,6 +81,16 @@ class DifferentialGame(abc.ABC):
     #: default guess strategies of the Pontryagin solver for this game (see games.pmp.solve)
     pmp_strategies: tuple[str, ...] = ("consistent",)
     pmp_fallback: tuple[str, ...] = ("homotopy", "reference")
+
+    def __post_init__(self):
+        """Checks shared by every game (subclasses that add their own ``__post_init__`` call this first), so
+        that generation and training configurations alike refuse a bad ``gamma`` or ``horizon``."""
+        gamma, horizon = _number(self.gamma), _number(self.horizon)
+        if not gamma > 0:  # NaN fails this too
+            raise ValueError(f"gamma: {self.gamma!r} is not a penalty shape; give a positive number (the soft "
+                             "penalty's sigmoid sharpness) or inf (the hard penalty)")
+        if not 0 < horizon < math.inf:
+            raise ValueError(f"horizon: {self.horizon!r} must be a positive, finite number of seconds")
 
     # ------------------------------------------------------------------ layout
     @property

@@ -57,6 +57,7 @@ class Intersection(DifferentialGame):
     }
 
     def __post_init__(self):
+        super().__post_init__()
         for field, value, choices in (("types", self.types, None), ("penalty", self.penalty, ("shared", "per_player")),
                                       ("collision_box", self.collision_box, ("reference", "types"))):
             if choices is None:

@@ -50,6 +50,7 @@ class LinearQuadratic(DifferentialGame):
     domains = {"gt": Box((-1, -1), (1, 1)), "xp": Box((-2, -2), (2, 2)), "hj": Box((-2, -2), (2, 2))}
 
     def __post_init__(self):
+        super().__post_init__()
         for field, strict in (("q", True), ("r", True), ("s", False)):
             value = tuple(float(v) for v in getattr(self, field))
             if len(value) != 2 or not all(v > 0 if strict else v >= 0 for v in value):

@@ -24,7 +24,7 @@ def make_game(name: str, **params) -> DifferentialGame:
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(params) - set(fields))
     if unknown:
-        raise ValueError(f"game parameter {unknown[0]!r} is unknown for {name}; known: {sorted(fields)}")
+        raise ValueError(f"{unknown[0]}: is not a parameter of the {name} game; known: {', '.join(sorted(fields))}")
     return cls(**{k: _coerce(name, fields[k], v) for k, v in params.items()})
 
 
@@ -41,5 +41,5 @@ def _coerce(game: str, field: dataclasses.Field, value):
                 raise TypeError
             return value
     except (TypeError, ValueError):
-        raise ValueError(f"game parameter {field.name}: {value!r} is not a {kind} (game {game})") from None
+        raise ValueError(f"{field.name}: {value!r} is not a {kind} (a parameter of the {game} game)") from None
     return value

@@ -6,6 +6,7 @@ import argparse
 import dataclasses
 import json
 import logging
+import sys
 
 from games.pmp.generate import GenerationConfig, generate, read_initial_states
 from games.pmp.solve import STRATEGIES, SolverSettings
@@ -64,8 +65,13 @@ def run(args) -> int:
     config = GenerationConfig(game=args.game, game_params=params, n=len(starts) if starts else args.n,
                               domain=args.domain, box=_box(args.box), seed=args.seed, initial_states=starts,
                               dt=args.dt, shard_size=args.shard_size, solver=solver)
-    manifest = generate(config, args.out, jobs=args.jobs, backend=args.backend, scheduler=args.scheduler,
-                        progress=not args.no_progress)
+    try:
+        manifest = generate(config, args.out, jobs=args.jobs, backend=args.backend, scheduler=args.scheduler,
+                            progress=not args.no_progress)
+    except KeyboardInterrupt:  # Ctrl-C: finished shards are on disk, written whole; say how to go on
+        print(f"nashlab generate: interrupted; rerun the same command to resume from the finished shards in "
+              f"{args.out}", file=sys.stderr)
+        return 130  # 128 + SIGINT, what a shell reports for a command ended by Ctrl-C
     c = manifest["counts"]
     print(f"{args.out}: {c['converged']}/{c['requested']} converged, {c['failed']} failed, "
           f"{c['multiple_equilibria']} with several equilibria, {c['chosen_collides']} chosen trajectories collide; "

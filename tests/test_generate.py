@@ -33,7 +33,7 @@ def _cli(*args, env=None, check=True):
 def test_dataset_layout_manifest_and_columns(tmp_path):
     out = tmp_path / "ds"
     assert main(["generate", *SMALL, "--out", str(out)]) == 0
-    manifest, frame = load_dataset(out, verify=True)
+    manifest, frame = load_dataset(out)
     game = make_game("intersection")
     assert list(frame.columns) == column_names(game)
     assert manifest["counts"]["requested"] == 6 and manifest["counts"]["converged"] == 6
@@ -126,7 +126,9 @@ def test_failed_starts_are_listed_with_their_reason(tmp_path):
 @pytest.mark.parametrize("args,field", [
     (["nosuchgame"], "game"),
     (["intersection", "--types", "a,x"], "types"),
-    (["intersection", "--box", "20:15,18:25,15:20,18:25"], "range"),
+    (["intersection", "--box", "20:15,18:25,15:20,18:25"], "box"),
+    (["intersection", "--box", "15:15,18:25,15:20,18:25"], "box"),  # zero width
+    (["intersection", "--box", "15:20,18:25"], "box"),
     (["intersection", "--domain", "nowhere"], "domain"),
     (["intersection", "--n", "0"], "n"),
     (["intersection", "--dt", "0.07"], "dt"),
@@ -134,6 +136,12 @@ def test_failed_starts_are_listed_with_their_reason(tmp_path):
     (["intersection", "--param", "bogus=1"], "bogus"),
     (["intersection", "--param", "gamma=abc"], "gamma"),
     (["intersection", "--param", "gamma=inf"], "gamma"),
+    (["intersection", "--param", "gamma=-1"], "gamma"),
+    (["intersection", "--param", "gamma=0"], "gamma"),
+    (["intersection", "--param", "gamma=nan"], "gamma"),
+    (["narrow_road", "--param", "gamma=NaN"], "gamma"),
+    (["intersection", "--param", "horizon=0"], "horizon"),
+    (["lq", "--param", "horizon=-1"], "horizon"),
     (["intersection", "--tol", "nan"], "tol"),
     (["intersection", "--jobs", "0"], "jobs"),
 ])
@@ -142,24 +150,51 @@ def test_bad_input_is_one_line_exit_2(tmp_path, args, field):
                 "--out", str(tmp_path / "ds"), check=False)
     assert proc.returncode == 2
     lines = [line for line in proc.stderr.splitlines() if line.strip()]
-    assert len(lines) == 1 and field in lines[0], proc.stderr
+    assert len(lines) == 1 and lines[0].startswith(f"nashlab generate: error: {field}: "), proc.stderr
     assert not (tmp_path / "ds").exists()
+
+
+def test_nan_gamma_is_not_called_infinite(tmp_path):
+    proc = _cli("generate", "intersection", "--param", "gamma=nan", "--out", str(tmp_path / "ds"), check=False)
+    # refused as not a number at all; today it is taken for the hard penalty ("gamma=inf ... no derivatives")
+    assert proc.returncode == 2 and proc.stderr.startswith("nashlab generate: error: gamma: nan is not a penalty shape")
+    assert "gamma=inf" not in proc.stderr and "has no derivatives" not in proc.stderr
 
 
 def _write_csv(path: Path, rows, columns):
     pd.DataFrame(rows, columns=columns).to_csv(path, index=False)
 
 
-@pytest.mark.parametrize("rows,columns,field", [
-    ([[16.0, 20.0, 17.0]], ["d1", "v1", "d2"], "v2"),
-    ([[16.0, 20.0, float("nan"), 21.0]], ["d1", "v1", "d2", "v2"], "d2"),
-    ([[16.0, 20.0, 17.0, 21.0, 1.0]], ["d1", "v1", "d2", "v2", "extra"], "extra"),
+@pytest.mark.parametrize("content,problem", [
+    ("d1,v1,d2\n16,20,17\n", "lacks column(s) v2"),
+    ("d1,v1,d2,v2\n16,20,,21\n", "row 1 column d2 is empty, NaN, infinite"),
+    ("d1,v1,d2,v2\n16,20,17,nan\n", "row 1 column v2 is empty, NaN, infinite"),
+    ("d1,v1,d2,v2\n16,20,17,21\n16,inf,17,21\n", "row 2 column v1 is empty, NaN, infinite"),
+    ("d1,v1,d2,v2\n16,20,17,-inf\n", "row 1 column v2 is empty, NaN, infinite"),
+    ("d1,v1,d2,v2,extra\n16,20,17,21,1\n", "has unknown column(s) extra"),
+    ("d1,v1,d2,v2\n", "has no rows"),
+    ("", "is empty"),
+    ("\n\n", "is not a readable CSV"),
+    ("d1,v1,d2,v2\n16,20,17,21\n16,20,17,21,5\n", "is not a readable CSV"),
+    (b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR\xff\xfe\x00", "is not a text CSV file"),
 ])
-def test_bad_csv_is_one_line_exit_2(tmp_path, rows, columns, field):
+def test_bad_csv_is_one_line_exit_2_naming_the_file(tmp_path, content, problem):
     csv = tmp_path / "starts.csv"
-    _write_csv(csv, rows, columns)
+    csv.write_bytes(content if isinstance(content, bytes) else content.encode())
     proc = _cli("generate", "intersection", "--initial-states", str(csv), "--out", str(tmp_path / "ds"), check=False)
-    assert proc.returncode == 2 and field in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert proc.stderr.startswith(f"nashlab generate: error: initial-states: {csv} {problem}"), proc.stderr
+    assert not (tmp_path / "ds").exists()
+
+
+def test_initial_states_with_a_box_is_refused(tmp_path):
+    csv = tmp_path / "starts.csv"
+    _write_csv(csv, [[16.0, 20.0, 17.0, 21.0]], ["d1", "v1", "d2", "v2"])
+    proc = _cli("generate", "intersection", "--initial-states", str(csv), "--box", "15:20,18:25,15:20,18:25",
+                "--out", str(tmp_path / "ds"), check=False)
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert proc.stderr.startswith("nashlab generate: error: box: cannot be combined with initial states")
+    assert not (tmp_path / "ds").exists()
 
 
 def test_existing_directory_of_another_configuration_is_refused_untouched(tmp_path):
@@ -185,7 +220,7 @@ def test_unwritable_directory_is_refused(tmp_path):
 def test_narrow_road_dataset(tmp_path):
     out = tmp_path / "nr"
     assert main(["generate", "narrow_road", "--n", "2", "--seed", "0", "--out", str(out), "--no-progress"]) == 0
-    manifest, frame = load_dataset(out, verify=True)
+    manifest, frame = load_dataset(out)
     assert manifest["counts"]["converged"] == 2
     assert {"omega1", "u1", "omega2", "u2", "costate2_psi2"} <= set(frame.columns)
     # the chosen equilibria swerve apart (values of a few units) rather than drive through (V ~ -600)

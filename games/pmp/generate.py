@@ -15,6 +15,7 @@ import logging
 import math
 import os
 import time
+import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -52,10 +53,16 @@ class GenerationConfig:
                              "the hard penalty (gamma=inf) has no derivatives")
         if self.initial_states is None and self.n < 1:
             raise ValueError(f"n: {self.n} starts requested; give --n 1 or more")
+        if self.box is not None and self.initial_states is not None:
+            raise ValueError("box: cannot be combined with initial states (they give the starts themselves); "
+                             "drop --box or --initial-states")
         if self.box is not None:
-            Box(tuple(self.box[0]), tuple(self.box[1]))
-            if len(self.box[0]) != game.state_dim:
+            if len(self.box[0]) != game.state_dim or len(self.box[1]) != game.state_dim:
                 raise ValueError(f"box: needs {game.state_dim} ranges ({', '.join(game.state_names)})")
+            for name, lo, hi in zip(game.state_names, *self.box):
+                if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+                    raise ValueError(f"box: the range {lo}:{hi} of {name} is empty, inverted or not finite; "
+                                     "give finite lo < hi for every state")
         else:
             game.domain(self.domain)
         if not (0 < self.dt <= game.horizon):
@@ -134,23 +141,32 @@ def solve_shard(config: GenerationConfig, index: int, starts: np.ndarray, first_
     data = np.concatenate(rows) if rows else np.empty((0, len(columns)))
     frame = pd.DataFrame(data, columns=columns)
     frame["traj_id"] = frame["traj_id"].astype(np.int64)
-    return index, frame, {"outcomes": outcomes, "seconds": time.perf_counter() - t0, "n_starts": len(starts)}
+    return index, frame, {"outcomes": outcomes, "seconds": time.perf_counter() - t0, "n_starts": len(starts),
+                          "fingerprint": config.fingerprint()}
 
 
 def _check_directory(out: Path, config: GenerationConfig) -> None:
     """Refuse an existing directory holding another configuration (nothing is overwritten)."""
-    cfg_path = out / "config.json"
+    cfg_path, fingerprint = out / "config.json", config.fingerprint()
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(f"out: {out} exists and is not a directory; choose another --out")
     started = (out / "shards").exists() and any((out / "shards").glob("shard-*.json"))
     if cfg_path.exists() and started:
-        existing = json.loads(cfg_path.read_text())
+        try:
+            existing = json.loads(cfg_path.read_text())
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            raise ValueError(f"out: {cfg_path} is not readable (a damaged dataset); choose another --out, or "
+                             "delete the directory to regenerate it") from None
         if existing.get("fingerprint") != config.fingerprint():
             old, new = existing.get("config", {}), config.to_dict()
             diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
             raise FileExistsError(f"out: {out} holds a dataset of a different configuration (differs in "
                                   f"{', '.join(diff) or 'settings'}); choose another --out or rerun with its settings")
-    elif out.exists() and any(p.name not in ("config.json", "shards") for p in out.iterdir()):
+    elif started and {_recorded_fingerprint(p) for p in (out / "shards").glob("shard-*.json")} != {fingerprint}:
+        # config.json was deleted: the shards are reused only when each records this configuration
+        raise FileExistsError(f"out: {out} holds shards but no config.json, and not every shard records this "
+                              "configuration; choose another --out, or delete the directory to regenerate it")
+    elif out.exists() and any(p.name not in ("config.json", "shards") and not _ours_tmp(p) for p in out.iterdir()):
         raise FileExistsError(f"out: {out} is not empty and is not a nashlab dataset; choose another --out")
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -161,8 +177,20 @@ def _check_directory(out: Path, config: GenerationConfig) -> None:
         raise PermissionError(f"out: cannot write to {out} ({exc.strerror}); choose a writable --out") from None
     # (re)written until the first shard exists: a run that failed before solving anything locks nothing
     ds.atomic_write_json(cfg_path, {"fingerprint": config.fingerprint(), "config": config.to_dict()})
-    for stale in (out / "shards").glob("*.tmp-*") if (out / "shards").exists() else []:
+    for stale in [p for p in out.iterdir() if _ours_tmp(p)] + list((out / "shards").glob(f"*{ds.TMP_MARK}*")):
         stale.unlink()  # leftovers of a killed run; never read
+
+
+def _recorded_fingerprint(sidecar: Path) -> str | None:
+    try:
+        return json.loads(sidecar.read_text()).get("fingerprint")
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError):
+        return None
+
+
+def _ours_tmp(path: Path) -> bool:
+    """A temporary file a killed run of ours left in the dataset directory (``config.json.tmp-<pid>`` ...)."""
+    return any(path.name.startswith(f"{name}{ds.TMP_MARK}") for name in ("config.json", ds.MANIFEST))
 
 
 def generate(config: GenerationConfig, out: str | os.PathLike, jobs: int = 1, backend: str = "loky",
@@ -181,7 +209,9 @@ def generate(config: GenerationConfig, out: str | os.PathLike, jobs: int = 1, ba
     _check_directory(out, config)
     size = config.shard_size
     n_shards = (len(starts) + size - 1) // size
-    todo = [i for i in range(n_shards) if ds.read_shard_sidecar(out, i) is None]
+    # a shard counts as done only when its files hold what its sidecar records (damaged ones are redone)
+    sidecars = {i: s for i in range(n_shards) if (s := ds.read_shard_sidecar(out, i)) is not None}
+    todo = [i for i in range(n_shards) if i not in sidecars]
     done_starts = len(starts) - sum(len(starts[i * size:(i + 1) * size]) for i in todo)
     if todo:
         log.info("generating %d of %d shards (%d starts) into %s", len(todo), n_shards, len(starts) - done_starts, out)
@@ -192,21 +222,23 @@ def generate(config: GenerationConfig, out: str | os.PathLike, jobs: int = 1, ba
         client = Client(scheduler)
         backend = "dask"
     try:
-        with parallel_config(backend=backend, n_jobs=jobs), \
+        with parallel_config(backend=backend, n_jobs=jobs), warnings.catch_warnings(), \
                 tqdm(total=len(starts), initial=done_starts, unit="traj", disable=not progress,
                      desc=f"{config.game} ground truth") as bar:
             tasks = (delayed(solve_shard)(config, i, starts[i * size:(i + 1) * size], i * size) for i in todo)
+            # joblib warns when an interrupted run cancels queued shards: expected, and a rerun redoes them
+            warnings.filterwarnings("ignore", message=r".*tasks which were still being processed", category=UserWarning)
             for index, frame, sidecar in Parallel(return_as="generator_unordered")(tasks):
-                ds.write_shard(out, index, frame, sidecar)
+                sidecars[index] = ds.write_shard(out, index, frame, sidecar)
                 bar.update(sidecar["n_starts"])
     finally:
         if client is not None:
             client.close()
-    return _write_manifest(out, config, game, n_shards)
+    return _write_manifest(out, config, game, [sidecars[i] for i in range(n_shards)])
 
 
-def _write_manifest(out: Path, config: GenerationConfig, game, n_shards: int) -> dict:
-    sidecars = [ds.read_shard_sidecar(out, i) for i in range(n_shards)]
+def _write_manifest(out: Path, config: GenerationConfig, game, sidecars: list[dict]) -> dict:
+    n_shards = len(sidecars)
     outcomes = [o for s in sidecars for o in s["outcomes"]]
     converged = [o for o in outcomes if o["converged"]]
     shard_hashes = [s["content_hash"] for s in sidecars]
@@ -256,10 +288,21 @@ def _tally(items) -> dict:
 def read_initial_states(path: str | os.PathLike, game) -> tuple[tuple[float, ...], ...]:
     """Starts from a CSV whose columns are exactly the game's state names."""
     path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"initial-states: {path} does not exist")
-    frame = pd.read_csv(path)
     names = list(game.state_names)
+    if not path.is_file():
+        raise FileNotFoundError(f"initial-states: {path} does not exist or is not a file")
+    if path.stat().st_size == 0:
+        raise ValueError(f"initial-states: {path} is empty; it needs a header line {','.join(names)} "
+                         "and one start per row")
+    try:
+        frame = pd.read_csv(path)
+    except UnicodeDecodeError:
+        raise ValueError(f"initial-states: {path} is not a text CSV file (it holds binary data); give a CSV "
+                         f"with the header {','.join(names)}") from None
+    except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+        problem = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ValueError(f"initial-states: {path} is not a readable CSV ({problem}); give a CSV with the header "
+                         f"{','.join(names)}") from None
     missing = [c for c in names if c not in frame.columns]
     if missing:
         raise ValueError(f"initial-states: {path} lacks column(s) {', '.join(missing)}; "
@@ -271,8 +314,9 @@ def read_initial_states(path: str | os.PathLike, game) -> tuple[tuple[float, ...
     if frame.empty:
         raise ValueError(f"initial-states: {path} has no rows")
     values = frame[names].apply(pd.to_numeric, errors="coerce")
-    bad = values.isna()
-    if bad.to_numpy().any():
-        row, col = np.argwhere(bad.to_numpy())[0]
-        raise ValueError(f"initial-states: {path} row {row + 1} column {names[col]} is empty, NaN or not a number")
+    bad = ~np.isfinite(values.to_numpy(dtype=float))
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        raise ValueError(f"initial-states: {path} row {row + 1} column {names[col]} is empty, NaN, infinite or "
+                         "not a number; give a finite number")
     return tuple(tuple(float(v) for v in r) for r in values.to_numpy())
