@@ -301,8 +301,10 @@ def test_registry_errors_name_the_field():
     with pytest.raises(ValueError, match="game: 'nope'"):
         make_game("nope")
     for name in GAMES:
-        with pytest.raises(ValueError, match="'bogus'"):
+        with pytest.raises(ValueError, match=f"^bogus: is not a parameter of the {name} game; known: "):
             make_game(name, bogus=1)
+        with pytest.raises(ValueError, match=f"^gamma: 'abc' is not a float \\(a parameter of the {name} game"):
+            make_game(name, gamma="abc")
     with pytest.raises(ValueError, match="domain: 'nope'"):
         make_game("narrow_road").domain("nope")
 
@@ -334,3 +336,35 @@ def test_intersection_accepts_types_as_a_list():
 def test_lq_rejects_bad_weights(kwargs, field):
     with pytest.raises(ValueError, match=f"^{field}:"):
         LinearQuadratic(**kwargs)
+
+
+@pytest.mark.parametrize("name", sorted(GAMES))
+@pytest.mark.parametrize("gamma", [-1.0, 0.0, math.nan, -math.inf, "nan"])
+def test_every_game_refuses_a_gamma_that_is_not_a_penalty_shape(name, gamma):
+    with pytest.raises(ValueError, match=r"^gamma: .* is not a penalty shape; give a positive number"):
+        make_game(name, gamma=gamma)
+    with pytest.raises(ValueError, match=r"^gamma: "):
+        GAMES[name](gamma=float(gamma))  # built directly, not through the registry
+
+
+@pytest.mark.parametrize("name", sorted(GAMES))
+@pytest.mark.parametrize("horizon", [0.0, -3.0, math.nan, math.inf])
+def test_every_game_refuses_a_horizon_that_is_not_positive_and_finite(name, horizon):
+    with pytest.raises(ValueError, match=r"^horizon: .* must be a positive, finite number of seconds"):
+        make_game(name, horizon=horizon)
+
+
+@pytest.mark.parametrize("name", sorted(GAMES))
+def test_good_gamma_and_horizon_are_kept(name):
+    game = make_game(name, gamma=math.inf, horizon=2.0)
+    assert game.gamma == math.inf and game.horizon == 2.0
+    assert make_game(name, gamma=0.001).gamma == 0.001
+
+
+@pytest.mark.parametrize("override,field", [("game.params.gamma=-1", "gamma"), ("game.params.gamma=.nan", "gamma"),
+                                            ("game.params.horizon=0", "horizon")])
+def test_training_configs_refuse_them_too(override, field):
+    from configs import load_config
+
+    with pytest.raises(ValueError, match=f"game \\(intersection\\): {field}: "):
+        load_config("intersection/hl-reference", [override])

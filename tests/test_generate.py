@@ -61,33 +61,59 @@ def test_parallel_output_is_bit_identical_to_serial(tmp_path):
     pd.testing.assert_frame_equal(a, b, check_exact=True)
 
 
-def test_killed_generation_resumes_to_the_same_content(tmp_path):
-    args = ["generate", "intersection", "--types", "a,a", "--n", "8", "--seed", "11", "--shard-size", "1",
-            "--no-progress"]
-    reference = tmp_path / "reference"
-    _cli(*args, "--out", str(reference))
-    expected = json.loads((reference / "manifest.json").read_text())["content_hash"]
+RESUMABLE = ["generate", "intersection", "--types", "a,a", "--n", "8", "--seed", "11", "--shard-size", "1",
+             "--no-progress"]
 
-    out = tmp_path / "killed"
-    proc = subprocess.Popen([sys.executable, "-m", "service.cli", *args, "--out", str(out)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+
+@pytest.fixture(scope="module")
+def uninterrupted_hash(tmp_path_factory) -> str:
+    reference = tmp_path_factory.mktemp("uninterrupted") / "ds"
+    assert main([*RESUMABLE, "--out", str(reference)]) == 0
+    return json.loads((reference / "manifest.json").read_text())["content_hash"]
+
+
+def _stop_mid_run(out: Path, sig: int, *extra: str) -> subprocess.CompletedProcess:
+    """Start `generate` in its own process group, send ``sig`` to the group (as a terminal's Ctrl-C does)
+    once two shards are finished, and return the finished process."""
+    proc = subprocess.Popen([sys.executable, "-m", "service.cli", *RESUMABLE, *extra, "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     deadline = time.time() + 300
-    def finished() -> int:
-        return len(list((out / "shards").glob("*.json"))) if (out / "shards").exists() else 0
-
-    while time.time() < deadline and finished() < 2:
+    while time.time() < deadline and _finished(out) < 2:
         time.sleep(0.05)
-    os.killpg(proc.pid, signal.SIGKILL)  # a real kill, mid-run
-    proc.wait()
-    done = finished()
-    assert 2 <= done < 8, "the kill should land mid-run"
+    os.killpg(proc.pid, sig)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert 2 <= _finished(out) < 8, "the signal should land mid-run"
     assert not (out / "manifest.json").exists()
+    return subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
+
+
+def _finished(out: Path) -> int:
+    return len(list((out / "shards").glob("*.json"))) if (out / "shards").exists() else 0
+
+
+def test_killed_generation_resumes_to_the_same_content(tmp_path, uninterrupted_hash):
+    out = tmp_path / "killed"
+    _stop_mid_run(out, signal.SIGKILL)  # a real kill, mid-run
     # a half-written file left by the kill is never read as a shard
     (out / "shards" / "shard-00007.parquet.tmp-99999").write_bytes(b"PAR1 half written")
-    _cli(*args, "--out", str(out))
+    _cli(*RESUMABLE, "--out", str(out))
     manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["content_hash"] == expected
+    assert manifest["content_hash"] == uninterrupted_hash
     assert not list((out / "shards").glob("*.tmp-*"))
+
+
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_ctrl_c_prints_one_line_exits_130_and_the_rerun_resumes(tmp_path, uninterrupted_hash, jobs):
+    out = tmp_path / "interrupted"
+    proc = _stop_mid_run(out, signal.SIGINT, "--jobs", jobs)
+    assert proc.returncode == 130, proc.stderr
+    assert "Traceback" not in proc.stderr and "Warning" not in proc.stderr, proc.stderr
+    assert proc.stderr.strip().splitlines()[-1] == (
+        f"nashlab generate: interrupted; rerun the same command to resume from the finished shards in {out}")
+    rerun = _cli(*RESUMABLE, "--jobs", jobs, "--out", str(out))
+    assert "generating" in rerun.stderr and "of 8 shards" in rerun.stderr  # resumed, not restarted
+    assert "generating 8 of 8" not in rerun.stderr
+    assert json.loads((out / "manifest.json").read_text())["content_hash"] == uninterrupted_hash
 
 
 def test_dask_backend_matches_loky(tmp_path):
