@@ -126,15 +126,22 @@ def test_a_garbage_manifest_is_named_on_load(reference, tmp_path):
         ds.load_dataset(out)
 
 
-def test_a_shard_that_is_not_the_one_the_manifest_lists_is_refused(reference, tmp_path):
+@pytest.mark.parametrize("old_format", [False, True])
+def test_a_shard_of_another_dataset_is_refused_on_load_and_regenerated(reference, tmp_path, old_format):
     """Each shard is whole and matches its sidecar, but shard 1 was swapped for another dataset's shard 1."""
     out = _copy(reference, tmp_path)
     other = tmp_path / "other"
     assert main(["generate", *_args(4), "--out", str(other)]) == 0
     for src, dst in zip(ds.shard_paths(other, SHARD), ds.shard_paths(out, SHARD)):
         shutil.copy(src, dst)
+    if old_format:  # no fingerprint to tell: the starts it solved still do
+        _old_format(out)
     with pytest.raises(ValueError, match=rf"^dataset: shard {_parquet(out)} does not hold the content manifest.json"):
         ds.load_dataset(out)
+    proc = _cli("generate", *ARGS, "--out", out)
+    assert proc.returncode == 0, proc.stderr
+    assert f"shard {_parquet(out)} holds another configuration's starts; regenerating it" in proc.stderr
+    assert ds.load_dataset(out)[0]["content_hash"] == json.loads((reference / ds.MANIFEST).read_text())["content_hash"]
 
 
 def _old_format(out: Path) -> None:
@@ -197,14 +204,18 @@ def test_evaluate_on_a_damaged_test_set_is_one_line_exit_2(reference, tmp_path):
         f"nashlab evaluate: error: test: shard {_parquet(out)} is damaged"), proc.stderr
 
 
-def test_deleted_config_json_resumes_only_the_same_configuration(reference, tmp_path):
+@pytest.mark.parametrize("damage", ["deleted", "garbled"])
+def test_a_lost_config_json_resumes_only_the_same_configuration(reference, tmp_path, damage):
     out = _copy(reference, tmp_path)
-    (out / "config.json").unlink()
+    if damage == "deleted":
+        (out / "config.json").unlink()
+    else:
+        (out / "config.json").write_bytes(b'{"fingerprint": "05')
     (out / ds.MANIFEST).unlink()
     before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
     proc = _cli("generate", *_args(4), "--out", out)  # another configuration
     assert proc.returncode == 2 and proc.stderr.startswith(f"nashlab generate: error: out: {out} holds shards but no "
-                                                           "config.json"), proc.stderr
+                                                           "readable config.json"), proc.stderr
     assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
     proc = _cli("generate", *ARGS, "--out", out)  # its own configuration: every shard is reused
     assert proc.returncode == 0 and "generating" not in proc.stderr, proc.stderr

@@ -151,21 +151,18 @@ def _check_directory(out: Path, config: GenerationConfig) -> None:
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(f"out: {out} exists and is not a directory; choose another --out")
     started = (out / "shards").exists() and any((out / "shards").glob("shard-*.json"))
-    if cfg_path.exists() and started:
-        try:
-            existing = json.loads(cfg_path.read_text())
-        except (UnicodeDecodeError, json.JSONDecodeError):
-            raise ValueError(f"out: {cfg_path} is not readable (a damaged dataset); choose another --out, or "
-                             "delete the directory to regenerate it") from None
-        if existing.get("fingerprint") != config.fingerprint():
+    existing = _read_json(cfg_path) if started else None
+    if existing is not None:
+        if existing.get("fingerprint") != fingerprint:
             old, new = existing.get("config", {}), config.to_dict()
             diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
             raise FileExistsError(f"out: {out} holds a dataset of a different configuration (differs in "
                                   f"{', '.join(diff) or 'settings'}); choose another --out or rerun with its settings")
-    elif started and {_recorded_fingerprint(p) for p in (out / "shards").glob("shard-*.json")} != {fingerprint}:
-        # config.json was deleted: the shards are reused only when each records this configuration
-        raise FileExistsError(f"out: {out} holds shards but no config.json, and not every shard records this "
-                              "configuration; choose another --out, or delete the directory to regenerate it")
+    elif started and {(_read_json(p) or {}).get("fingerprint") for p in (out / "shards").glob("shard-*.json")} != {
+            fingerprint}:
+        # config.json deleted or garbled: the shards are reused only when each records this configuration
+        raise FileExistsError(f"out: {out} holds shards but no readable config.json, and not every shard records "
+                              "this configuration; choose another --out, or delete the directory to regenerate it")
     elif out.exists() and any(p.name not in ("config.json", "shards") and not _ours_tmp(p) for p in out.iterdir()):
         raise FileExistsError(f"out: {out} is not empty and is not a nashlab dataset; choose another --out")
     try:
@@ -176,16 +173,26 @@ def _check_directory(out: Path, config: GenerationConfig) -> None:
     except OSError as exc:
         raise PermissionError(f"out: cannot write to {out} ({exc.strerror}); choose a writable --out") from None
     # (re)written until the first shard exists: a run that failed before solving anything locks nothing
-    ds.atomic_write_json(cfg_path, {"fingerprint": config.fingerprint(), "config": config.to_dict()})
+    ds.atomic_write_json(cfg_path, {"fingerprint": fingerprint, "config": config.to_dict()})
     for stale in [p for p in out.iterdir() if _ours_tmp(p)] + list((out / "shards").glob(f"*{ds.TMP_MARK}*")):
         stale.unlink()  # leftovers of a killed run; never read
 
 
-def _recorded_fingerprint(sidecar: Path) -> str | None:
+def _read_json(path: Path) -> dict | None:
+    """A JSON object from ``path``; None when it is missing or not one (damaged)."""
     try:
-        return json.loads(sidecar.read_text()).get("fingerprint")
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError):
+        obj = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         return None
+    return obj if isinstance(obj, dict) else None
+
+
+def _of_this_dataset(sidecar: dict, config: GenerationConfig, starts: np.ndarray, index: int) -> bool:
+    """Whether a (verified) shard holds this configuration's shard ``index``: the fingerprint it records
+    (older sidecars record none) and the starts it solved must be this configuration's."""
+    block = starts[index * config.shard_size:(index + 1) * config.shard_size]
+    return (sidecar.get("fingerprint", config.fingerprint()) == config.fingerprint()
+            and [o.get("x0") for o in sidecar.get("outcomes", [])] == block.tolist())
 
 
 def _ours_tmp(path: Path) -> bool:
@@ -211,6 +218,9 @@ def generate(config: GenerationConfig, out: str | os.PathLike, jobs: int = 1, ba
     n_shards = (len(starts) + size - 1) // size
     # a shard counts as done only when its files hold what its sidecar records (damaged ones are redone)
     sidecars = {i: s for i in range(n_shards) if (s := ds.read_shard_sidecar(out, i)) is not None}
+    for i in [i for i, s in sidecars.items() if not _of_this_dataset(s, config, starts, i)]:
+        log.warning("shard %s holds another configuration's starts; regenerating it", ds.shard_paths(out, i)[0])
+        del sidecars[i]
     todo = [i for i in range(n_shards) if i not in sidecars]
     done_starts = len(starts) - sum(len(starts[i * size:(i + 1) * size]) for i in todo)
     if todo:
