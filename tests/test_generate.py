@@ -33,7 +33,7 @@ def _cli(*args, env=None, check=True):
 def test_dataset_layout_manifest_and_columns(tmp_path):
     out = tmp_path / "ds"
     assert main(["generate", *SMALL, "--out", str(out)]) == 0
-    manifest, frame = load_dataset(out, verify=True)
+    manifest, frame = load_dataset(out)
     game = make_game("intersection")
     assert list(frame.columns) == column_names(game)
     assert manifest["counts"]["requested"] == 6 and manifest["counts"]["converged"] == 6
@@ -61,33 +61,59 @@ def test_parallel_output_is_bit_identical_to_serial(tmp_path):
     pd.testing.assert_frame_equal(a, b, check_exact=True)
 
 
-def test_killed_generation_resumes_to_the_same_content(tmp_path):
-    args = ["generate", "intersection", "--types", "a,a", "--n", "8", "--seed", "11", "--shard-size", "1",
-            "--no-progress"]
-    reference = tmp_path / "reference"
-    _cli(*args, "--out", str(reference))
-    expected = json.loads((reference / "manifest.json").read_text())["content_hash"]
+RESUMABLE = ["generate", "intersection", "--types", "a,a", "--n", "8", "--seed", "11", "--shard-size", "1",
+             "--no-progress"]
 
-    out = tmp_path / "killed"
-    proc = subprocess.Popen([sys.executable, "-m", "service.cli", *args, "--out", str(out)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+
+@pytest.fixture(scope="module")
+def uninterrupted_hash(tmp_path_factory) -> str:
+    reference = tmp_path_factory.mktemp("uninterrupted") / "ds"
+    assert main([*RESUMABLE, "--out", str(reference)]) == 0
+    return json.loads((reference / "manifest.json").read_text())["content_hash"]
+
+
+def _stop_mid_run(out: Path, sig: int, *extra: str) -> subprocess.CompletedProcess:
+    """Start `generate` in its own process group, send ``sig`` to the group (as a terminal's Ctrl-C does)
+    once two shards are finished, and return the finished process."""
+    proc = subprocess.Popen([sys.executable, "-m", "service.cli", *RESUMABLE, *extra, "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     deadline = time.time() + 300
-    def finished() -> int:
-        return len(list((out / "shards").glob("*.json"))) if (out / "shards").exists() else 0
-
-    while time.time() < deadline and finished() < 2:
+    while time.time() < deadline and _finished(out) < 2:
         time.sleep(0.05)
-    os.killpg(proc.pid, signal.SIGKILL)  # a real kill, mid-run
-    proc.wait()
-    done = finished()
-    assert 2 <= done < 8, "the kill should land mid-run"
+    os.killpg(proc.pid, sig)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert 2 <= _finished(out) < 8, "the signal should land mid-run"
     assert not (out / "manifest.json").exists()
+    return subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
+
+
+def _finished(out: Path) -> int:
+    return len(list((out / "shards").glob("*.json"))) if (out / "shards").exists() else 0
+
+
+def test_killed_generation_resumes_to_the_same_content(tmp_path, uninterrupted_hash):
+    out = tmp_path / "killed"
+    _stop_mid_run(out, signal.SIGKILL)  # a real kill, mid-run
     # a half-written file left by the kill is never read as a shard
     (out / "shards" / "shard-00007.parquet.tmp-99999").write_bytes(b"PAR1 half written")
-    _cli(*args, "--out", str(out))
+    _cli(*RESUMABLE, "--out", str(out))
     manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["content_hash"] == expected
+    assert manifest["content_hash"] == uninterrupted_hash
     assert not list((out / "shards").glob("*.tmp-*"))
+
+
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_ctrl_c_prints_one_line_exits_130_and_the_rerun_resumes(tmp_path, uninterrupted_hash, jobs):
+    out = tmp_path / "interrupted"
+    proc = _stop_mid_run(out, signal.SIGINT, "--jobs", jobs)
+    assert proc.returncode == 130, proc.stderr
+    assert "Traceback" not in proc.stderr and "Warning" not in proc.stderr, proc.stderr
+    assert proc.stderr.strip().splitlines()[-1] == (
+        f"nashlab generate: interrupted; rerun the same command to resume from the finished shards in {out}")
+    rerun = _cli(*RESUMABLE, "--jobs", jobs, "--out", str(out))
+    assert "generating" in rerun.stderr and "of 8 shards" in rerun.stderr  # resumed, not restarted
+    assert "generating 8 of 8" not in rerun.stderr
+    assert json.loads((out / "manifest.json").read_text())["content_hash"] == uninterrupted_hash
 
 
 def test_dask_backend_matches_loky(tmp_path):
@@ -126,7 +152,9 @@ def test_failed_starts_are_listed_with_their_reason(tmp_path):
 @pytest.mark.parametrize("args,field", [
     (["nosuchgame"], "game"),
     (["intersection", "--types", "a,x"], "types"),
-    (["intersection", "--box", "20:15,18:25,15:20,18:25"], "range"),
+    (["intersection", "--box", "20:15,18:25,15:20,18:25"], "box"),
+    (["intersection", "--box", "15:15,18:25,15:20,18:25"], "box"),  # zero width
+    (["intersection", "--box", "15:20,18:25"], "box"),
     (["intersection", "--domain", "nowhere"], "domain"),
     (["intersection", "--n", "0"], "n"),
     (["intersection", "--dt", "0.07"], "dt"),
@@ -134,6 +162,12 @@ def test_failed_starts_are_listed_with_their_reason(tmp_path):
     (["intersection", "--param", "bogus=1"], "bogus"),
     (["intersection", "--param", "gamma=abc"], "gamma"),
     (["intersection", "--param", "gamma=inf"], "gamma"),
+    (["intersection", "--param", "gamma=-1"], "gamma"),
+    (["intersection", "--param", "gamma=0"], "gamma"),
+    (["intersection", "--param", "gamma=nan"], "gamma"),
+    (["narrow_road", "--param", "gamma=NaN"], "gamma"),
+    (["intersection", "--param", "horizon=0"], "horizon"),
+    (["lq", "--param", "horizon=-1"], "horizon"),
     (["intersection", "--tol", "nan"], "tol"),
     (["intersection", "--jobs", "0"], "jobs"),
 ])
@@ -142,24 +176,51 @@ def test_bad_input_is_one_line_exit_2(tmp_path, args, field):
                 "--out", str(tmp_path / "ds"), check=False)
     assert proc.returncode == 2
     lines = [line for line in proc.stderr.splitlines() if line.strip()]
-    assert len(lines) == 1 and field in lines[0], proc.stderr
+    assert len(lines) == 1 and lines[0].startswith(f"nashlab generate: error: {field}: "), proc.stderr
     assert not (tmp_path / "ds").exists()
+
+
+def test_nan_gamma_is_not_called_infinite(tmp_path):
+    proc = _cli("generate", "intersection", "--param", "gamma=nan", "--out", str(tmp_path / "ds"), check=False)
+    # refused as not a number at all; today it is taken for the hard penalty ("gamma=inf ... no derivatives")
+    assert proc.returncode == 2 and proc.stderr.startswith("nashlab generate: error: gamma: nan is not a penalty shape")
+    assert "gamma=inf" not in proc.stderr and "has no derivatives" not in proc.stderr
 
 
 def _write_csv(path: Path, rows, columns):
     pd.DataFrame(rows, columns=columns).to_csv(path, index=False)
 
 
-@pytest.mark.parametrize("rows,columns,field", [
-    ([[16.0, 20.0, 17.0]], ["d1", "v1", "d2"], "v2"),
-    ([[16.0, 20.0, float("nan"), 21.0]], ["d1", "v1", "d2", "v2"], "d2"),
-    ([[16.0, 20.0, 17.0, 21.0, 1.0]], ["d1", "v1", "d2", "v2", "extra"], "extra"),
+@pytest.mark.parametrize("content,problem", [
+    ("d1,v1,d2\n16,20,17\n", "lacks column(s) v2"),
+    ("d1,v1,d2,v2\n16,20,,21\n", "row 1 column d2 is empty, NaN, infinite"),
+    ("d1,v1,d2,v2\n16,20,17,nan\n", "row 1 column v2 is empty, NaN, infinite"),
+    ("d1,v1,d2,v2\n16,20,17,21\n16,inf,17,21\n", "row 2 column v1 is empty, NaN, infinite"),
+    ("d1,v1,d2,v2\n16,20,17,-inf\n", "row 1 column v2 is empty, NaN, infinite"),
+    ("d1,v1,d2,v2,extra\n16,20,17,21,1\n", "has unknown column(s) extra"),
+    ("d1,v1,d2,v2\n", "has no rows"),
+    ("", "is empty"),
+    ("\n\n", "is not a readable CSV"),
+    ("d1,v1,d2,v2\n16,20,17,21\n16,20,17,21,5\n", "is not a readable CSV"),
+    (b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR\xff\xfe\x00", "is not a text CSV file"),
 ])
-def test_bad_csv_is_one_line_exit_2(tmp_path, rows, columns, field):
+def test_bad_csv_is_one_line_exit_2_naming_the_file(tmp_path, content, problem):
     csv = tmp_path / "starts.csv"
-    _write_csv(csv, rows, columns)
+    csv.write_bytes(content if isinstance(content, bytes) else content.encode())
     proc = _cli("generate", "intersection", "--initial-states", str(csv), "--out", str(tmp_path / "ds"), check=False)
-    assert proc.returncode == 2 and field in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert proc.stderr.startswith(f"nashlab generate: error: initial-states: {csv} {problem}"), proc.stderr
+    assert not (tmp_path / "ds").exists()
+
+
+def test_initial_states_with_a_box_is_refused(tmp_path):
+    csv = tmp_path / "starts.csv"
+    _write_csv(csv, [[16.0, 20.0, 17.0, 21.0]], ["d1", "v1", "d2", "v2"])
+    proc = _cli("generate", "intersection", "--initial-states", str(csv), "--box", "15:20,18:25,15:20,18:25",
+                "--out", str(tmp_path / "ds"), check=False)
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert proc.stderr.startswith("nashlab generate: error: box: cannot be combined with initial states")
+    assert not (tmp_path / "ds").exists()
 
 
 def test_existing_directory_of_another_configuration_is_refused_untouched(tmp_path):
@@ -185,7 +246,7 @@ def test_unwritable_directory_is_refused(tmp_path):
 def test_narrow_road_dataset(tmp_path):
     out = tmp_path / "nr"
     assert main(["generate", "narrow_road", "--n", "2", "--seed", "0", "--out", str(out), "--no-progress"]) == 0
-    manifest, frame = load_dataset(out, verify=True)
+    manifest, frame = load_dataset(out)
     assert manifest["counts"]["converged"] == 2
     assert {"omega1", "u1", "omega2", "u2", "costate2_psi2"} <= set(frame.columns)
     # the chosen equilibria swerve apart (values of a few units) rather than drive through (V ~ -600)
