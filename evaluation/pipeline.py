@@ -122,7 +122,7 @@ def evaluate(model: LoadedModel, test: TestSet, settings: EvalSettings = EvalSet
 
     info = model.info
     summary = {
-        "model": {"source": info.source, "kind": info.kind, "run_id": info.run_id, **_jsonable(info.identity())},
+        "model": _jsonable(info.describe()),
         "test": test.describe(),
         "settings": asdict(settings),
         "rates": {name: (r.as_dict() if r is not None else None) for name, r in

@@ -2,8 +2,8 @@
 
 Inputs are the runs that ``nashlab evaluate`` logged to (metrics ``eval/<label>/<name>``, artifacts
 ``evaluation/<label>/rollout.npz``) and the training runs' own identity (game, types, method, activation,
-boundary norm, seed; see :func:`evaluation.models.run_identity`). One :class:`Record` is one run evaluated
-on one test set (``label`` = the test set's domain, ``gt`` or ``xp``).
+boundary norm, seed: its ``nashlab.*`` tags, :meth:`configs.identity.RunIdentity.from_tags`). One
+:class:`Record` is one run evaluated on one test set (``label`` = the test set's domain, ``gt`` or ``xp``).
 
 Tables (each written as ``tableN.md``, ``tableN.tex`` and ``tableN.csv``; the CSV holds the numbers,
 the Markdown/LaTeX the formatted cells):
@@ -45,8 +45,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from configs.identity import RunIdentity
 from evaluation.metrics import Rate, count_key
-from evaluation.models import download_value_model, parse_types, run_identity
+from evaluation.models import download_value_model, parse_types
 
 log = logging.getLogger(__name__)
 
@@ -103,15 +104,16 @@ def records_from_runs(runs) -> list[Record]:
                 by_label.setdefault(m.group(1), {})[m.group(2)] = value
         if not by_label:
             continue
-        tags, params = run.data.tags, run.data.params
-        ident = run_identity(tags, params)
-        game = ident["game"] or tags.get("eval/game")
-        types = ident["types"] or parse_types(tags.get("eval/types"))
+        tags = run.data.tags
+        ident = RunIdentity.from_tags(tags)  # None: a run nashlab did not train; the test set names game, types
+        game = ident.game if ident else tags.get("eval/game")
+        types = ident.types if ident else (parse_types(tags["eval/types"]) if tags.get("eval/types") else None)
         for label, metrics in sorted(by_label.items()):
-            out.append(Record(run_id=run.info.run_id, label=label, game=game, types=types, method=ident["method"],
-                              activation=_activation(ident["activation"]), boundary_norm=ident["boundary_norm"],
-                              seed=None if ident["seed"] is None else str(ident["seed"]), metrics=metrics,
-                              run_name=run.info.run_name))
+            out.append(Record(run_id=run.info.run_id, label=label, game=game, types=types,
+                              method=ident.method_label if ident else None,
+                              activation=_activation(ident.activation) if ident else None,
+                              boundary_norm=ident.boundary_norm.upper() if ident and ident.boundary_norm else None,
+                              seed=str(ident.seed) if ident else None, metrics=metrics, run_name=run.info.run_name))
     return out
 
 
@@ -523,11 +525,13 @@ def history_figures(client, runs, out: Path, value_key=r"val.*value_mae", gamma_
         keys = list(run.data.metrics)
         vkey = next((k for k in sorted(keys) if vk.search(k) and not k.startswith("eval/")), None)
         gkey = next((k for k in sorted(keys) if gk.search(k)), None)
-        ident = run_identity(run.data.tags, run.data.params)
-        name = f"{ident['method'] or '?'} {','.join(ident['types'] or ())} {run.info.run_name or run.info.run_id[:8]}"
+        ident = RunIdentity.from_tags(run.data.tags)
+        method = ident.method_label if ident else None
+        types = ",".join(ident.types or ()) if ident else ""
+        name = f"{method or '?'} {types} {run.info.run_name or run.info.run_id[:8]}"
         if vkey:
             curves.append((name, client.get_metric_history(run.info.run_id, vkey)))
-        if gkey and ident["method"] == "VH":
+        if gkey and method == "VH":
             hist = client.get_metric_history(run.info.run_id, gkey)
             if len({m.value for m in hist}) > 1:
                 hard.append((name, hist, curves[-1][1] if vkey else []))

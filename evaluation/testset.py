@@ -7,13 +7,12 @@ evaluation rebuilds the game from it, so the closed loop, the collision test and
 refer to the same game.
 
 **Disjointness.** A test set must not share starts with the model's training data. The training data of
-a model are found (see :mod:`evaluation.models`) in its MLflow run's dataset inputs (``source`` = the
-dataset directory or its ``file://`` URI, ``digest`` = its ``content_hash``), in run params whose value is
-a dataset directory, or in the ``training_data`` list of the model file's ``nashlab.json``. Each such
-dataset's manifest lists its ``initial_states``; a test start equal to one of them (to 1e-6 in every
-component), or a test set whose content hash equals a training digest, makes :func:`check_disjoint`
-refuse unless forced (a digest may be a prefix of the content hash: ``nashlab train`` logs its first 32
-hex digits). Training data that cannot be read are reported as unverified, not refused.
+a model are its recorded identity's (:class:`configs.identity.RunIdentity`, the same for a run id, a
+checkpoint and an exported ``value_model.pt``; see :mod:`evaluation.models`). Each such dataset's manifest
+lists its ``initial_states``; a test start equal to one of them (to 1e-6 in every component), or a test set
+whose content hash equals a training dataset's, makes :func:`check_disjoint` refuse unless forced. Training
+data that cannot be read, and models that record none (foreign TorchScript files), are reported as
+unverified, not refused.
 """
 
 from __future__ import annotations

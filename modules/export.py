@@ -7,6 +7,10 @@ start (not time to go), physical state units, values in physical units with the 
 
 :func:`load_value_model` accepts either such a file or a Lightning checkpoint written by ``nashlab train``
 (the checkpoint's hyper-parameters hold the whole config, so the network is rebuilt from it).
+
+What the model is travels with it (:class:`configs.identity.RunIdentity`): :func:`export_value_model` writes it
+as the TorchScript extra file ``nashlab.json``; :class:`StoreTrainingData` puts the run's dataset summary
+into every checkpoint under ``nashlab_training_data`` (the config is already in its hyper-parameters).
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ import warnings
 import zipfile
 from pathlib import Path
 
+import pytorch_lightning as pl
 import torch
 from torch import nn
 
@@ -48,15 +53,32 @@ def interchange_model(problem) -> torch.jit.ScriptModule:
         return torch.jit.script(InterchangeValueModel(network, problem.game.horizon, tuple(problem.game.state_names)))
 
 
-def export_value_model(problem, path: str | Path) -> Path:
-    """Write the interchange model of ``problem`` (a learner's ``.problem``) to ``path``."""
+IDENTITY_FILE = "nashlab.json"
+CHECKPOINT_TRAINING_DATA = "nashlab_training_data"
+
+
+def export_value_model(problem, path: str | Path, identity=None) -> Path:
+    """Write the interchange model of ``problem`` (a learner's ``.problem``) to ``path``, with ``identity``
+    (a :class:`configs.identity.RunIdentity`) as its extra file ``nashlab.json``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     model = interchange_model(problem)
+    extra = {IDENTITY_FILE: identity.to_json()} if identity is not None else {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
-        model.save(str(path))
+        model.save(str(path), _extra_files=extra)
     return path
+
+
+class StoreTrainingData(pl.Callback):
+    """Keeps the run's dataset summary (``datamodule.dataset_summary()``) in every checkpoint it writes, so a
+    checkpoint alone says what it was trained on (evaluation's train/test overlap check reads it)."""
+
+    def __init__(self, summary: dict):
+        self.summary = summary
+
+    def on_save_checkpoint(self, trainer, pl_module, checkpoint: dict) -> None:
+        checkpoint[CHECKPOINT_TRAINING_DATA] = self.summary
 
 
 def _is_torchscript(path: Path) -> bool:

@@ -11,7 +11,8 @@ tracking URI (default: the SQLite store ``<workdir>/mlflow.db``, artifacts under
 * inputs: the ground-truth dataset(s) with their content hash as digest;
 * artifacts: ``checkpoints/final.ckpt``, ``model/value_model.pt`` (the interchange TorchScript model),
   ``config.yaml`` (the resolved config);
-* tags: game, types, method, preset, git commit (``mlflow.source.git.commit``).
+* tags: the run's identity (:meth:`configs.identity.RunIdentity.to_tags`: ``nashlab.*`` plus the plain game,
+  types, method, preset), git commit (``mlflow.source.git.commit``).
 
 The whole config, the dataset and the tracking store are checked before the run starts; every input
 error is a ``ValueError`` naming the field and the fix.
@@ -71,10 +72,8 @@ class TrainingResult:
     metrics: dict = field(default_factory=dict)
 
 
-def _tags(config) -> dict[str, str]:
-    types = config.game.params.get("types")
-    return {"game": config.game.name, "types": ",".join(types) if types else "", "method": config.method.name,
-            "preset": config.name, "mlflow.source.git.commit": git_commit()}
+def _tags(identity) -> dict[str, str]:
+    return {**identity.to_tags(), "mlflow.source.git.commit": git_commit()}
 
 
 def _log_datasets(client, run_id: str, summary: dict) -> None:
@@ -122,7 +121,8 @@ def build_trainer(config, *, logger, checkpoint_dir: Path, max_time: timedelta |
         default_root_dir=str(checkpoint_dir.parent))
 
 
-def _start_tracking(config, datamodule, workdir: Path, tracking_uri: str | None, experiment: str, run_params: dict):
+def _start_tracking(config, datamodule, workdir: Path, tracking_uri: str | None, experiment: str, run_params: dict,
+                    identity):
     """An MLFlowLogger with its run created: tags, every config field and the run's budget as params, the
     datasets as inputs."""
     from pytorch_lightning.loggers import MLFlowLogger
@@ -134,7 +134,7 @@ def _start_tracking(config, datamodule, workdir: Path, tracking_uri: str | None,
     initialise_tracking_store(tracking_uri)
     logger = MLFlowLogger(experiment_name=experiment, run_name=config.name.replace("/", "-"),
                           tracking_uri=tracking_uri,
-                          artifact_location=default_artifact_root(workdir), tags=_tags(config))
+                          artifact_location=default_artifact_root(workdir), tags=_tags(identity))
     params = {**flatten(config), **{f"run.{k}": str(v) for k, v in run_params.items()}}
     summary = datamodule.dataset_summary()
     for role, info in summary.items():
@@ -170,9 +170,10 @@ def train(config, *, workdir=None, tracking_uri: str | None = None, track: bool 
     import torch
 
     from configs.experiment import TOY_GAME
+    from configs.identity import RunIdentity
     from configs.workdir import resolve_workdir
     from datamodules import build_datamodule
-    from modules.export import export_value_model
+    from modules.export import StoreTrainingData, export_value_model
     from modules.learners import build_learner
 
     workdir = resolve_workdir(workdir)
@@ -181,18 +182,20 @@ def train(config, *, workdir=None, tracking_uri: str | None = None, track: bool 
     pl.seed_everything(config.trainer.seed, verbose=False)
     learner = build_learner(config)
     datamodule = build_datamodule(config, learner.problem.game)  # reads and checks the data before any run exists
+    identity = RunIdentity.from_config(config, training_data=datamodule.dataset_summary())
     logger, run_id = None, None
     (workdir / "checkpoints").mkdir(exist_ok=True)
     if track:
         logger = _start_tracking(config, datamodule, workdir, tracking_uri, experiment,
                                  {"max_time": max_time, "stop_after_steps": stop_after_steps,
-                                  "resume_from": resume_from})
+                                  "resume_from": resume_from}, identity)
         run_id = logger.run_id
         checkpoint_dir = workdir / "checkpoints" / run_id
     else:
         checkpoint_dir = Path(tempfile.mkdtemp(prefix="untracked-", dir=workdir / "checkpoints"))
     trainer = build_trainer(config, logger=logger, checkpoint_dir=checkpoint_dir, max_time=max_time,
-                            stop_after_steps=stop_after_steps, progress=progress, callbacks=callbacks)
+                            stop_after_steps=stop_after_steps, progress=progress,
+                            callbacks=[StoreTrainingData(datamodule.dataset_summary()), *(callbacks or [])])
     threads = torch.get_num_threads()
     if config.trainer.cpu_threads is not None:
         torch.set_num_threads(config.trainer.cpu_threads)
@@ -205,7 +208,7 @@ def train(config, *, workdir=None, tracking_uri: str | None = None, track: bool 
         trainer.save_checkpoint(checkpoint)
         value_model = None
         if config.game.name != TOY_GAME:
-            value_model = export_value_model(learner.problem, checkpoint_dir / "value_model.pt")
+            value_model = export_value_model(learner.problem, checkpoint_dir / "value_model.pt", identity=identity)
         if logger is not None:
             _finish_tracking(logger, config, trainer.global_step, metrics, checkpoint, value_model)
     except BaseException:

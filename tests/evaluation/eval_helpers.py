@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 import torch
 
+from configs.identity import RunIdentity, TrainingData
 from games.pmp import dataset as ds
 
 
@@ -58,8 +59,18 @@ def tiny_model(game, seed: int = 0, width: int = 16) -> torch.jit.ScriptModule:
     return scripted(SwapMLP(game.player_dims[0], width))
 
 
-def save_model(module, path: Path, meta: dict | None = None) -> Path:
-    extra = {"nashlab.json": json.dumps(meta, default=str)} if meta else {}
+def identity(game: str = "intersection", types: str | None = "a,a", method: str = "supervised", seed: int = 0,
+             training: tuple = (), activation: str = "tanh", boundary_norm: str | None = None) -> RunIdentity:
+    """A run identity as ``nashlab train`` records it; ``training`` = ``(path, content_hash)`` pairs."""
+    data = tuple(TrainingData("training", str(path), digest, 1) for path, digest in training)
+    return RunIdentity(game=game, game_params=(("types", tuple(types.split(","))),) if types else (),
+                       types=tuple(types.split(",")) if types else None, method=method, preset="test",
+                       activation=activation, boundary_norm=boundary_norm, seed=seed, training_data=data)
+
+
+def save_model(module, path: Path, ident: RunIdentity | None = None) -> Path:
+    """A TorchScript file, with ``ident`` as its ``nashlab.json`` as ``nashlab train`` exports it."""
+    extra = {"nashlab.json": ident.to_json()} if ident else {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
         torch.jit.save(module, str(path), _extra_files=extra)

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
-from eval_helpers import save_model, tiny_model
+from eval_helpers import identity, save_model, tiny_model
 
 from games.registry import make_game
 from service.cli import main
@@ -29,7 +29,7 @@ def _error(capsys) -> str:
 
 
 def test_model_file_with_metadata_evaluates(case1, real_test_set, tmp_path, capsys):
-    model = save_model(tiny_model(case1), tmp_path / "m.pt", {"game": "intersection", "types": "a,a", "method": "SL"})
+    model = save_model(tiny_model(case1), tmp_path / "m.pt", identity())
     out = tmp_path / "out"
     assert main(_evaluate("--model", model, "--test", real_test_set, "--out", out, "--workdir", tmp_path)) == 0
     summary = json.loads((out / "summary.json").read_text())
@@ -42,8 +42,8 @@ def test_model_file_with_metadata_evaluates(case1, real_test_set, tmp_path, caps
 @pytest.mark.parametrize("make, field", [
     (lambda tmp, g: tmp / "missing.pt", "model: "),
     (lambda tmp, g: save_model(tiny_model(make_game("narrow_road")), tmp / "m9.pt"), "state dimension: "),
-    (lambda tmp, g: save_model(tiny_model(g), tmp / "nr.pt", {"game": "narrow_road"}), "game: "),
-    (lambda tmp, g: save_model(tiny_model(g), tmp / "ana.pt", {"game": "intersection", "types": ["a", "na"]}),
+    (lambda tmp, g: save_model(tiny_model(g), tmp / "nr.pt", identity("narrow_road", None)), "game: "),
+    (lambda tmp, g: save_model(tiny_model(g), tmp / "ana.pt", identity(types="a,na")),
      "types: "),
     (lambda tmp, g: (tmp / "junk.pt").write_text("not a model") and tmp / "junk.pt", "model: "),
 ])
@@ -54,7 +54,7 @@ def test_bad_input_exits_2_naming_the_field(make, field, case1, real_test_set, t
 
 
 def test_game_and_types_flags_never_override_what_a_model_records(case1, real_test_set, tmp_path, capsys):
-    model = save_model(tiny_model(case1), tmp_path / "m.pt", {"game": "intersection", "types": "a,a"})
+    model = save_model(tiny_model(case1), tmp_path / "m.pt", identity())
     assert main(_evaluate("--model", model, "--test", real_test_set, "--types", "na,na", "--workdir", tmp_path)) == 2
     assert _error(capsys).startswith("nashlab evaluate: error: types: ")
     assert main(_evaluate("--model", model, "--test", real_test_set, "--types", "a,a", "--game", "intersection",
@@ -68,8 +68,7 @@ def test_missing_test_set_exits_2(case1, tmp_path, capsys):
 
 
 def test_test_set_sharing_training_starts_is_refused_unless_forced(case1, real_test_set, tmp_path, capsys):
-    meta = {"game": "intersection", "types": "a,a", "training_data": [{"path": str(real_test_set)}]}
-    model = save_model(tiny_model(case1), tmp_path / "m.pt", meta)
+    model = save_model(tiny_model(case1), tmp_path / "m.pt", identity(training=[(real_test_set, "")]))
     assert main(_evaluate("--model", model, "--test", real_test_set, "--workdir", tmp_path)) == 2
     assert "error: test: 3 of 3 test starts are in the model's training data" in _error(capsys)
     out = tmp_path / "forced"
@@ -106,15 +105,15 @@ def test_several_models_on_several_test_sets(case1, real_test_set, tmp_path, cap
     t = np.linspace(0.0, 3.0, 151)
     x = np.repeat(game.sample("gt", 2, np.random.default_rng(9))[:, None, :], 151, axis=1)
     write_dataset(tmp_path / "test_a_na", game, t, x, np.zeros((2, 151, 2)), [np.zeros((2, 151, 1))] * 2)
-    m_aa = save_model(tiny_model(case1), tmp_path / "m_aa.pt", {"game": "intersection", "types": "a,a"})
-    m_ana = save_model(tiny_model(case1, seed=1), tmp_path / "m_ana.pt", {"game": "intersection", "types": "a,na"})
+    m_aa = save_model(tiny_model(case1), tmp_path / "m_aa.pt", identity())
+    m_ana = save_model(tiny_model(case1, seed=1), tmp_path / "m_ana.pt", identity(types="a,na"))
     out = tmp_path / "out"
     assert main(_evaluate("--model", m_aa, m_ana, "--test", real_test_set, tmp_path / "test_a_na", "--out", out,
                           "--workdir", tmp_path)) == 0
     assert sorted(p.name for p in out.iterdir()) == ["m_aa-gt", "m_ana-gt"]
     assert json.loads((out / "m_ana-gt" / "summary.json").read_text())["test"]["types"] == ["a", "na"]
     assert json.loads((out / "m_aa-gt" / "summary.json").read_text())["test"]["n"] == 3
-    m_nana = save_model(tiny_model(case1), tmp_path / "m_nana.pt", {"game": "intersection", "types": "na,na"})
+    m_nana = save_model(tiny_model(case1), tmp_path / "m_nana.pt", identity(types="na,na"))
     assert main(_evaluate("--model", m_aa, m_nana, "--test", real_test_set, tmp_path / "test_a_na",
                           "--workdir", tmp_path)) == 2
     assert "error: types: the model was trained for types na,na" in _error(capsys)

@@ -7,7 +7,7 @@ import re
 
 import pandas as pd
 import pytest
-from eval_helpers import save_model, tiny_model
+from eval_helpers import identity, save_model, tiny_model
 
 from games.registry import make_game
 from service.cli import main
@@ -18,10 +18,8 @@ def _make_run(client, exp_id, tmp_path, method, seed, params):
     folder = tmp_path / f"{method}-{seed}"
     folder.mkdir()
     path = save_model(tiny_model(game, seed=seed), folder / "value_model.pt")
-    run = client.create_run(exp_id, tags={"game": "intersection", "types": "a,a", "method": method},
+    run = client.create_run(exp_id, tags=identity(method=method, seed=seed, **params).to_tags(),
                             run_name=f"{method}-{seed}")
-    for key, value in {"network.activation": "tanh", "seed": seed, **params}.items():
-        client.log_param(run.info.run_id, key, value)
     client.log_artifact(run.info.run_id, str(path))
     client.set_terminated(run.info.run_id)
     return run.info.run_id
@@ -33,7 +31,7 @@ def two_runs(tracking_uri, tmp_path):
 
     client = MlflowClient(tracking_uri=tracking_uri)
     exp_id = client.create_experiment("case1", artifact_location=(tmp_path / "artifacts").as_uri())
-    return client, {"HL": _make_run(client, exp_id, tmp_path, "hybrid", 0, {"method.boundary_norm": "l1"}),
+    return client, {"HL": _make_run(client, exp_id, tmp_path, "hybrid", 0, {"boundary_norm": "l1"}),
                     "SL": _make_run(client, exp_id, tmp_path, "supervised", 1, {})}
 
 
@@ -140,7 +138,7 @@ def test_hardening_and_training_curves(tracking_uri, tmp_path):
 
     client = MlflowClient(tracking_uri=tracking_uri)
     exp = client.create_experiment("vh", artifact_location=(tmp_path / "a").as_uri())
-    run = client.create_run(exp, tags={"game": "intersection", "types": "a,a", "method": "value_hardening"})
+    run = client.create_run(exp, tags=identity(method="value_hardening", boundary_norm="l1").to_tags())
     metrics = [Metric("train/hardening_gamma", 0.001 + 0.1 * k, 0, k) for k in range(6)]
     metrics += [Metric("val/value_mae", 10.0 / (k + 1), 0, k) for k in range(6)]
     client.log_batch(run.info.run_id, metrics=metrics)
@@ -159,7 +157,7 @@ def test_report_builds_table3_from_runs_of_all_four_type_pairs(tracking_uri, tmp
     game = make_game("intersection")
     records = []
     for k, types in enumerate((("a", "a"), ("a", "na"), ("na", "a"), ("na", "na"))):
-        run = client.create_run(exp, tags={"game": "intersection", "types": ",".join(types), "method": "hybrid"})
+        run = client.create_run(exp, tags=identity(types=",".join(types), method="hybrid").to_tags())
         folder = tmp_path / f"m{k}" / "model"
         folder.mkdir(parents=True)
         save_model(tiny_model(game, seed=k), folder / "value_model.pt")
