@@ -11,9 +11,10 @@ Used by ``nashlab evaluate`` and by the report. Outputs of :func:`write_outputs`
   gt_value`` (float32), which the report's figures read back;
 * ``trajectories.png`` (Case 1) or ``distance.png`` (Case 2), the single-model figure.
 
-Logged to a run (:func:`log_to_mlflow`): metrics ``eval/<label>/<name>`` (the flat ``summary["metrics"]``),
-tags ``eval/<label>/test_path``, ``eval/<label>/test_hash``, ``eval/game``, ``eval/types``, and the
-files above as artifacts under ``evaluation/<label>/``.
+Logged to a run (:func:`log_to_mlflow`) under the test set's key ``KEY`` (``LABEL-HASH``, see
+:func:`evaluation.run.test_set_key`): metrics ``eval/KEY/<name>`` (the flat ``summary["metrics"]``), tags
+``eval/KEY/label``, ``eval/KEY/test_path``, ``eval/KEY/test_hash``, ``eval/KEY/selection``, ``eval/game``,
+``eval/types``, and the files above as artifacts under ``evaluation/KEY/``.
 """
 
 from __future__ import annotations
@@ -34,6 +35,10 @@ from evaluation.models import LoadedModel
 from evaluation.testset import TestSet
 
 log = logging.getLogger(__name__)
+
+
+#: every file :func:`write_outputs` may write into its directory
+OUTPUT_FILES = ("trajectories.csv", "summary.json", "rollout.npz", "trajectories.png", "distance.png")
 
 
 @dataclass(frozen=True)
@@ -166,31 +171,32 @@ def write_outputs(evaluation: Evaluation, out, game, figure: bool = True) -> lis
     paths[1].write_text(json.dumps(_jsonable(evaluation.summary), indent=2, sort_keys=True) + "\n")
     np.savez_compressed(paths[2], **evaluation.arrays)
     if figure:
-        from evaluation import report
+        from evaluation.figures import single_model_figure
 
         title = evaluation.summary["model"].get("method") or Path(evaluation.summary["model"]["source"]).stem
         domain = game.domains.get(evaluation.summary["test"]["domain"] or "")
-        path = report.single_model_figure(game, evaluation.arrays, title, out, domain)
+        path = single_model_figure(game, evaluation.arrays, title, out, domain)
         if path is not None:
             paths.append(path)
     return paths
 
 
-def log_to_mlflow(evaluation: Evaluation, run_id: str, tracking_uri: str | None, paths: list[Path]) -> None:
-    """Metrics, tags and artifacts of the module docstring on run ``run_id``."""
+def log_to_mlflow(evaluation: Evaluation, run_id: str, tracking_uri: str | None, paths: list[Path],
+                  key: str) -> None:
+    """Metrics, tags and artifacts of the module docstring on run ``run_id``, under the test set's ``key``."""
     from mlflow.entities import Metric, RunTag
     from mlflow.tracking import MlflowClient
 
     client = MlflowClient(tracking_uri=tracking_uri)
-    label = evaluation.summary["test"]["label"]
     now = int(time.time() * 1000)
-    metrics = [Metric(f"eval/{label}/{k}", float(v), now, 0) for k, v in evaluation.summary["metrics"].items()
+    metrics = [Metric(f"eval/{key}/{k}", float(v), now, 0) for k, v in evaluation.summary["metrics"].items()
                if isinstance(v, int | float) and math.isfinite(float(v))]
     test = evaluation.summary["test"]
-    tags = [RunTag(f"eval/{label}/test_path", str(test["path"])), RunTag(f"eval/{label}/test_hash",
-                                                                         str(test["content_hash"])),
+    tags = [RunTag(f"eval/{key}/label", test["label"]), RunTag(f"eval/{key}/test_path", str(test["path"])),
+            RunTag(f"eval/{key}/test_hash", str(test["content_hash"])), RunTag(f"eval/{key}/selection",
+                                                                              test["selection"]),
             RunTag("eval/game", test["game"]), RunTag("eval/types", ",".join(test["types"]))]
     for i in range(0, len(metrics), 900):
         client.log_batch(run_id, metrics=metrics[i:i + 900], tags=tags if i == 0 else [])
     for path in paths:
-        client.log_artifact(run_id, str(path), artifact_path=f"evaluation/{label}")
+        client.log_artifact(run_id, str(path), artifact_path=f"evaluation/{key}")

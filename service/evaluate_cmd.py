@@ -1,6 +1,7 @@
 """``nashlab evaluate``: closed-loop safety and ground-truth errors of value models on test sets.
 
-All inputs are checked before the first evaluation starts. Several ``--model`` and ``--test`` values
+Argument parsing and printing; the work is :func:`evaluation.run.evaluate_models`, which checks all
+inputs (and output directories) before the first evaluation starts. Several ``--model`` and ``--test`` values
 evaluate every model on each test set of its game and types in one process (a whole Table I at once).
 """
 
@@ -8,13 +9,13 @@ from __future__ import annotations
 
 import argparse
 import logging
-from pathlib import Path
 
 from configs.workdir import default_tracking_uri, resolve_workdir
 from evaluation.closed_loop import INTEGRATORS, VALUE_RULES
-from evaluation.models import check_state_dimension, load_model, parse_types
-from evaluation.pipeline import EvalSettings, evaluate, log_to_mlflow, write_outputs
-from evaluation.testset import check_compatible, check_disjoint, load_test_set, sanitise_label, select, starts_from_csv
+from evaluation.models import parse_types
+from evaluation.pipeline import EvalSettings
+from evaluation.run import evaluate_models, load_models, test_set_key
+from evaluation.testset import load_test_set, select, starts_from_csv
 from games.registry import make_game
 
 log = logging.getLogger(__name__)
@@ -35,34 +36,12 @@ def _line(name: str, rate: dict | None) -> str:
             f"[95% CI {100 * rate['lo']:.2f}, {100 * rate['hi']:.2f}]")
 
 
-def _pairs(args, models, tests):
-    """(model, test) pairs to evaluate: each model on every test set of its game and types.
-
-    With one model and one test set a mismatch is an error at once; with several, a model is paired with
-    the matching test sets, and one that matches none is an error naming the field.
-    """
-    pairs = []
-    for spec, model in models:
-        matching, first_error = [], None
-        for test in tests:
-            try:
-                check_compatible(test, model.info)
-                check_state_dimension(model.module, test.game, device=args.device)
-            except ValueError as exc:
-                first_error = first_error or exc
-                continue
-            matching.append(test)
-        if not matching:
-            raise first_error
-        pairs += [(spec, model, test) for test in matching]
-    return pairs
-
-
-def _report(spec, test, result, logged: bool, out: Path) -> None:
-    s = result.summary
+def _report(result) -> None:
+    s = result.evaluation.summary
     rates = s["rates"]
     who = " ".join(str(v) for v in (s["model"].get("method"), ",".join(s["test"]["types"]) or None) if v)
-    print(f"{spec} {who} on {test.label} ({s['test']['n']} starts, rollout {s['seconds']['rollout']:.2f} s)")
+    print(f"{result.model.info.source} {who} on {test_set_key(result.test)} ({s['test']['n']} starts, rollout "
+          f"{s['seconds']['rollout']:.2f} s)")
     print("  " + _line("collisions", rates["collision"]))
     print("  " + _line("avoidable collisions", rates["avoidable_collision"]))
     for key in ("collision_continuous", "avoidable_collision_continuous"):
@@ -72,18 +51,7 @@ def _report(spec, test, result, logged: bool, out: Path) -> None:
         e = s["errors"]
         print(f"  value MAE {e['value_mae']:.3f} (median {e['value_median_ae']:.4f}); control MAE "
               f"{e['control_mae']:.3f} (variance {e['control_abs_error_variance']:.3f})")
-    print(f"  wrote {out}" + (f"; logged to run {s['model']['run_id']}" if logged else ""))
-
-
-def _fill_unrecorded(info, spec: str, field: str, given) -> None:
-    """``--game``/``--types`` fill in what a model does not record; they never override what it does."""
-    recorded = getattr(info, field)
-    if given is None or recorded == given:
-        return
-    if recorded is not None:
-        raise ValueError(f"{field}: model {spec} records {recorded!r}; --{field} {given!r} applies only to models "
-                         f"that record none (drop --{field})")
-    setattr(info, field, given)
+    print(f"  wrote {result.out}" + (f"; logged to run {result.logged_to}" if result.logged_to else ""))
 
 
 def run(args) -> int:
@@ -93,35 +61,20 @@ def run(args) -> int:
         torch.set_num_threads(args.threads)
     workdir = resolve_workdir(args.workdir)
     tracking_uri = args.tracking_uri or default_tracking_uri(workdir)
-    models = []
-    for spec in args.model:
-        model = load_model(spec, tracking_uri=tracking_uri, device=args.device)
-        _fill_unrecorded(model.info, spec, "game", args.game)
-        _fill_unrecorded(model.info, spec, "types", parse_types(args.types) if args.types else None)
-        models.append((spec, model))
+    models = load_models(args.model, tracking_uri=tracking_uri, device=args.device, game=args.game,
+                         types=parse_types(args.types) if args.types else None)
     if args.test:
         tests = [select(load_test_set(path, label=args.label), args.collision_free, args.limit) for path in args.test]
     else:
-        game = _game_for_csv(args, models[0][1].info)
+        game = _game_for_csv(args, models[0].info)
         tests = [select(starts_from_csv(args.initial_states, game, label=args.label), args.collision_free, args.limit)]
-    pairs = _pairs(args, models, tests)
-    disjoint = [check_disjoint(test, model.info.training_data, force=args.force) for _, model, test in pairs]
     settings = EvalSettings(dt=args.dt, steps=args.steps, integrator=args.integrator, hold=not args.rk4_feedback,
                             value_rule=args.value_rule, continuous=not args.no_continuous, device=args.device,
                             costate_gain=args.costate_gain)
-    single = len(pairs) == 1
-    for (spec, model, test), check in zip(pairs, disjoint):
-        result = evaluate(model, test, settings, disjointness=check)
-        stem = model.info.run_id or sanitise_label(Path(spec).stem)
-        if args.out:
-            out = Path(args.out) if single else Path(args.out) / f"{stem}-{test.label}"
-        else:
-            out = workdir / "evaluations" / f"{stem}-{test.label}"
-        paths = write_outputs(result, out, test.game, figure=not args.no_figure)
-        logged = bool(model.info.run_id) and not args.no_log
-        if logged:
-            log_to_mlflow(result, model.info.run_id, tracking_uri, paths)
-        _report(spec, test, result, logged, out)
+    results = evaluate_models(models, tests, settings, workdir=workdir, out=args.out, tracking_uri=tracking_uri,
+                              force=args.force, log_runs=not args.no_log, figure=not args.no_figure)
+    for result in results:
+        _report(result)
     return 0
 
 
@@ -142,11 +95,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--limit", type=int, help="only the first N starts (after --collision-free)")
     p.add_argument("--game", help="the model's game when it records none (needed with --initial-states)")
     p.add_argument("--types", help="the model's player types when it records none, e.g. a,a")
-    p.add_argument("--label", help="name of the test set in metric keys eval/LABEL/... (default: its domain)")
+    p.add_argument("--label", help="name of the test set in metric keys eval/LABEL-HASH/... (default: its domain)")
     p.add_argument("--tracking-uri", help="MLflow tracking URI (default: sqlite in the work directory)")
     p.add_argument("--workdir", help="work directory (default ./nashlab-work or NASHLAB_WORKDIR)")
-    p.add_argument("--out", help="output directory (default WORKDIR/evaluations/MODEL-LABEL; with several "
-                                 "evaluations OUT/MODEL-LABEL)")
+    p.add_argument("--out", help="output directory (default WORKDIR/evaluations/MODEL-LABEL-HASH; with several "
+                                 "evaluations OUT/MODEL-LABEL-HASH); must be new, empty or an earlier evaluation "
+                                 "of the same model on the same test set")
     p.add_argument("--dt", type=float, default=0.02, help="closed-loop step in seconds (default 0.02)")
     p.add_argument("--steps", type=int, help="closed-loop steps (default horizon/dt: 150)")
     p.add_argument("--integrator", choices=INTEGRATORS, default="semi_implicit",

@@ -1,14 +1,18 @@
-"""``nashlab report``: the paper's Tables I-IV and figures from the evaluated MLflow runs."""
+"""``nashlab report``: the paper's Tables I-IV and figures from the evaluated MLflow runs.
+
+Argument parsing and printing; the work (and every refusal) is :func:`evaluation.report.build_report`.
+"""
 
 from __future__ import annotations
 
 import argparse
 import logging
+import os
 from pathlib import Path
 
 import numpy as np
 
-from configs.workdir import default_artifact_root, default_tracking_uri, resolve_workdir
+from configs.workdir import default_artifact_root, default_tracking_uri
 from evaluation.report import ReportSettings, build_report
 
 log = logging.getLogger(__name__)
@@ -19,8 +23,10 @@ def run(args) -> int:
         import torch
 
         torch.set_num_threads(args.threads)
-    workdir = resolve_workdir(args.workdir)
+    # nothing may be created before the store is known to exist: a mistyped --workdir must not become a new one
+    workdir = Path(args.workdir or os.environ.get("NASHLAB_WORKDIR") or "nashlab-work").resolve()
     tracking_uri = args.tracking_uri or default_tracking_uri(workdir)
+    field = "--tracking-uri" if args.tracking_uri else "--workdir"
     starts = None
     if args.belief_starts:
         from games.pmp.generate import read_initial_states
@@ -34,7 +40,7 @@ def run(args) -> int:
         belief_starts=starts, belief_n=args.belief_n, belief_seed=args.belief_seed, figures=not args.no_figures,
         log_to_mlflow=not args.no_log, artifact_location=default_artifact_root(workdir))
     out = Path(args.out) if args.out else workdir / "report"
-    result = build_report(tracking_uri, out, settings)
+    result = build_report(tracking_uri, out, settings, field=field)
     for name in sorted(result["tables"]):
         print((out / f"{name}.md").read_text())
     print(f"wrote {len(result['files'])} files to {out}"
@@ -49,7 +55,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                    "`nashlab evaluate` logged to; everything is also logged to a report run.")
     p.add_argument("--tracking-uri", help="MLflow tracking URI (default: sqlite in the work directory)")
     p.add_argument("--workdir", help="work directory (default ./nashlab-work or NASHLAB_WORKDIR)")
-    p.add_argument("--out", help="output directory (default WORKDIR/report)")
+    p.add_argument("--out", help="output directory (default WORKDIR/report); must be new, empty or an earlier "
+                                 "report, which is replaced")
     p.add_argument("--experiment", action="append", help="only runs of this experiment (repeatable; default all)")
     p.add_argument("--run", action="extend", nargs="+", metavar="RUN_ID",
                    help="only these training runs (default: every evaluated run)")

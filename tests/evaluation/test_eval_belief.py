@@ -12,7 +12,7 @@ from eval_helpers import LinearSpeedValue, scripted, tiny_model
 
 from evaluation.belief import BeliefSettings, BeliefSimulator, estimate_types, prior_table, table3
 from evaluation.closed_loop import autograd_costates
-from evaluation.report import table3_from_long
+from evaluation.tables import table3_from_long
 from games.registry import make_game
 
 PAIRS = list(itertools.product(("na", "a"), repeat=2))

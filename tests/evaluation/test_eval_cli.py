@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pandas as pd
@@ -110,9 +111,13 @@ def test_several_models_on_several_test_sets(case1, real_test_set, tmp_path, cap
     out = tmp_path / "out"
     assert main(_evaluate("--model", m_aa, m_ana, "--test", real_test_set, tmp_path / "test_a_na", "--out", out,
                           "--workdir", tmp_path)) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["m_aa-gt", "m_ana-gt"]
-    assert json.loads((out / "m_ana-gt" / "summary.json").read_text())["test"]["types"] == ["a", "na"]
-    assert json.loads((out / "m_aa-gt" / "summary.json").read_text())["test"]["n"] == 3
+    aa_hash = json.loads((real_test_set / "manifest.json").read_text())["content_hash"][:12]
+    ana_hash = json.loads((tmp_path / "test_a_na" / "manifest.json").read_text())["content_hash"][:12]
+    names = sorted(p.name for p in out.iterdir())  # MODEL-SHA8-LABEL-TESTHASH
+    assert len(names) == 2 and re.fullmatch(rf"m_aa-[0-9a-f]{{8}}-gt-{aa_hash}", names[0]), names
+    assert re.fullmatch(rf"m_ana-[0-9a-f]{{8}}-gt-{ana_hash}", names[1]), names
+    assert json.loads((out / names[1] / "summary.json").read_text())["test"]["types"] == ["a", "na"]
+    assert json.loads((out / names[0] / "summary.json").read_text())["test"]["n"] == 3
     m_nana = save_model(tiny_model(case1), tmp_path / "m_nana.pt", identity(types="na,na"))
     assert main(_evaluate("--model", m_aa, m_nana, "--test", real_test_set, tmp_path / "test_a_na",
                           "--workdir", tmp_path)) == 2

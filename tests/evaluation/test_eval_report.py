@@ -38,6 +38,7 @@ def two_runs(tracking_uri, tmp_path):
 def test_evaluate_runs_then_report_fills_every_cell(two_runs, tracking_uri, real_test_set, tmp_path, capsys):
     client, runs = two_runs
     workdir = tmp_path / "wd"
+    key = "gt-" + json.loads((real_test_set / "manifest.json").read_text())["content_hash"][:12]
     for method, run_id in runs.items():
         rc = main(["evaluate", "--model", run_id, "--test", str(real_test_set), "--tracking-uri", tracking_uri,
                    "--workdir", str(workdir)])
@@ -45,16 +46,16 @@ def test_evaluate_runs_then_report_fills_every_cell(two_runs, tracking_uri, real
         out = capsys.readouterr().out
         assert re.search(r"avoidable collisions: \d+/3 = [\d.]+% \[95% CI [\d.]+, [\d.]+\]", out)
         run = client.get_run(run_id)
-        assert run.data.metrics["eval/gt/n_starts"] == 3
-        for key in ("avoidable_collision_rate", "avoidable_collision_rate_hi", "value_mae", "control_mae",
+        assert run.data.metrics[f"eval/{key}/n_starts"] == 3 and run.data.tags[f"eval/{key}/label"] == "gt"
+        for name in ("avoidable_collision_rate", "avoidable_collision_rate_hi", "value_mae", "control_mae",
                     "control_abs_error_variance", "collision_continuous_rate"):
-            assert f"eval/gt/{key}" in run.data.metrics
-        names = {f.path for f in client.list_artifacts(run_id, "evaluation/gt")}
-        assert {f"evaluation/gt/{n}" for n in ("trajectories.csv", "summary.json", "rollout.npz",
+            assert f"eval/{key}/{name}" in run.data.metrics
+        names = {f.path for f in client.list_artifacts(run_id, f"evaluation/{key}")}
+        assert {f"evaluation/{key}/{n}" for n in ("trajectories.csv", "summary.json", "rollout.npz",
                                                 "trajectories.png")} <= names
-        summary = json.loads((workdir / "evaluations" / f"{run_id}-gt" / "summary.json").read_text())
+        summary = json.loads((workdir / "evaluations" / f"{run_id}-{key}" / "summary.json").read_text())
         assert summary["model"]["method"] == method and summary["test"]["types"] == ["a", "a"]
-        table = pd.read_csv(workdir / "evaluations" / f"{run_id}-gt" / "trajectories.csv")
+        table = pd.read_csv(workdir / "evaluations" / f"{run_id}-{key}" / "trajectories.csv")
         assert len(table) == 3 and {"collided", "avoidable", "min_separation", "value_mae"} <= set(table.columns)
 
     out = tmp_path / "report"
@@ -113,7 +114,9 @@ def test_table4_and_distance_figure(tmp_path):
     import numpy as np
 
     from evaluation.closed_loop import autograd_costates, rollout
-    from evaluation.report import Record, distance_panels, table4
+    from evaluation.figures import distance_panels
+    from evaluation.records import Record
+    from evaluation.tables import table4
 
     def record(method, collisions):
         return Record(run_id=method, label="gt", game="narrow_road", types=None, method=method, activation="tanh",
@@ -134,7 +137,7 @@ def test_hardening_and_training_curves(tracking_uri, tmp_path):
     from mlflow.entities import Metric
     from mlflow.tracking import MlflowClient
 
-    from evaluation.report import history_figures
+    from evaluation.figures import history_figures
 
     client = MlflowClient(tracking_uri=tracking_uri)
     exp = client.create_experiment("vh", artifact_location=(tmp_path / "a").as_uri())
@@ -150,7 +153,8 @@ def test_hardening_and_training_curves(tracking_uri, tmp_path):
 def test_report_builds_table3_from_runs_of_all_four_type_pairs(tracking_uri, tmp_path):
     from mlflow.tracking import MlflowClient
 
-    from evaluation.report import Record, ReportSettings, _belief_table
+    from evaluation.records import Record
+    from evaluation.report import ReportSettings, _belief_table
 
     client = MlflowClient(tracking_uri=tracking_uri)
     exp = client.create_experiment("pairs", artifact_location=(tmp_path / "a").as_uri())

@@ -1,0 +1,283 @@
+"""The paper's tables from run records (:mod:`evaluation.records`).
+
+Tables (each written as ``tableN.md``, ``tableN.tex`` and ``tableN.csv``; the CSV holds the numbers,
+the Markdown/LaTeX the formatted cells):
+
+* **Table I** (Case 1, activation tanh): per test domain, player types and method: value MAE, median
+  absolute value error, control MAE ``±`` its variance (the paper's "±"), avoidable collisions in percent of
+  all starts with the Wilson 95% interval, the same with the continuous-time check, seeds and runs.
+  ``(a,na)`` pools ``(a,na)`` and ``(na,a)`` as the paper does (errors averaged, collision counts summed).
+  Several runs (seeds) of one cell: errors are averaged (``±`` their standard deviation across runs in the
+  CSV), collision counts pooled. A boundary norm other than the main results' L1 is named in the method
+  label, e.g. ``HL (L2)``.
+* **Table II** (Case 1 ``(a,a)``, ``X_GT``): avoidable collisions per method and activation (runs with
+  boundary norm L1 or unrecorded; where a method has only runs of another norm, those, with the norm named
+  in the cell) and, for HL with tanh, per boundary norm present (``-`` for the other methods).
+* **Table III** (incomplete information): collisions per true types and common prior, for every method with
+  value models of all four type pairs (:func:`evaluation.belief.table3`); empathetic columns as in the paper,
+  non-empathetic ones marked ``(NE)``.
+* **Table IV** (Case 2, ``X_GT``): collisions per method (avoidable = all, the test set is collision-free).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from evaluation.metrics import Rate
+from evaluation.records import Record
+
+METHOD_ORDER = ("SL", "SSL", "HL", "VH")  # Tables I and II
+PAPER_ORDER = ("HL", "SL", "SSL", "VH")  # Tables III and IV
+METHOD_NAMES = {"SL": "Supervised", "SSL": "Self-supervised", "HL": "Hybrid", "VH": "Value hardening"}
+TYPE_ORDER = ("a,a", "a,na", "na,na")
+ACTIVATION_ORDER = ("tanh", "relu", "sin", "gelu")
+
+
+# --------------------------------------------------------------------------- formatting
+def _num(v, digits: int = 2) -> str:
+    return "n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.{digits}f}"
+
+
+def _pct(rate: Rate | None) -> str:
+    return "n/a" if rate is None or not rate.n else rate.percent()
+
+
+def _pool(rates) -> Rate | None:
+    rates = [r for r in rates if r is not None]
+    if not rates:
+        return None
+    return Rate.from_counts(sum(r.count for r in rates), sum(r.n for r in rates))
+
+
+def _mean(values) -> float | None:
+    values = [v for v in values if v is not None and not (isinstance(v, float) and math.isnan(v))]
+    return float(np.mean(values)) if values else None
+
+
+def _sd(values) -> float | None:
+    values = [v for v in values if v is not None and not (isinstance(v, float) and math.isnan(v))]
+    return float(np.std(values, ddof=1)) if len(values) > 1 else None
+
+
+def method_key(method) -> tuple:
+    base = (method or "").split(" ")[0]
+    return (METHOD_ORDER.index(base) if base in METHOD_ORDER else len(METHOD_ORDER), method or "")
+
+
+def _md(text) -> str:
+    return str(text).replace("|", "\\|")
+
+
+def to_markdown(df: pd.DataFrame) -> str:
+    cols = [_md(c) for c in df.columns]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
+    lines += ["| " + " | ".join(_md(v) for v in row) + " |" for row in df.itertuples(index=False)]
+    return "\n".join(lines) + "\n"
+
+
+_TEX_HEADERS = {"|V - V̂|": r"$|V - \hat V|$", "median |V - V̂|": r"median $|V - \hat V|$",
+                "|u - û| ± variance": r"$|u - \hat u| \pm$ variance", "X_GT": r"$\mathcal{X}_{GT}$",
+                "X_XP": r"$\mathcal{X}_{XP}$"}
+
+
+def _tex_escape(text) -> str:
+    text = str(text)
+    if text in _TEX_HEADERS:
+        return _TEX_HEADERS[text]
+    for a, b in (("\\", r"\textbackslash{}"), ("%", r"\%"), ("_", r"\_"), ("&", r"\&"), ("#", r"\#"),
+                 ("±", r"$\pm$"), ("|", r"$|$")):
+        text = text.replace(a, b)
+    return text
+
+
+def to_latex(df: pd.DataFrame, caption: str, label: str) -> str:
+    """A booktabs table like the paper's (repeated leading cells left blank)."""
+    cols = list(df.columns)
+    lines = [r"\begin{table}[!ht]", r"\centering", rf"\caption{{{_tex_escape(caption)}}}", rf"\label{{{label}}}",
+             r"\begin{tabular}{" + "l" * len(cols) + "}", r"\toprule",
+             " & ".join(_tex_escape(c) for c in cols) + r" \\ \midrule"]
+    previous = [None] * len(cols)
+    for row in df.itertuples(index=False):
+        cells = []
+        for k, value in enumerate(row):
+            lead = k < 2 and all(previous[j] == row[j] for j in range(k + 1))
+            cells.append("" if lead else _tex_escape(value))
+        lines.append(" & ".join(cells) + r" \\")
+        previous = list(row)
+    lines += [r"\bottomrule", r"\end{tabular}", r"\end{table}"]
+    return "\n".join(lines) + "\n"
+
+
+@dataclass
+class Table:
+    name: str
+    caption: str
+    display: pd.DataFrame
+    numbers: pd.DataFrame
+
+    def write(self, out: Path) -> list[Path]:
+        paths = [out / f"{self.name}.md", out / f"{self.name}.tex", out / f"{self.name}.csv"]
+        paths[0].write_text(f"**{self.caption}**\n\n" + to_markdown(self.display))
+        paths[1].write_text(to_latex(self.display, self.caption, f"table:{self.name}"))
+        self.numbers.to_csv(paths[2], index=False)
+        return paths
+
+
+# --------------------------------------------------------------------------- tables
+def _types_group(types_key: str) -> str:
+    return "a,na" if types_key in ("a,na", "na,a") else types_key
+
+
+def pretty_method(method_label: str) -> str:
+    """``"HL (L2)"`` -> ``"Hybrid (L2)"``."""
+    base, _, rest = method_label.partition(" ")
+    return " ".join(p for p in (METHOD_NAMES.get(base, base), rest) if p)
+
+
+def method_label(r: Record) -> str:
+    label = r.method or "?"
+    if r.boundary_norm and r.boundary_norm != "L1":
+        label += f" ({r.boundary_norm})"
+    return label
+
+
+def _cell_numbers(group: list[Record]) -> dict:
+    get = lambda k: [r.metrics.get(k) for r in group]  # noqa: E731
+    avoid = _pool(r.rate("avoidable_collision") for r in group)
+    avoid_c = _pool(r.rate("avoidable_collision_continuous") for r in group)
+    coll = _pool(r.rate("collision") for r in group)
+    seeds = sorted({r.seed for r in group if r.seed is not None}, key=str)
+    return {
+        "value_mae": _mean(get("value_mae")), "value_mae_sd": _sd(get("value_mae")),
+        "value_median_ae": _mean(get("value_median_ae")),
+        "control_mae": _mean(get("control_mae")),
+        "control_abs_error_variance": _mean(get("control_abs_error_variance")),
+        "avoidable": avoid, "avoidable_continuous": avoid_c, "collision": coll,
+        "seeds": ",".join(seeds) if seeds else "n/a", "runs": len(group),
+    }
+
+
+def _rate_columns(prefix: str, rate: Rate | None) -> dict:
+    if rate is None:
+        return {f"{prefix}_count": None, f"{prefix}_n": None, f"{prefix}_rate": None, f"{prefix}_lo": None,
+                f"{prefix}_hi": None}
+    return {f"{prefix}_count": rate.count, f"{prefix}_n": rate.n, f"{prefix}_rate": rate.rate,
+            f"{prefix}_lo": rate.lo, f"{prefix}_hi": rate.hi}
+
+
+def table1(records: list[Record]) -> Table | None:
+    rows = [r for r in records if r.game == "intersection" and r.activation in (None, "tanh")
+            and "avoidable_collisions" in r.metrics]  # test sets with ground truth only
+    if not rows:
+        return None
+    groups: dict[tuple, list[Record]] = {}
+    for r in rows:
+        groups.setdefault((r.label, _types_group(r.types_key), method_label(r)), []).append(r)
+    label_order = lambda lab: ({"gt": 0, "xp": 1}.get(lab, 2), lab)  # noqa: E731
+    type_order = lambda t: (TYPE_ORDER.index(t) if t in TYPE_ORDER else 9, t)  # noqa: E731
+    keys = sorted(groups, key=lambda k: (label_order(k[0]), type_order(k[1]), method_key(k[2])))
+    display, numbers = [], []
+    for label, types, method in keys:
+        c = _cell_numbers(groups[(label, types, method)])
+        domain = {"gt": "X_GT", "xp": "X_XP"}.get(label, label)
+        control = "n/a" if c["control_mae"] is None else \
+            f"{_num(c['control_mae'])} ± {_num(c['control_abs_error_variance'])}"
+        display.append({"Test domain": domain, "Player types": f"({types})", "Method": method,
+                        "|V - V̂|": _num(c["value_mae"]), "median |V - V̂|": _num(c["value_median_ae"], 3),
+                        "|u - û| ± variance": control, "Col.% (avoidable) [95% CI]": _pct(c["avoidable"]),
+                        "Col.% continuous [95% CI]": _pct(c["avoidable_continuous"]),
+                        "seeds": c["seeds"], "runs": c["runs"]})
+        numbers.append({"domain": label, "types": types, "method": method,
+                        **{k: c[k] for k in ("value_mae", "value_mae_sd", "value_median_ae", "control_mae",
+                                             "control_abs_error_variance")},
+                        **_rate_columns("avoidable", c["avoidable"]),
+                        **_rate_columns("avoidable_continuous", c["avoidable_continuous"]),
+                        **_rate_columns("collision", c["collision"]), "seeds": c["seeds"], "runs": c["runs"]})
+    return Table("table1", "Generalization and safety performance on complete-information games (Case 1)",
+                 pd.DataFrame(display), pd.DataFrame(numbers))
+
+
+def table2(records: list[Record]) -> Table | None:
+    rows = [r for r in records if r.game == "intersection" and r.label == "gt" and r.types_key == "a,a"
+            and "avoidable_collisions" in r.metrics]
+    if not rows:
+        return None
+    methods = sorted({r.method or "?" for r in rows}, key=method_key)
+    acts = sorted({r.activation or "tanh" for r in rows},
+                  key=lambda a: (ACTIVATION_ORDER.index(a) if a in ACTIVATION_ORDER else 9, a))
+    norms = sorted({r.boundary_norm for r in rows
+                    if r.method == "HL" and (r.activation or "tanh") == "tanh" and r.boundary_norm})
+    display, numbers = [], []
+    for method in methods:
+        mine = [r for r in rows if (r.method or "?") == method]
+        d, nrow = {"Method": METHOD_NAMES.get(method, method)}, {"method": method}
+        for act in acts:
+            cell = [r for r in mine if (r.activation or "tanh") == act]
+            l1 = [r for r in cell if r.boundary_norm in (None, "L1")]
+            cell = l1 or cell  # the paper's activation columns use L1; say so when only another norm exists
+            rate = _pool(r.rate("avoidable_collision") for r in cell)
+            other = sorted({r.boundary_norm for r in cell if r.boundary_norm not in (None, "L1")})
+            d[f"Activation {act}"] = _pct(rate) + (f" ({', '.join(other)})" if other and rate else "")
+            nrow.update(_rate_columns(f"activation_{act}", rate))
+        for norm in norms:
+            if method != "HL":
+                d[f"Boundary norm {norm}"] = "-"
+                nrow.update(_rate_columns(f"norm_{norm}", None))
+                continue
+            cell = [r for r in mine if (r.activation or "tanh") == "tanh" and r.boundary_norm == norm]
+            rate = _pool(r.rate("avoidable_collision") for r in cell)
+            d[f"Boundary norm {norm}"] = _pct(rate)
+            nrow.update(_rate_columns(f"norm_{norm}", rate))
+        display.append(d)
+        numbers.append(nrow)
+    return Table("table2", "Safety performance (avoidable Col.%) with different activation functions (L1) and "
+                 "boundary norms (tanh); Case 1 (a,a), X_GT", pd.DataFrame(display), pd.DataFrame(numbers))
+
+
+def table3_from_long(long: pd.DataFrame) -> Table | None:
+    """Table III from :func:`evaluation.belief.table3` output."""
+    if long is None or long.empty:
+        return None
+    methods = list(dict.fromkeys(long["method"]))  # as given (the paper: Hybrid, Supervised)
+    display = []
+    for (types, p), group in long.groupby(["true_types", "p"], sort=False):
+        d = {"True types": f"({types})", "Initial common belief (p1, p2)": f"({p:g}, {p:g})"}
+        for decision in ("empathetic", "non_empathetic"):
+            for method in methods:
+                cell = group[(group["method"] == method) & (group["decision"] == decision)]
+                if cell.empty:
+                    continue
+                rate = Rate.from_counts(int(cell["collisions"].iloc[0]), int(cell["n"].iloc[0]))
+                name = METHOD_NAMES.get(method, method) + (" (NE)" if decision == "non_empathetic" else "")
+                d[name] = _pct(rate)
+        display.append(d)
+    numbers = long.copy()
+    return Table("table3", "Safety performance (Col.%) in uncontrolled intersections with incomplete information",
+                 pd.DataFrame(display), numbers)
+
+
+def table4(records: list[Record]) -> Table | None:
+    rows = [r for r in records if r.game == "narrow_road" and r.activation in (None, "tanh")]
+    if not rows:
+        return None
+    labels = sorted({r.label for r in rows}, key=lambda lab: (lab != "gt", lab))
+    methods = sorted({method_label(r) for r in rows},
+                     key=lambda m: (PAPER_ORDER.index(m) if m in PAPER_ORDER else len(PAPER_ORDER), m))
+    display, numbers = [], []
+    for label in labels:
+        d = {"": f"Col.% ({ {'gt': 'X_GT'}.get(label, label) })"}
+        for method in methods:
+            cell = [r for r in rows if r.label == label and method_label(r) == method]
+            rate = _pool((r.rate("avoidable_collision") or r.rate("collision")) for r in cell)
+            d[method] = _pct(rate) if cell else "n/a"
+            numbers.append({"domain": label, "method": method, **_rate_columns("collision", rate),
+                            "seeds": ",".join(sorted({r.seed for r in cell if r.seed is not None})) or "n/a",
+                            "runs": len(cell)})
+        display.append(d)
+    return Table("table4", "Safety performance (Col.%) on the narrow road (Case 2), tanh",
+                 pd.DataFrame(display), pd.DataFrame(numbers))
