@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 TAG_PREFIX = "nashlab."
 #: the config's method names and the labels the tables use
@@ -142,6 +143,8 @@ def _frozen_params(params: dict) -> tuple[tuple[str, object], ...]:
 
 
 def _training_data(summary: dict) -> tuple[TrainingData, ...]:
-    return tuple(TrainingData(role=role, path=str(info["path"]), content_hash=str(info.get("content_hash") or ""),
+    # paths resolved where the run started, so an evaluation from another directory still finds the manifests
+    return tuple(TrainingData(role=role, path=str(Path(info["path"]).resolve()),
+                              content_hash=str(info.get("content_hash") or ""),
                               trajectories=int(info.get("trajectories") or 0))
                  for role, info in sorted(summary.items()))

@@ -139,8 +139,9 @@ def evaluate_models(models: list[LoadedModel], tests: list[TestSet], settings: E
             else Path(workdir) / "evaluations" / name
         _check_target(target, model.info.key, test_set_key(test), field)
         targets.append(target)
-    if len(set(targets)) != len(targets):  # the same model twice, or one test set given twice
-        raise ValueError(f"{field}: two evaluations would write {targets[0]}; give each model and test set once")
+    twice = sorted({str(t) for t in targets if targets.count(t) > 1})
+    if twice:  # the same model twice, or one test set given twice
+        raise ValueError(f"{field}: two evaluations would write {twice[0]}; give each model and test set once")
     results = []
     for (model, test), check, target in zip(pairs, disjoint, targets):
         result = evaluate(model, test, settings, disjointness=check)
