@@ -7,7 +7,7 @@ import re
 
 import pandas as pd
 import pytest
-from eval_helpers import save_model, tiny_model
+from eval_helpers import identity, save_model, tiny_model
 
 from games.registry import make_game
 from service.cli import main
@@ -18,10 +18,8 @@ def _make_run(client, exp_id, tmp_path, method, seed, params):
     folder = tmp_path / f"{method}-{seed}"
     folder.mkdir()
     path = save_model(tiny_model(game, seed=seed), folder / "value_model.pt")
-    run = client.create_run(exp_id, tags={"game": "intersection", "types": "a,a", "method": method},
+    run = client.create_run(exp_id, tags=identity(method=method, seed=seed, **params).to_tags(),
                             run_name=f"{method}-{seed}")
-    for key, value in {"network.activation": "tanh", "seed": seed, **params}.items():
-        client.log_param(run.info.run_id, key, value)
     client.log_artifact(run.info.run_id, str(path))
     client.set_terminated(run.info.run_id)
     return run.info.run_id
@@ -33,13 +31,14 @@ def two_runs(tracking_uri, tmp_path):
 
     client = MlflowClient(tracking_uri=tracking_uri)
     exp_id = client.create_experiment("case1", artifact_location=(tmp_path / "artifacts").as_uri())
-    return client, {"HL": _make_run(client, exp_id, tmp_path, "hybrid", 0, {"method.boundary_norm": "l1"}),
+    return client, {"HL": _make_run(client, exp_id, tmp_path, "hybrid", 0, {"boundary_norm": "l1"}),
                     "SL": _make_run(client, exp_id, tmp_path, "supervised", 1, {})}
 
 
 def test_evaluate_runs_then_report_fills_every_cell(two_runs, tracking_uri, real_test_set, tmp_path, capsys):
     client, runs = two_runs
     workdir = tmp_path / "wd"
+    key = "gt-" + json.loads((real_test_set / "manifest.json").read_text())["content_hash"][:12]
     for method, run_id in runs.items():
         rc = main(["evaluate", "--model", run_id, "--test", str(real_test_set), "--tracking-uri", tracking_uri,
                    "--workdir", str(workdir)])
@@ -47,16 +46,16 @@ def test_evaluate_runs_then_report_fills_every_cell(two_runs, tracking_uri, real
         out = capsys.readouterr().out
         assert re.search(r"avoidable collisions: \d+/3 = [\d.]+% \[95% CI [\d.]+, [\d.]+\]", out)
         run = client.get_run(run_id)
-        assert run.data.metrics["eval/gt/n_starts"] == 3
-        for key in ("avoidable_collision_rate", "avoidable_collision_rate_hi", "value_mae", "control_mae",
+        assert run.data.metrics[f"eval/{key}/n_starts"] == 3 and run.data.tags[f"eval/{key}/label"] == "gt"
+        for name in ("avoidable_collision_rate", "avoidable_collision_rate_hi", "value_mae", "control_mae",
                     "control_abs_error_variance", "collision_continuous_rate"):
-            assert f"eval/gt/{key}" in run.data.metrics
-        names = {f.path for f in client.list_artifacts(run_id, "evaluation/gt")}
-        assert {f"evaluation/gt/{n}" for n in ("trajectories.csv", "summary.json", "rollout.npz",
+            assert f"eval/{key}/{name}" in run.data.metrics
+        names = {f.path for f in client.list_artifacts(run_id, f"evaluation/{key}")}
+        assert {f"evaluation/{key}/{n}" for n in ("trajectories.csv", "summary.json", "rollout.npz",
                                                 "trajectories.png")} <= names
-        summary = json.loads((workdir / "evaluations" / f"{run_id}-gt" / "summary.json").read_text())
+        summary = json.loads((workdir / "evaluations" / f"{run_id}-{key}" / "summary.json").read_text())
         assert summary["model"]["method"] == method and summary["test"]["types"] == ["a", "a"]
-        table = pd.read_csv(workdir / "evaluations" / f"{run_id}-gt" / "trajectories.csv")
+        table = pd.read_csv(workdir / "evaluations" / f"{run_id}-{key}" / "trajectories.csv")
         assert len(table) == 3 and {"collided", "avoidable", "min_separation", "value_mae"} <= set(table.columns)
 
     out = tmp_path / "report"
@@ -115,7 +114,9 @@ def test_table4_and_distance_figure(tmp_path):
     import numpy as np
 
     from evaluation.closed_loop import autograd_costates, rollout
-    from evaluation.report import Record, distance_panels, table4
+    from evaluation.figures import distance_panels
+    from evaluation.records import Record
+    from evaluation.tables import table4
 
     def record(method, collisions):
         return Record(run_id=method, label="gt", game="narrow_road", types=None, method=method, activation="tanh",
@@ -136,11 +137,11 @@ def test_hardening_and_training_curves(tracking_uri, tmp_path):
     from mlflow.entities import Metric
     from mlflow.tracking import MlflowClient
 
-    from evaluation.report import history_figures
+    from evaluation.figures import history_figures
 
     client = MlflowClient(tracking_uri=tracking_uri)
     exp = client.create_experiment("vh", artifact_location=(tmp_path / "a").as_uri())
-    run = client.create_run(exp, tags={"game": "intersection", "types": "a,a", "method": "value_hardening"})
+    run = client.create_run(exp, tags=identity(method="value_hardening", boundary_norm="l1").to_tags())
     metrics = [Metric("train/hardening_gamma", 0.001 + 0.1 * k, 0, k) for k in range(6)]
     metrics += [Metric("val/value_mae", 10.0 / (k + 1), 0, k) for k in range(6)]
     client.log_batch(run.info.run_id, metrics=metrics)
@@ -152,14 +153,15 @@ def test_hardening_and_training_curves(tracking_uri, tmp_path):
 def test_report_builds_table3_from_runs_of_all_four_type_pairs(tracking_uri, tmp_path):
     from mlflow.tracking import MlflowClient
 
-    from evaluation.report import Record, ReportSettings, _belief_table
+    from evaluation.records import Record
+    from evaluation.report import ReportSettings, _belief_table
 
     client = MlflowClient(tracking_uri=tracking_uri)
     exp = client.create_experiment("pairs", artifact_location=(tmp_path / "a").as_uri())
     game = make_game("intersection")
     records = []
     for k, types in enumerate((("a", "a"), ("a", "na"), ("na", "a"), ("na", "na"))):
-        run = client.create_run(exp, tags={"game": "intersection", "types": ",".join(types), "method": "hybrid"})
+        run = client.create_run(exp, tags=identity(types=",".join(types), method="hybrid").to_tags())
         folder = tmp_path / f"m{k}" / "model"
         folder.mkdir(parents=True)
         save_model(tiny_model(game, seed=k), folder / "value_model.pt")
