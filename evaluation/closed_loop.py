@@ -46,10 +46,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-log = logging.getLogger(__name__)
+from evaluation.choices import INTEGRATORS, VALUE_RULES
 
-INTEGRATORS = ("semi_implicit", "euler", "rk4", "trapezoid")
-VALUE_RULES = ("reference", "left")
+log = logging.getLogger(__name__)
 
 CostateOracle = Callable[[torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
 

@@ -11,16 +11,15 @@ import logging
 from pathlib import Path
 
 from configs.workdir import default_tracking_uri, resolve_workdir
-from evaluation.closed_loop import INTEGRATORS, VALUE_RULES
-from evaluation.models import check_state_dimension, load_model, parse_types
-from evaluation.pipeline import EvalSettings, evaluate, log_to_mlflow, write_outputs
-from evaluation.testset import check_compatible, check_disjoint, load_test_set, sanitise_label, select, starts_from_csv
+from evaluation.choices import INTEGRATORS, VALUE_RULES
 from games.registry import make_game
 
 log = logging.getLogger(__name__)
 
 
 def _game_for_csv(args, info):
+    from evaluation.models import parse_types
+
     name = args.game or info.game
     if not name:
         raise ValueError("game: the model records no game; pass --game (and --types) with --initial-states")
@@ -41,6 +40,9 @@ def _pairs(args, models, tests):
     With one model and one test set a mismatch is an error at once; with several, a model is paired with
     the matching test sets, and one that matches none is an error naming the field.
     """
+    from evaluation.models import check_state_dimension
+    from evaluation.testset import check_compatible
+
     pairs = []
     for spec, model in models:
         matching, first_error = [], None
@@ -87,6 +89,11 @@ def _fill_unrecorded(info, spec: str, field: str, given) -> None:
 
 
 def run(args) -> int:
+    # torch, pandas and MLflow load here, when the command runs, not for --help or argument parsing
+    from evaluation.models import load_model, parse_types
+    from evaluation.pipeline import EvalSettings, evaluate, log_to_mlflow, write_outputs
+    from evaluation.testset import check_disjoint, load_test_set, sanitise_label, select, starts_from_csv
+
     if args.threads:
         import torch
 

@@ -7,8 +7,7 @@ import dataclasses
 import json
 import logging
 
-from games.pmp.generate import GenerationConfig, generate, read_initial_states
-from games.pmp.solve import STRATEGIES, SolverSettings
+from games.pmp.choices import STRATEGIES
 from games.registry import GAMES, make_game
 
 log = logging.getLogger(__name__)
@@ -52,6 +51,9 @@ def _names(text: str) -> tuple[str, ...]:
 
 
 def run(args) -> int:
+    from games.pmp.generate import GenerationConfig, generate, read_initial_states
+    from games.pmp.solve import SolverSettings
+
     if args.game not in GAMES:
         raise ValueError(f"game: {args.game!r} is not a registered game; choose one of {sorted(GAMES)}")
     params = _game_params(args)

@@ -9,12 +9,13 @@ from pathlib import Path
 import numpy as np
 
 from configs.workdir import default_artifact_root, default_tracking_uri, resolve_workdir
-from evaluation.report import ReportSettings, build_report
 
 log = logging.getLogger(__name__)
 
 
 def run(args) -> int:
+    from evaluation.report import ReportSettings, build_report  # torch, pandas, MLflow: only when it runs
+
     if args.threads:
         import torch
 

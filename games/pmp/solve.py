@@ -36,8 +36,7 @@ from scipy.integrate import solve_bvp
 
 from games.base import DifferentialGame
 from games.pmp.bvp import PMPSystem
-
-STRATEGIES = ("neighbour", "consistent", "reference", "planned", "homotopy")
+from games.pmp.choices import STRATEGIES
 
 
 @dataclass(frozen=True)
