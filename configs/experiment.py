@@ -4,6 +4,7 @@ An :class:`ExperimentConfig` is built from a YAML preset (see :mod:`configs.load
 completely before any work starts: unknown keys, wrong types, unknown choices (activation, boundary norm,
 method), a game parameter the game does not know, a schedule that does not reach its end within
 ``trainer.max_steps``, and inconsistent sizes are all ``ValueError`` naming the field and the fix.
+:func:`configs.budget.scale_to_steps` rescales every step-indexed field of a config to another length.
 
 Sections:
 
@@ -33,6 +34,8 @@ from configs.schedules import Frozen, Schedule, TimeWindow
 
 ACTIVATION_NAMES = ("tanh", "relu", "sine", "gelu")
 TOY_GAME = "toy"
+#: the hint of a schedule that no longer fits: shortening a preset is one option, not five overrides
+RESCALE = "to shorten a whole preset, leave trainer.max_steps alone and pass --steps N: every schedule is rescaled"
 
 
 class GameConfig(Frozen):
@@ -219,11 +222,11 @@ class ExperimentConfig(Frozen):
             end = schedule.end_step
             if end is not None and end > max_steps:
                 raise ValueError(f"{path}: the schedule reaches its end at step {end}, after trainer.max_steps = "
-                                 f"{max_steps}; raise trainer.max_steps to {end} or shorten the schedule")
+                                 f"{max_steps}; raise trainer.max_steps to {end} or shorten the schedule ({RESCALE})")
         method = self.method
         if method.name == "hybrid" and method.supervised_steps >= max_steps:
             raise ValueError(f"method.supervised_steps: {method.supervised_steps} leaves no hybrid phase before "
-                             f"trainer.max_steps = {max_steps}; lower it or raise trainer.max_steps")
+                             f"trainer.max_steps = {max_steps}; lower it or raise trainer.max_steps ({RESCALE})")
         if uses_collocation(method) and self.data.collocation_points == 0:
             raise ValueError(f"data.collocation_points: {method.name} needs collocation points; set it > 0")
         if not uses_collocation(method) and self.data.collocation_points > 0:

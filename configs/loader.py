@@ -158,8 +158,9 @@ def _explain(error: dict) -> str:
         return f"{where}: unknown key{known}{hint}"
     if kind == "missing":
         return f"{where}: missing; add it to the preset or pass --set {where}=VALUE"
-    if kind == "value_error":
-        return message.removeprefix("Value error, ")
+    if kind == "value_error":  # a model's own check: its message names the field, or the model's path is added
+        message = message.removeprefix("Value error, ")
+        return message if not path or message.startswith(where) else f"{where}: {message}"
     if "constant" in tags:
         return (f"{where}: a schedule is a number or a mapping with kind: one of {', '.join(tags)} "
                 f"(got {error.get('input')!r})")

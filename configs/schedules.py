@@ -11,7 +11,10 @@ Kinds (``kind`` selects one; a bare number in YAML means ``constant``):
 * ``linear`` / ``geometric``: a staircase of ``n_values`` values spaced evenly (``linspace``) or
   geometrically (``geomspace``) from ``start`` to ``end``; value ``i`` holds for ``steps_per_value``
   steps starting at ``start_step + i * steps_per_value``, the last value afterwards. Value hardening's
-  gamma is ``linear`` 0.001 -> 5, 50 values of 5 400 steps in the reference.
+  gamma is ``linear`` 0.001 -> 5, 50 values of 5 400 steps in the reference. Instead of
+  ``steps_per_value`` a staircase may give its whole length ``steps``: the values share it as evenly as
+  whole steps allow (value ``i`` starts ``round(i * steps / n_values)`` steps after ``start_step``), which is
+  how :func:`configs.budget.scale_to_steps` fits 80 values into 137 steps.
 * ``custom``: the same staircase over an explicit list ``values``.
 * ``ramp``: continuous linear interpolation from ``start`` (at ``start_step``) to ``end`` (at
   ``start_step + steps``), constant outside.
@@ -28,7 +31,7 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, field_validator, model_validator
 
 
 class Frozen(BaseModel):
@@ -50,22 +53,44 @@ class Constant(Frozen):
 
 
 class _Staircase(Frozen):
-    """Shared fields of the staircase kinds: each of ``levels()`` held for ``steps_per_value`` steps."""
+    """Shared fields of the staircase kinds: each of ``levels()`` held for ``steps_per_value`` steps, or all
+    of them sharing ``steps`` as evenly as whole steps allow (exactly one of the two is given)."""
 
-    steps_per_value: int = Field(gt=0)
+    steps_per_value: int | None = Field(default=None, gt=0)
+    steps: int | None = Field(default=None, gt=0)
     start_step: int = Field(default=0, ge=0)
+
+    @model_validator(mode="after")
+    def _one_length(self):
+        if (self.steps_per_value is None) == (self.steps is None):
+            raise ValueError("a staircase takes steps_per_value (the steps each value holds) or steps (its whole "
+                             "length, shared evenly by the values), exactly one of them")
+        n = len(self.levels())
+        if self.steps is not None and self.steps < n:
+            raise ValueError(f"steps {self.steps} cannot hold {n} values of at least one step each; raise steps to "
+                             f"{n} or more")
+        return self
+
+    @property
+    def length(self) -> int:
+        """Steps from ``start_step`` to the end of the last value."""
+        return self.steps if self.steps is not None else len(self.levels()) * self.steps_per_value
 
     def index_at(self, step: int) -> int:
         """Index of the value in force at ``step`` (0 before ``start_step``, the last one after the end)."""
-        return min(max(step - self.start_step, 0) // self.steps_per_value, len(self.levels()) - 1)
+        k, n = max(step - self.start_step, 0), len(self.levels())
+        if self.steps_per_value is not None:
+            return min(k // self.steps_per_value, n - 1)
+        # value i starts at round(i * steps / n) (halves up): the largest such i with that start <= k
+        return min((n * (2 * k + 1) - 1) // (2 * self.steps), n - 1)
 
     def value_at(self, step: int) -> float:
         return self.levels()[self.index_at(step)]
 
     @property
     def end_step(self) -> int:
-        """Step after which the last value has been used for its full ``steps_per_value``."""
-        return self.start_step + len(self.levels()) * self.steps_per_value
+        """Step after which the last value has been used for its full share."""
+        return self.start_step + self.length
 
 
 class Linear(_Staircase):
@@ -93,6 +118,13 @@ class Geometric(_Staircase):
 class Custom(_Staircase):
     kind: Literal["custom"]
     values: tuple[float, ...] = Field(min_length=1)
+
+    @field_validator("values", mode="before")
+    @classmethod
+    def _list_is_tuple(cls, value):
+        """YAML gives a list, and the schedule union's number check (a before-validator) hands it on as a
+        Python value, where strict mode takes only a tuple: without this no custom schedule would load."""
+        return tuple(value) if isinstance(value, list) else value
 
     def levels(self) -> list[float]:
         return list(self.values)

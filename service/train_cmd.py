@@ -219,12 +219,15 @@ def train(config, *, workdir=None, tracking_uri: str | None = None, track: bool 
 
 
 def run(args) -> int:
+    from configs.budget import scale_to_steps
     from configs.loader import load_config
 
     overrides = list(args.set or [])
     if args.data:
         overrides.append(f"data.dataset={args.data}")
     config = load_config(args.preset, overrides)
+    if args.steps is not None:  # after the overrides: --set edits the preset, --steps rescales the result
+        config = scale_to_steps(config, args.steps)
     max_time = parse_duration(args.max_time) if args.max_time else None
     result = train(config, workdir=args.workdir, tracking_uri=args.tracking_uri, max_time=max_time,
                    resume_from=args.resume, experiment=args.experiment)
@@ -243,7 +246,10 @@ def add_parser(subparsers) -> None:
         description=__doc__.splitlines()[0], epilog="presets: " + ", ".join(list_presets()))
     parser.add_argument("preset", help="a shipped preset name (see below) or a YAML file")
     parser.add_argument("--set", action="extend", nargs="+", metavar="KEY=VALUE",
-                        help="override config fields, e.g. --set trainer.max_steps=2000 network.activation=gelu")
+                        help="override config fields, e.g. --set network.activation=gelu data.supervised_batch=512")
+    parser.add_argument("--steps", type=int, metavar="N",
+                        help="train N steps with every step-indexed schedule of the preset (phases, time window, "
+                             "gamma levels, lr, validation and checkpoint cadence) rescaled in proportion")
     parser.add_argument("--max-time", help="wall-clock budget, e.g. 20m or 1h30m (the run stops and exports)")
     parser.add_argument("--tracking-uri", help="MLflow tracking URI (default: sqlite:///<workdir>/mlflow.db)")
     parser.add_argument("--workdir", help="work directory (default ./nashlab-work or $NASHLAB_WORKDIR)")
