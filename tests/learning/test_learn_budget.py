@@ -206,3 +206,16 @@ def test_train_steps_too_small_is_one_line_exit_2_and_creates_nothing(workdir, c
     assert message == ("nashlab train: error: --steps: 40 is too few steps for toy/vh: method.hardening_gamma has 80 "
                        "values and each needs a step; use --steps 80 or more\n")
     assert not (workdir / "mlflow.db").exists() and not (workdir / "checkpoints").exists()
+
+
+def test_an_evenly_shared_staircase_starts_value_i_at_round_i_steps_over_n():
+    from configs.schedules import Custom
+
+    for n in range(1, 8):
+        for steps in range(n, 40):
+            stair = Custom(kind="custom", values=tuple(float(i) for i in range(n)), steps=steps, start_step=3)
+            starts = [3 + (2 * i * steps + n) // (2 * n) for i in range(n)]  # round(i * steps / n), halves up
+            expected = [max(i for i in range(n) if starts[i] <= max(k, 3)) for k in range(steps + 6)]
+            got = [stair.index_at(k) for k in range(steps + 6)]
+            assert got == expected and stair.end_step == 3 + steps
+            assert all(got.count(i) >= 1 for i in range(n))
