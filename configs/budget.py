@@ -158,15 +158,16 @@ def _staircase_misfits(config: ExperimentConfig, moved: dict[int, int]) -> list[
     return out
 
 
-def smallest_budget(config: ExperimentConfig) -> int:
-    """The fewest steps :func:`scale_to_steps` can fit ``config``'s schedules into."""
+def smallest_budget(config: ExperimentConfig, at_least: int = 1) -> int:
+    """The fewest steps, ``at_least`` or more, that :func:`scale_to_steps` can fit ``config``'s schedules into."""
     events, old = _events(config), config.trainer.max_steps
     stretches = len(events) - 1
-    steps = stretches
+    steps = max(at_least, stretches)
     for schedule in config.schedules().values():
         if isinstance(schedule, _Staircase):
-            # below this even rounding up and every other stretch's push (one step each) leave it too short
-            steps = max(steps, (len(schedule.levels()) - 1) * old // schedule.length - stretches)
+            # a staircase's new length is at most its share rounded up plus one push per stretch
+            values = len(schedule.levels())
+            steps = max(steps, (values - 1 - stretches) * old // schedule.length)
     while _staircase_misfits(config, _move(events, old, steps)):
         steps += 1
     return steps
@@ -221,12 +222,15 @@ def scale_to_steps(config: ExperimentConfig, steps: int, *, name: str = "--steps
 
 
 def _too_few(config: ExperimentConfig, steps: int, events: list[int], name: str) -> str:
-    need, stretches = smallest_budget(config), len(events) - 1
+    stretches, lowest = len(events) - 1, smallest_budget(config)
+    dip = steps > lowest  # rounding left a staircase that starts mid-run one step short here, not below
+    need = smallest_budget(config, steps) if dip else lowest
     if need > stretches:  # a staircase binds
-        path, _, values = _staircase_misfits(config, _move(events, config.trainer.max_steps, need - 1))[0]
+        at = steps if dip else need - 1
+        path, _, values = _staircase_misfits(config, _move(events, config.trainer.max_steps, at))[0]
         why = f"{path} has {values} values and each needs a step"
     else:
         inner = ", ".join(map(str, events[1:-1]))
         why = (f"its schedules change at step{'s' if len(events) > 3 else ''} {inner} of {config.trainer.max_steps}, "
-               f"and each of the {len(events) - 1} stretches between needs a step")
-    return f"{name}: {steps} is too few steps for {config.name}: {why}; use {name} {need} or more"
+               f"and each of the {stretches} stretches between needs a step")
+    return f"{name}: {steps} is too few steps for {config.name}: {why}; use {name} {need}{'' if dip else ' or more'}"

@@ -122,6 +122,22 @@ def test_tiny_budgets_keep_one_step_per_stretch_or_are_refused():
     assert scale_to_steps(load_config("toy/sl"), 1).trainer.max_steps == 1  # one stretch: one step is enough
 
 
+def test_a_staircase_that_starts_mid_run_is_refused_at_a_rounding_dip_with_the_next_budget_that_fits():
+    config = load_config("intersection/vh-reference", [
+        "trainer.max_steps=1000", "data.time_window={start_step: 0, growth_steps: 1}",
+        "method.hardening_gamma={kind: linear, start: 0.01, end: 5, n_values: 7, steps_per_value: 13, "
+        "start_step: 333}"])
+    assert smallest_budget(config) == 70  # 7 values over 9.1% of the run
+    with pytest.raises(ValueError, match=r"^--steps: 69 is too few .* 7 values .* use --steps 70 or more$"):
+        scale_to_steps(config, 69)
+    # at 71 the staircase's start rounds up and its end down: 6 steps; the message names the next fit, 72
+    with pytest.raises(ValueError, match=r"^--steps: 71 is too few .* use --steps 72$"):
+        scale_to_steps(config, 71)
+    for steps in (70, 72):
+        gamma = scale_to_steps(config, steps).method.hardening_gamma
+        assert len({gamma.index_at(k) for k in range(steps)}) == 7
+
+
 @pytest.mark.parametrize("steps", [0, -5, 2.5, True, "10"])
 def test_a_budget_that_is_not_a_positive_whole_number_is_refused(steps):
     with pytest.raises(ValueError, match=r"^budget\.steps: .* is not a positive whole number of steps"):
