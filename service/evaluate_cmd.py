@@ -11,17 +11,15 @@ import argparse
 import logging
 
 from configs.workdir import default_tracking_uri, resolve_workdir
-from evaluation.closed_loop import INTEGRATORS, VALUE_RULES
-from evaluation.models import parse_types
-from evaluation.pipeline import EvalSettings
-from evaluation.run import evaluate_models, load_models, test_set_key
-from evaluation.testset import load_test_set, select, starts_from_csv
+from evaluation.choices import INTEGRATORS, VALUE_RULES
 from games.registry import make_game
 
 log = logging.getLogger(__name__)
 
 
 def _game_for_csv(args, info):
+    from evaluation.models import parse_types
+
     name = args.game or info.game
     if not name:
         raise ValueError("game: the model records no game; pass --game (and --types) with --initial-states")
@@ -37,6 +35,8 @@ def _line(name: str, rate: dict | None) -> str:
 
 
 def _report(result) -> None:
+    from evaluation.run import test_set_key
+
     s = result.evaluation.summary
     rates = s["rates"]
     who = " ".join(str(v) for v in (s["model"].get("method"), ",".join(s["test"]["types"]) or None) if v)
@@ -55,6 +55,12 @@ def _report(result) -> None:
 
 
 def run(args) -> int:
+    # torch, pandas and MLflow load here, when the command runs, not for --help or argument parsing
+    from evaluation.models import parse_types
+    from evaluation.pipeline import EvalSettings
+    from evaluation.run import evaluate_models, load_models
+    from evaluation.testset import load_test_set, select, starts_from_csv
+
     if args.threads:
         import torch
 
