@@ -148,6 +148,9 @@ class DataConfig(Frozen):
     #: share of ``dataset``'s trajectories held out for validation (whole trajectories, never single points);
     #: used when no validation_dataset is given
     validation_share: float = Field(default=0.1, ge=0.0, lt=1.0)
+    #: use only the first N trajectories of ``dataset`` (by trajectory id, before the validation split): what an
+    #: equal-budget comparison's supervised methods can afford; None = all of them
+    max_trajectories: int | None = Field(default=None, gt=0)
     #: ground-truth points per step; None = all of them every step (the reference's full batch)
     supervised_batch: int | None = Field(default=None, gt=0)
     #: collocation points per step, uniform in X_HJ x [0, window * T]

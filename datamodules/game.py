@@ -14,6 +14,7 @@ window, ``data.validation_collocation_points``).
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from configs.experiment import uses_supervised
@@ -41,6 +42,11 @@ class GameDataModule(StepDataModule):
     def _ground_truth(self) -> tuple[GroundTruth | None, GroundTruth | None]:
         data = self.config.data
         truth = load_ground_truth(data.dataset, self.game) if data.dataset else None
+        if truth is not None and data.max_trajectories is not None:
+            if data.max_trajectories > truth.n_trajectories:
+                raise ValueError(f"data.max_trajectories: {data.max_trajectories} exceeds the {truth.n_trajectories} "
+                                 f"trajectories of {data.dataset}; lower it or generate more")
+            truth = truth.subset(np.argsort(truth.traj_id, kind="stable")[:data.max_trajectories])
         if data.validation_dataset:
             return truth, load_ground_truth(data.validation_dataset, self.game, "data.validation_dataset")
         if truth is None:

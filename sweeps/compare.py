@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from configs.budget import points_per_step, scale_to_steps
+from configs.budget import scale_to_steps, steps_for_points
 from configs.experiment import uses_supervised
 from configs.loader import load_config
 from configs.sweep_spec import ComparisonSpec, GroundTruthRule
@@ -105,7 +105,7 @@ def seconds_per_step(config, workdir: Path) -> tuple[float, float]:
 
 def spend(config, budget, workdir: Path, charged: float = 0.0, trajectories: int | None = None) -> CellPlan:
     """``config`` rescaled to what ``budget`` buys, after ``charged`` seconds of ground truth (seconds mode)."""
-    params = {"budget.mode": budget_mode(budget)}
+    params = {"budget.mode": budget.mode}
     max_time = None
     if budget.seconds is not None:
         per_step, measuring = seconds_per_step(config, workdir)
@@ -122,10 +122,10 @@ def spend(config, budget, workdir: Path, charged: float = 0.0, trajectories: int
     elif budget.steps is not None:
         steps = budget.steps
     else:
-        steps = max(1, budget.points // points_per_step(config))
+        steps = steps_for_points(config, budget.points)
         params["budget.points"] = str(budget.points)
     params["budget.steps"] = str(steps)
-    return CellPlan(scale_to_steps(config, steps), params, max_time)
+    return CellPlan(scale_to_steps(config, steps, name="budget"), params, max_time)
 
 
 def plan_cell(spec: ComparisonSpec, cell: dict, datasets: dict[str, str], workdir: Path) -> CellPlan:
@@ -141,7 +141,3 @@ def plan_cell(spec: ComparisonSpec, cell: dict, datasets: dict[str, str], workdi
     if n is not None:
         params["budget.rule"] = f"largest n with solver seconds <= {spec.ground_truth.max_share:g} x budget"
     return CellPlan(plan.config, params, plan.max_time)
-
-
-def budget_mode(budget) -> str:
-    return next(m for m in ("seconds", "steps", "points") if getattr(budget, m) is not None)
