@@ -40,6 +40,24 @@ class LinearSpeedValue(torch.nn.Module):
         return torch.stack([self.c1 * x[:, self.i1], self.c2 * x[:, self.i2]], dim=1) + 0.0 * t[:, None]
 
 
+class LQValue(torch.nn.Module):
+    """TorchScript wrapper of the LQ game's closed-form value ``V_i = -P_i(t) x_i^2``."""
+
+    def __init__(self, q: list[float], r: list[float], s: list[float], horizon: float):
+        super().__init__()
+        self.q, self.r, self.s, self.horizon = q, r, s, horizon
+
+    def forward(self, t: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        cols = []
+        for i in range(2):
+            c = (self.q[i] * self.r[i]) ** 0.5
+            w = (self.q[i] / self.r[i]) ** 0.5
+            th = torch.tanh(w * (self.horizon - t))
+            p = c * (self.s[i] + c * th) / (c + self.s[i] * th)
+            cols.append(-p * x[:, i] ** 2)
+        return torch.stack(cols, dim=1)
+
+
 class ZeroValue(torch.nn.Module):
     """``V = 0``: zero costates, so both players coast at constant speed."""
 

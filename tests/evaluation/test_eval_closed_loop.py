@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 import torch
-from eval_helpers import scripted, tiny_model
+from eval_helpers import LQValue, scripted, tiny_model
 
 from evaluation.closed_loop import analytic_costates, autograd_costates, rollout
 from games.registry import make_game
@@ -26,24 +26,6 @@ def lq_optimal_path(game, x0: np.ndarray, t: np.ndarray) -> np.ndarray:
 
         out.append(x0[:, i, None] * phi(game.horizon - t)[None] / phi(game.horizon))
     return np.stack(out, axis=-1)
-
-
-class LQValue(torch.nn.Module):
-    """TorchScript wrapper of the LQ game's closed-form value ``V_i = -P_i(t) x_i^2``."""
-
-    def __init__(self, q: list[float], r: list[float], s: list[float], horizon: float):
-        super().__init__()
-        self.q, self.r, self.s, self.horizon = q, r, s, horizon
-
-    def forward(self, t: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-        cols = []
-        for i in range(2):
-            c = (self.q[i] * self.r[i]) ** 0.5
-            w = (self.q[i] / self.r[i]) ** 0.5
-            th = torch.tanh(w * (self.horizon - t))
-            p = c * (self.s[i] + c * th) / (c + self.s[i] * th)
-            cols.append(-p * x[:, i] ** 2)
-        return torch.stack(cols, dim=1)
 
 
 @pytest.fixture
