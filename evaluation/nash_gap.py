@@ -34,7 +34,7 @@ optimisation (each stops on its own when converged). Controls are kept in their 
 projection reaches and leaves the bounds freely, whereas a smooth reparametrisation ``u = lo + (hi - lo)
 sigmoid(z)`` starts from the closed loop's saturated controls at ``z = +-inf`` with zero gradient and could
 not leave them; projection also leaves unbounded controls (the LQ game's) unchanged. Adam works in units of
-a per-control scale (the box width, capped by the largest closed-loop control magnitude, at least 1), with a
+a per-control scale (the smaller of the box width and the largest initial control magnitude, at least 1), with a
 step that decays geometrically from ``lr`` to ``lr * lr_final`` of that scale. An open-loop best response is
 enough: against a fixed feedback policy from a known start, no feedback deviation does better than the best
 open-loop one (the state path is deterministic).
@@ -220,7 +220,8 @@ def best_response(game, player: int, opponent: Policy, x0, init, *, dt: float, J
             best_z[improved] = z[improved]
             history.append(best_J.clone())
             u = z * scale
-            outward = ((u <= lo) & (grad > 0)) | ((u >= hi) & (grad < 0))
+            slack = 1e-9 * scale  # z * scale rounds: a clamped control may sit a hair inside its bound
+            outward = ((u <= lo + slack) & (grad > 0)) | ((u >= hi - slack) & (grad < 0))
             g_proj = torch.where(outward, torch.zeros_like(grad), grad)  # d J / d z = (d J / d u) * scale
             stat = math.sqrt(steps) * g_proj.flatten(1).norm(dim=1) / denom
             stationarity = torch.where(active, stat, stationarity)
