@@ -19,7 +19,8 @@ last sample, which moves nothing, so a best response would "gain" by zeroing it)
 not see a collision; pass a finite ``gamma`` for a hard-penalty game (the gap is then that of the soft game).
 
 **Dynamics.** The same integrator and step function as the closed loop (:func:`evaluation.closed_loop.step`,
-semi-implicit Euler by default), the same ``dt`` and number of steps, the controls held over each step. The
+semi-implicit Euler by default), the same ``dt`` and number of steps, the controls held over each step (RK4's
+continuous-feedback variant, ``hold=False``, is not offered: the deviating player's controls are held). The
 fixed player reacts to the deviation: its controls are recomputed from the model's gradient at the
 *deviated* states, so the rollout is differentiated through the model's gradient (second derivatives of the
 model, ``create_graph=True``); where player ``j``'s control is clipped at its box its derivative is zero, as
@@ -122,11 +123,11 @@ def open_loop_policy(controls) -> Policy:
 
 # --------------------------------------------------------------------------- differentiable rollout
 def replay(game, player: int, sequence: torch.Tensor, opponent: Policy, x0: torch.Tensor, dt: float,
-           integrator: str = "semi_implicit", hold: bool = True, state_bounds=None):
+           integrator: str = "semi_implicit", state_bounds=None):
     """Trajectories ``x[N, K+1, n]`` and applied controls (two ``[N, K, m_i]``) when ``player`` plays the open-loop
     ``sequence[N, K, m]`` and the other player ``opponent``; differentiable in ``sequence``. Each step is
-    :func:`evaluation.closed_loop.step`; with ``rk4`` and ``hold=False`` the opponent is re-evaluated at the
-    stages (the closed loop's continuous feedback) while ``player``'s control is held."""
+    :func:`evaluation.closed_loop.step` with both controls held over it (the closed loop's default; its
+    continuous-feedback RK4, ``hold=False``, has no open-loop counterpart for the deviating player)."""
     other = 1 - player
     n, steps = x0.shape[0], sequence.shape[1]
     x, xs, applied = x0, [x0], [[], []]
@@ -134,13 +135,7 @@ def replay(game, player: int, sequence: torch.Tensor, opponent: Policy, x0: torc
         t = torch.full((n,), k * dt, dtype=x0.dtype, device=x0.device)
         u = [None, None]
         u[player], u[other] = sequence[:, k], opponent(k, t, x)
-
-        def stage_controls(ts, y, k=k, own=sequence[:, k]):
-            w = [None, None]
-            w[player], w[other] = own, opponent(k, ts, y)
-            return w
-
-        x = step(game, x, u, dt, integrator, state_bounds, oracle_controls=None if hold else stage_controls, t=t)
+        x = step(game, x, u, dt, integrator, state_bounds)
         xs.append(x)
         applied[0].append(u[0])
         applied[1].append(u[1])
@@ -181,7 +176,7 @@ def _bounds(game, player: int, like: torch.Tensor) -> tuple[torch.Tensor, torch.
 
 def best_response(game, player: int, opponent: Policy, x0, init, *, dt: float, J_profile=None, gamma=None,
                   iterations: int = 200, lr: float = 0.05, lr_final: float = 1e-3, rtol: float = 1e-7,
-                  stol: float = 1e-3, window: int = 10, integrator: str = "semi_implicit", hold: bool = True,
+                  stol: float = 1e-3, window: int = 10, integrator: str = "semi_implicit",
                   state_bounds=None) -> BestResponse:
     """Player ``player``'s best response (index 0 or 1) to ``opponent`` from every start ``x0[N, n]``, starting from
     the control sequence ``init[N, K, m]`` (see the module docstring for the method and the convergence test).
@@ -189,6 +184,8 @@ def best_response(game, player: int, opponent: Policy, x0, init, *, dt: float, J
     gamma = _check_settings(game, gamma, iterations, lr, lr_final, window, integrator)
     x0 = torch.as_tensor(x0, dtype=torch.float64) if not torch.is_tensor(x0) else x0
     lo, hi = _bounds(game, player, x0)
+    if state_bounds is not None:
+        state_bounds = tuple(torch.as_tensor(b, dtype=x0.dtype, device=x0.device) for b in state_bounds)
     u0 = torch.maximum(torch.minimum(torch.as_tensor(init, dtype=x0.dtype, device=x0.device), hi), lo)
     n, steps = u0.shape[:2]
     scale = torch.minimum(hi - lo, u0.abs().amax(dim=(0, 1)).clamp(min=1.0))  # [m]: Adam works in these units
@@ -197,7 +194,7 @@ def best_response(game, player: int, opponent: Policy, x0, init, *, dt: float, J
     decay = lr_final ** (1.0 / max(iterations - 1, 1))
 
     def evaluate(zz):
-        x, applied = replay(game, player, zz * scale, opponent, x0, dt, integrator, hold, state_bounds)
+        x, applied = replay(game, player, zz * scale, opponent, x0, dt, integrator, state_bounds)
         return cost(game, player, x, applied, dt, gamma), x
 
     if J_profile is None:
@@ -268,8 +265,8 @@ def _check_settings(game, gamma, iterations, lr, lr_final, window, integrator) -
 
 # --------------------------------------------------------------------------- the gap of a model
 def nash_gap(game, model, starts, *, horizon_steps: int | None = None, dt: float = 0.02, iterations: int = 200,
-             gamma: float | None = None, integrator: str = "semi_implicit", hold: bool = True,
-             costate_gain: float = 1.0, state_bounds=None, device=None, **optimiser) -> list[BestResponse]:
+             gamma: float | None = None, integrator: str = "semi_implicit", costate_gain: float = 1.0,
+             state_bounds=None, device=None, **optimiser) -> list[BestResponse]:
     """Both players' best responses to the model's feedback policies from every start ``starts[N, n]``.
 
     The profile's costs are those of :func:`evaluation.closed_loop.rollout` (same ``dt``, steps, integrator,
@@ -279,14 +276,14 @@ def nash_gap(game, model, starts, *, horizon_steps: int | None = None, dt: float
                             optimiser.get("window", 10), integrator)
     device = device or model_device(model)
     roll = rollout(game, autograd_costates(model), starts, dt=dt, steps=horizon_steps, integrator=integrator,
-                   hold=hold, value_rule="left", gamma=gamma, state_bounds=state_bounds, device=device,
+                   value_rule="left", gamma=gamma, state_bounds=state_bounds, device=device,
                    costate_gain=costate_gain)
     x0 = roll.x[:, 0]
     out = []
     for i in range(2):
         br = best_response(game, i, feedback_policy(game, model, 1 - i, costate_gain), x0, roll.controls[i][:, :-1],
                            dt=dt, J_profile=-roll.value[:, 0, i], gamma=gamma, iterations=iterations,
-                           integrator=integrator, hold=hold, state_bounds=state_bounds, **optimiser)
+                           integrator=integrator, state_bounds=state_bounds, **optimiser)
         mismatch = np.abs(br.gap_raw.min(initial=0.0))
         if mismatch > 1e-6 * max(1.0, float(np.abs(br.J_profile).max())):
             log.warning("nash gap %d: the best response costs %.3g more than the closed loop on some start; the "
@@ -318,7 +315,7 @@ def nash_gap_metrics(game, model, starts, *, horizon_steps: int | None = None, d
                      iterations: int = 200, **options) -> dict[str, float]:
     """``nash_gap_1_*`` and ``nash_gap_2_*`` (see :func:`summarise`) plus ``nash_gap_seconds`` of ``model`` (an
     interchange value model, e.g. ``LoadedModel.module``) on ``starts[N, n]``; ``options`` go to :func:`nash_gap`
-    (``gamma``, ``integrator``, ``hold``, ``costate_gain``, ``device``, ``lr``, ``rtol``, ``stol``, ...)."""
+    (``gamma``, ``integrator``, ``costate_gain``, ``device``, ``lr``, ``rtol``, ``stol``, ...)."""
     t0 = time.perf_counter()
     results = nash_gap(game, model, starts, horizon_steps=horizon_steps, dt=dt, iterations=iterations, **options)
     return {**summarise(results, game), "nash_gap_seconds": time.perf_counter() - t0}

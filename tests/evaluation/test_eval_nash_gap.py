@@ -162,18 +162,22 @@ def test_best_response_anticipates_the_opponents_feedback():
     assert (np.abs(optimum(e) - optimum(0.0)) > 1e-2 * optimum(e)).all()
 
 
-def test_closed_loop_controls_replay_the_closed_loop_and_the_gap_is_non_negative():
+@pytest.mark.parametrize("bounds", [None, ([0.0] * 4, [200.0, 22.0, 200.0, 22.0])])
+def test_closed_loop_controls_replay_the_closed_loop_and_the_gap_is_non_negative(bounds):
+    """Also with state bounds that clip the speeds (the incomplete-information simulator's option)."""
     game = make_game("intersection", types=("a", "a"))
     model = tiny_model(game)
     starts = game.sample("gt", 4, np.random.default_rng(3))
-    roll = rollout(game, autograd_costates(model), starts, steps=12, value_rule="left")
+    roll = rollout(game, autograd_costates(model), starts, steps=12, value_rule="left", state_bounds=bounds)
+    assert bounds is None or roll.x[:, 1:, 1].max() <= 22.0 < starts[:, 1].max()
     for i in range(2):
+        clip = None if bounds is None else tuple(torch.as_tensor(b, dtype=torch.float64) for b in bounds)
         x, applied = replay(game, i, roll.controls[i][:, :-1], feedback_policy(game, model, 1 - i),
-                            roll.x[:, 0], 0.02)
+                            roll.x[:, 0], 0.02, state_bounds=clip)
         # equal to the rounding of the float32 network's gradient (one seed here, vmapped seeds in the closed loop)
         np.testing.assert_allclose(x.detach().numpy(), roll.x.numpy(), rtol=1e-10)
         np.testing.assert_allclose(applied[1 - i].detach().numpy(), roll.controls[1 - i][:, :-1].numpy(), rtol=1e-6)
-    results = nash_gap(game, model, starts, horizon_steps=12, iterations=8)
+    results = nash_gap(game, model, starts, horizon_steps=12, iterations=8, state_bounds=bounds)
     for br in results:
         # the closed loop's cost (TorchScript re-optimises the network after its first calls: float32 rounding differs)
         np.testing.assert_allclose(br.J_profile, -roll.value[:, 0, br.player].numpy(), rtol=1e-9)
