@@ -181,7 +181,8 @@ def best_response(game, player: int, opponent: Policy, x0, init, *, dt: float, J
     """Player ``player``'s best response (index 0 or 1) to ``opponent`` from every start ``x0[N, n]``, starting from
     the control sequence ``init[N, K, m]`` (see the module docstring for the method and the convergence test).
     ``J_profile[N]`` is the profile's cost the gap is measured from (default: the cost of ``init`` itself)."""
-    gamma = _check_settings(game, gamma, iterations, lr, lr_final, window, integrator)
+    gamma = _check_settings(game, gamma, iterations, integrator, lr=lr, lr_final=lr_final, rtol=rtol, stol=stol,
+                            window=window)
     x0 = torch.as_tensor(x0, dtype=torch.float64) if not torch.is_tensor(x0) else x0
     lo, hi = _bounds(game, player, x0)
     if state_bounds is not None:
@@ -247,19 +248,29 @@ def best_response(game, player: int, opponent: Policy, x0, init, *, dt: float, J
                         controls=(best_z * scale).cpu().numpy(), x=x_best.cpu().numpy())
 
 
-def _check_settings(game, gamma, iterations, lr, lr_final, window, integrator) -> float:
+OPTIMISER_OPTIONS = ("lr", "lr_final", "rtol", "stol", "window")
+
+
+def _check_settings(game, gamma, iterations, integrator, **optimiser) -> float:
+    """The penalty shape to use; refuses bad settings (and, among ``optimiser``, bad or unknown ones) up front."""
+    unknown = sorted(set(optimiser) - set(OPTIMISER_OPTIONS))
+    if unknown:
+        raise ValueError(f"{unknown[0]}: not an option of the best response; known: {', '.join(OPTIMISER_OPTIONS)}")
     gamma = game.gamma if gamma is None else float(gamma)
     if not math.isfinite(gamma) or gamma <= 0:
         raise ValueError(f"gamma: {gamma} gives no gradient through the collision penalty (the hard penalty is "
                          "flat almost everywhere); give a finite positive gamma, e.g. 5, for the soft game's gap")
     if not (isinstance(iterations, int) and iterations >= 1):
         raise ValueError(f"iterations: {iterations!r} must be a positive integer")
-    if not (lr > 0 and 0 < lr_final <= 1):
-        raise ValueError(f"lr: {lr!r} (final fraction {lr_final!r}) must be positive, the final fraction in (0, 1]")
-    if not (isinstance(window, int) and window >= 1):
-        raise ValueError(f"window: {window!r} must be a positive integer")
     if integrator not in INTEGRATORS:
         raise ValueError(f"integrator: {integrator!r} is unknown; choose one of {INTEGRATORS}")
+    for key in ("lr", "rtol", "stol"):
+        if key in optimiser and not optimiser[key] > 0:
+            raise ValueError(f"{key}: {optimiser[key]!r} must be positive")
+    if "lr_final" in optimiser and not 0 < optimiser["lr_final"] <= 1:
+        raise ValueError(f"lr_final: {optimiser['lr_final']!r} must be a fraction in (0, 1] of lr")
+    if "window" in optimiser and not (isinstance(optimiser["window"], int) and optimiser["window"] >= 1):
+        raise ValueError(f"window: {optimiser['window']!r} must be a positive integer")
     return gamma
 
 
@@ -272,8 +283,7 @@ def nash_gap(game, model, starts, *, horizon_steps: int | None = None, dt: float
     The profile's costs are those of :func:`evaluation.closed_loop.rollout` (same ``dt``, steps, integrator,
     gain), which also gives the initial control sequences; ``optimiser`` goes to :func:`best_response`
     (``lr``, ``lr_final``, ``rtol``, ``stol``, ``window``)."""
-    gamma = _check_settings(game, gamma, iterations, optimiser.get("lr", 0.05), optimiser.get("lr_final", 1e-3),
-                            optimiser.get("window", 10), integrator)
+    gamma = _check_settings(game, gamma, iterations, integrator, **optimiser)  # before the rollout
     device = device or model_device(model)
     roll = rollout(game, autograd_costates(model), starts, dt=dt, steps=horizon_steps, integrator=integrator,
                    value_rule="left", gamma=gamma, state_bounds=state_bounds, device=device,
@@ -326,9 +336,10 @@ def open_loop_gap(game, t, x0, controls, *, iterations: int = 200, gamma: float 
     """The *open-loop* gap of a control-sequence profile, e.g. the PMP ground truth: ``t[T]`` a uniform grid,
     ``x0[N, n]`` the starts, ``controls`` two ``[N, T, m_i]`` sampled on it (the last sample is not applied).
     Player ``j``'s sequence is fixed whatever the state, player ``i`` best-responds; the profile's cost is the
-    replay of both sequences on the closed loop's integrator (zero-order hold), not the PMP's own value, so
-    discretisation does not count as a gap. An open-loop Nash equilibrium has gap ~0 (to discretisation and
-    optimiser error).
+    replay of both sequences on the closed loop's integrator (zero-order hold), not the PMP's own value. An
+    open-loop Nash equilibrium of the continuous game leaves only the discretisation (its controls are not quite
+    optimal on the grid; measured on Case 1, the gap falls about 4x per halving of the step) and optimiser
+    error.
 
     The *feedback* gap of the ground truth would need a feedback policy of it: the PMP solution from every
     state the deviating player can reach (re-solving the boundary-value problem along the deviation, or a

@@ -189,7 +189,8 @@ def test_closed_loop_controls_replay_the_closed_loop_and_the_gap_is_non_negative
 
 
 @pytest.mark.parametrize(("options", "field"), [({"gamma": math.inf}, "gamma:"), ({"iterations": 0}, "iterations:"),
-                                                 ({"integrator": "leapfrog"}, "integrator:"), ({"lr": -1.0}, "lr:")])
+                                                 ({"integrator": "leapfrog"}, "integrator:"), ({"lr": -1.0}, "lr:"),
+                                                 ({"lr_final": 2.0}, "lr_final:"), ({"windows": 3}, "windows:")])
 def test_refused_settings_name_their_field(lq, lq_model, options, field):
     kwargs = {"horizon_steps": 2, "dt": DT, "iterations": 3, **options}
     with pytest.raises(ValueError, match=f"^{field}"):
