@@ -16,7 +16,15 @@ import torch
 from eval_helpers import LQValue, scripted, tiny_model
 
 from evaluation.closed_loop import autograd_costates, rollout
-from evaluation.nash_gap import best_response, feedback_policy, nash_gap, nash_gap_metrics, open_loop_gap, replay
+from evaluation.nash_gap import (
+    best_response,
+    feedback_policy,
+    nash_gap,
+    nash_gap_metrics,
+    open_loop_gap,
+    replay,
+    summarise,
+)
 from games import ops
 from games.lq import LinearQuadratic
 from games.registry import make_game
@@ -109,11 +117,22 @@ def test_lq_perturbed_feedback_gap_is_the_riccati_best_response(lq, lq_model):
     np.testing.assert_allclose(br.gap, br.J_profile - optimum, rtol=1e-4)
     assert (br.relative > 0.05).all() and br.converged.all()
     np.testing.assert_allclose(br.controls[:, :, 0], controls, atol=2e-3)
-    metrics = nash_gap_metrics(lq, model, STARTS, horizon_steps=STEPS, dt=DT, iterations=300)
+    metrics = summarise(results, lq)
     assert metrics["nash_gap_1_mean"] == pytest.approx(float(np.mean(br.J_profile - optimum)), rel=1e-4)
     assert metrics["nash_gap_1_max"] == pytest.approx(float(np.max(br.J_profile - optimum)), rel=1e-4)
     assert metrics["nash_gap_1_rel_median"] > 25 * metrics["nash_gap_2_rel_median"]
-    assert metrics["nash_gap_1_converged_fraction"] == 1.0 and metrics["nash_gap_seconds"] > 0
+    assert metrics["nash_gap_1_converged_fraction"] == 1.0 and metrics["nash_gap_1_br_collision_rate"] == 0.0
+
+
+def test_nash_gap_metrics_is_the_summary_of_both_players(lq, lq_model):
+    metrics = nash_gap_metrics(lq, lq_model, STARTS, horizon_steps=4, dt=DT, iterations=5)
+    stats = ("mean", "median", "max", "rel_mean", "rel_median", "rel_max", "raw_min", "converged_fraction",
+             "iterations_mean", "stationarity_max", "br_collision_rate")
+    assert set(metrics) == {f"nash_gap_{p}_{s}" for p in (1, 2) for s in stats} | {"nash_gap_seconds"}
+    for p in (1, 2):
+        assert 0 <= metrics[f"nash_gap_{p}_median"] <= metrics[f"nash_gap_{p}_max"]
+        assert 0 <= metrics[f"nash_gap_{p}_converged_fraction"] <= 1 and metrics[f"nash_gap_{p}_iterations_mean"] <= 5
+    assert metrics["nash_gap_seconds"] > 0
 
 
 @dataclass(frozen=True)
