@@ -28,7 +28,7 @@ VALIDATION_CHUNK = 32768
 
 
 class ValueLearner(pl.LightningModule):
-    def __init__(self, config):
+    def __init__(self, config, game=None):
         super().__init__()
         if isinstance(config, dict):  # from a checkpoint's hyper-parameters
             from configs.loader import validate
@@ -36,7 +36,7 @@ class ValueLearner(pl.LightningModule):
             config = validate(config)
         self.config = config
         self.save_hyperparameters({"config": config.model_dump(mode="json")})
-        self.problem = build_problem(config)
+        self.problem = build_problem(config, game)
 
     # ---------------------------------------------------------------- what a method states
     # Each method defines

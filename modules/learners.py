@@ -16,9 +16,9 @@ LEARNERS: dict[str, type[ValueLearner]] = {
 }
 
 
-def build_learner(config) -> ValueLearner:
-    """The learner of an :class:`~configs.experiment.ExperimentConfig`."""
-    return LEARNERS[config.method.name](config)
+def build_learner(config, game=None) -> ValueLearner:
+    """The learner of an :class:`~configs.experiment.ExperimentConfig` (``game``: its game, already built)."""
+    return LEARNERS[config.method.name](config, game)
 
 
 def learner_class(config_dict: dict) -> type[ValueLearner]:

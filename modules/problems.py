@@ -136,10 +136,11 @@ class ToyProblem(nn.Module):
         return losses.source_residual(self.game, points["x"], evaluation.costate[:, :, 0], self.output_scale, gamma)
 
 
-def build_problem(config) -> GameProblem | ToyProblem:
-    """The problem of an :class:`~configs.experiment.ExperimentConfig`."""
+def build_problem(config, game=None) -> GameProblem | ToyProblem:
+    """The problem of an :class:`~configs.experiment.ExperimentConfig` (``game``: the config's game, already
+    built, so that a caller who also needs it builds it once)."""
     from configs.experiment import TOY_GAME
 
-    game = config.game.build()
+    game = game if game is not None else config.game.build()
     cls = ToyProblem if config.game.name == TOY_GAME else GameProblem
     return cls(game, config.network)

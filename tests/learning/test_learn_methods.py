@@ -9,7 +9,7 @@ import torch
 
 from datamodules import build_datamodule
 from modules.learners import build_learner
-from service.train_cmd import train
+from sweeps.fit import fit
 
 CASES = {"intersection": "intersection_data", "narrow_road": "narrow_road_data"}
 
@@ -23,9 +23,9 @@ def test_every_method_runs_a_few_steps_on_cpu(game, method, quick_config, workdi
              "vh": ["data.time_window={start_step: 1, growth_steps: 2}",
                     "method.hardening_gamma={kind: linear, start: 0.5, end: 5, n_values: 3, steps_per_value: 2}"]}
     config = quick_config(f"{game}/{method}-reference", data, extra=extra.get(method, []) + ["trainer.max_steps=6"])
-    pl.seed_everything(config.trainer.seed, verbose=False)  # train() seeds the same way: its starting weights
+    pl.seed_everything(config.trainer.seed, verbose=False)  # fit() seeds the same way: its starting weights
     before = {k: v.clone() for k, v in build_learner(config).state_dict().items()}
-    result = train(config, workdir=workdir, track=False, progress=False)
+    result = fit(config, workdir=workdir, track=False, progress=False)
     assert result.steps == 6
     after = torch.load(result.checkpoint, weights_only=False)["state_dict"]
     assert any(not torch.equal(before[k], after[k]) for k in before)  # it learned something

@@ -16,14 +16,14 @@ from __future__ import annotations
 import torch
 
 from configs import load_config
-from service.train_cmd import train
+from sweeps.fit import fit
 
 GRID = torch.tensor([[-0.9], [-0.75], [-0.5], [-0.25], [0.25], [0.5], [0.75], [0.9]])
 LEFT, RIGHT = GRID[:, 0] < 0, GRID[:, 0] > 0
 
 
 def _learned_values(config, workdir):
-    result = train(config, workdir=workdir, track=False, progress=False)
+    result = fit(config, workdir=workdir, track=False, progress=False)
     from modules.learners import build_learner
 
     learner = build_learner(config)

@@ -10,7 +10,8 @@ import torch
 from configs import list_presets, load_config
 from datamodules.synthetic import write_synthetic_dataset
 from service.cli import main
-from service.train_cmd import parse_duration, train
+from service.train_cmd import parse_duration
+from sweeps.fit import fit
 
 
 @pytest.mark.parametrize("preset, extra", [
@@ -26,11 +27,11 @@ def test_resume_from_a_mid_run_checkpoint_gives_the_uninterrupted_weights(preset
     data = request.getfixturevalue("intersection_data" if preset.startswith("intersection") else "narrow_road_data")
     config = quick_config(preset, data, extra=extra + ["trainer.max_steps=10", "trainer.checkpoint_every_steps=4",
                                                        "trainer.validate_every_steps=3"])
-    whole = train(config, workdir=tmp_path / "whole", track=False, progress=False)
-    killed = train(config, workdir=tmp_path / "killed", track=False, progress=False, stop_after_steps=6)
+    whole = fit(config, workdir=tmp_path / "whole", track=False, progress=False)
+    killed = fit(config, workdir=tmp_path / "killed", track=False, progress=False, stop_after_steps=6)
     mid_run = killed.checkpoint.parent / "step-4.ckpt"  # the periodic checkpoint written inside the loop
     assert torch.load(mid_run, weights_only=False)["global_step"] == 4
-    resumed = train(config, workdir=tmp_path / "resumed", track=False, progress=False, resume_from=str(mid_run))
+    resumed = fit(config, workdir=tmp_path / "resumed", track=False, progress=False, resume_from=str(mid_run))
     assert whole.steps == resumed.steps == 10
     expected = torch.load(whole.checkpoint, weights_only=False)
     got = torch.load(resumed.checkpoint, weights_only=False)
@@ -113,7 +114,7 @@ def test_parse_duration():
 
 def test_max_time_stops_the_run_and_still_exports(quick_config, intersection_data, workdir):
     config = quick_config("intersection/sl-reference", intersection_data, extra=["trainer.validate_every_steps=1000"])
-    result = train(config, workdir=workdir, track=False, progress=False, max_time=timedelta(seconds=2))
+    result = fit(config, workdir=workdir, track=False, progress=False, max_time=timedelta(seconds=2))
     assert 0 < result.steps < config.trainer.max_steps and result.value_model.exists()
 
 
@@ -138,7 +139,7 @@ def test_every_shipped_preset_runs_two_steps(preset, quick_config, synthetic_dat
     dataset = None if config.game.name == "toy" else synthetic_data(config)
     if config.game.name != "toy":
         config = quick_config(preset, dataset)
-    result = train(config, workdir=workdir, track=False, progress=False, stop_after_steps=2)
+    result = fit(config, workdir=workdir, track=False, progress=False, stop_after_steps=2)
     assert result.steps == 2 and result.checkpoint.exists()
 
 
@@ -164,7 +165,7 @@ def test_a_checkpoint_of_any_name_loads_with_what_it_was_trained_on(quick_config
     from evaluation.models import load_model
 
     config = quick_config("intersection/sl-reference", intersection_data, extra=["trainer.max_steps=2"])
-    result = train(config, workdir=workdir, track=False, progress=False)
+    result = fit(config, workdir=workdir, track=False, progress=False)
     renamed = shutil.copy(result.checkpoint, workdir / "model.pt")
     for path in (result.checkpoint, renamed):
         loaded = load_model(str(path))
