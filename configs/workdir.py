@@ -7,12 +7,21 @@ ever written inside the package.
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
 
 def resolve_workdir(workdir: str | os.PathLike | None = None) -> Path:
+    """The work directory, created if missing; a ``ValueError`` starting with ``--workdir:`` when it cannot be
+    created or written (checked by writing a file: permissions alone do not say so for root or read-only
+    file systems)."""
     path = Path(workdir or os.environ.get("NASHLAB_WORKDIR") or "nashlab-work").resolve()
-    path.mkdir(parents=True, exist_ok=True)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=path).close()
+    except OSError as exc:
+        raise ValueError(f"--workdir: {path} is not a writable directory ({exc.strerror or exc}); pass --workdir "
+                         "(or set NASHLAB_WORKDIR to) a directory you can write to") from None
     return path
 
 

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import logging
 import re
+import signal
+import sys
 from datetime import timedelta
 
 log = logging.getLogger(__name__)
@@ -34,16 +36,40 @@ def parse_duration(text: str) -> timedelta:
 
 
 def run(args) -> int:
+    """Exit codes: 0 trained (or nothing left to train), 2 bad input (service.cli), 128 + signal number when
+    SIGTERM (143) or SIGINT (130) stopped it, with the checkpoint to resume from on stderr."""
+    try:
+        return _run(args)
+    except KeyboardInterrupt:  # Ctrl-C before training set up its own handling (loading the config, imports)
+        print("nashlab train: interrupted (SIGINT) before training started; nothing to resume", file=sys.stderr)
+        return 128 + signal.SIGINT
+
+
+def _run(args) -> int:
     from configs.loader import load_config
     from sweeps.fit import fit
+    from sweeps.interrupt import TrainingInterrupted
 
     overrides = list(args.set or [])
     if args.data:
         overrides.append(f"data.dataset={args.data}")
     config = load_config(args.preset, overrides)
     max_time = parse_duration(args.max_time) if args.max_time else None
-    result = fit(config, workdir=args.workdir, tracking_uri=args.tracking_uri, max_time=max_time,
-                 resume_from=args.resume, experiment=args.experiment)
+    try:
+        result = fit(config, workdir=args.workdir, tracking_uri=args.tracking_uri, max_time=max_time,
+                     resume_from=args.resume, experiment=args.experiment)
+    except TrainingInterrupted as stop:
+        then = f"resume with the same arguments plus --resume {stop.checkpoint}" if stop.checkpoint else \
+            "no checkpoint yet: rerun the command"
+        print(f"nashlab train: interrupted by {stop}; {then}", file=sys.stderr)
+        return stop.exit_code
+    if result.already_done:
+        print(f"nashlab train: {result.checkpoint} already reached step {result.steps} of {config.trainer.max_steps}"
+              f" (MLflow run {result.run_id}); nothing to do", file=sys.stderr)
+        return 0
+    if result.stopped_early:
+        print(f"nashlab train: warning: stopped early: {result.stopped_early}; the schedule did not finish "
+              f"(--resume {result.checkpoint} continues it)", file=sys.stderr)
     summary = ", ".join(f"{k} {v:.4g}" for k, v in result.metrics.items())
     log.info("run %s: %d steps; %s; model %s", result.run_id, result.steps, summary, result.value_model)
     if result.run_id:

@@ -29,6 +29,8 @@ class FitResult:
     value_model: Path | None
     metrics: dict = field(default_factory=dict)
     module: object = None
+    stopped_early: str | None = None  # e.g. "max_time at step 120 of 500": the schedule did not finish
+    already_done: bool = False  # a --resume whose schedule was complete: nothing was trained or changed
 
 
 def build_trainer(config, *, logger, checkpoint_dir: Path, max_time: timedelta | None = None,
@@ -61,56 +63,99 @@ def fit(config, *, workdir=None, tracking_uri: str | None = None, track: bool = 
         experiment: str = EXPERIMENT, progress: bool = True, callbacks: list | None = None) -> FitResult:
     """Train ``config``; with ``track`` log everything to MLflow at ``tracking_uri`` (default: the work
     directory's SQLite store). Returns the run id, the step reached, the final checkpoint, the exported
-    interchange model (games only), the final validation metrics and the trained learner."""
+    interchange model (games only), the final validation metrics and the trained learner.
+
+    ``resume_from`` continues a checkpoint of the same config (see :mod:`sweeps.resume`) in the run that
+    wrote it; a checkpoint whose schedule is already complete changes nothing (``already_done``). SIGINT
+    and SIGTERM raise :class:`~sweeps.interrupt.TrainingInterrupted` naming the checkpoint to resume from
+    (see :mod:`sweeps.interrupt`); the run is then KILLED in MLflow."""
     import pytorch_lightning as pl
-    import torch
 
     from configs.experiment import TOY_GAME
-    from configs.workdir import resolve_workdir
+    from configs.tracking_store import check_tracking_uri
+    from configs.workdir import default_tracking_uri, resolve_workdir
     from datamodules import build_datamodule
     from modules.export import export_value_model
     from modules.learners import build_learner
-    from sweeps.tracking import fail_tracking, finish_tracking, start_tracking
+    from sweeps.interrupt import StopOnSignal, TrainingInterrupted
+    from sweeps.resume import RecordRun, read_resume_point
+    from sweeps.tracking import end_tracking, finish_tracking, start_tracking
 
+    resume = read_resume_point(resume_from, config) if resume_from is not None else None
+    if resume is not None and resume.finished:
+        log.warning("--resume: %s is at step %d, the end of its schedule (trainer.max_steps %d): nothing to do",
+                    resume.path, resume.step, resume.max_steps)
+        return FitResult(resume.run_id, resume.step, resume.path, None, already_done=True)
     workdir = resolve_workdir(workdir)
-    if resume_from is not None and not Path(resume_from).is_file():
-        raise FileNotFoundError(f"--resume: {resume_from} does not exist")
-    pl.seed_everything(config.trainer.seed, verbose=False)
-    game = config.game.build()
-    learner = build_learner(config, game)
-    datamodule = build_datamodule(config, game)  # reads and checks the data before any run exists
+    if track:  # an unreachable server fails here, in seconds, before any data is read
+        tracking_uri = tracking_uri or default_tracking_uri(workdir)
+        check_tracking_uri(tracking_uri)
+    # until the run's checkpoint directory is known, a signal names the checkpoint resumed from (if any)
+    stopper = StopOnSignal(None, fallback=resume.path if resume else None)
+    stopper.install()
     logger, run_id = None, None
-    (workdir / "checkpoints").mkdir(exist_ok=True)
-    if track:
-        logger = start_tracking(config, datamodule, workdir, tracking_uri, experiment,
-                                {"max_time": max_time, "stop_after_steps": stop_after_steps,
-                                 "resume_from": resume_from})
-        run_id = logger.run_id
-        checkpoint_dir = workdir / "checkpoints" / run_id
-    else:
-        checkpoint_dir = Path(tempfile.mkdtemp(prefix="untracked-", dir=workdir / "checkpoints"))
-    trainer = build_trainer(config, logger=logger, checkpoint_dir=checkpoint_dir, max_time=max_time,
-                            stop_after_steps=stop_after_steps, progress=progress, callbacks=callbacks)
+    try:
+        pl.seed_everything(config.trainer.seed, verbose=False)
+        game = config.game.build()
+        learner = build_learner(config, game)
+        datamodule = build_datamodule(config, game)  # reads and checks the data before any run exists
+        (workdir / "checkpoints").mkdir(exist_ok=True)
+        extra = [stopper]
+        if track:
+            logger = start_tracking(config, datamodule, workdir, tracking_uri, experiment,
+                                    {"max_time": max_time, "stop_after_steps": stop_after_steps,
+                                     "resume_from": resume_from}, resume=resume)
+            run_id = logger.run_id
+            checkpoint_dir = workdir / "checkpoints" / run_id
+            extra.append(RecordRun(run_id, logger._tracking_uri))
+        else:
+            checkpoint_dir = Path(tempfile.mkdtemp(prefix="untracked-", dir=workdir / "checkpoints"))
+        stopper.checkpoint_dir = checkpoint_dir
+        trainer = build_trainer(config, logger=logger, checkpoint_dir=checkpoint_dir, max_time=max_time,
+                                stop_after_steps=stop_after_steps, progress=progress,
+                                callbacks=[*extra, *(callbacks or [])])
+        result = _train(trainer, learner, datamodule, config, checkpoint_dir, resume, max_time, stop_after_steps)
+        if config.game.name != TOY_GAME:
+            result.value_model = export_value_model(learner.problem, checkpoint_dir / "value_model.pt")
+        if logger is not None:
+            finish_tracking(logger, config, result.steps, result.metrics, result.checkpoint, result.value_model,
+                            result.stopped_early)
+    except TrainingInterrupted as exc:
+        if logger is not None:
+            end_tracking(logger, exc)
+        raise
+    except BaseException:
+        if logger is not None:
+            end_tracking(logger)
+        raise
+    finally:
+        stopper.restore()
+    log.info("trained %s for %d steps%s", config.name, result.steps, f" (MLflow run {run_id})" if run_id else "")
+    result.run_id = run_id
+    return result
+
+
+def _train(trainer, learner, datamodule, config, checkpoint_dir: Path, resume, max_time, stop_after_steps):
+    """Fit, validate once more, save ``final.ckpt``; say so when the budget stopped the schedule short."""
+    import torch
+
     threads = torch.get_num_threads()
     if config.trainer.cpu_threads is not None:
         torch.set_num_threads(config.trainer.cpu_threads)
     try:
-        trainer.fit(learner, datamodule=datamodule, ckpt_path=resume_from)
+        trainer.fit(learner, datamodule=datamodule, ckpt_path=str(resume.path) if resume else None)
         with torch.enable_grad():
             metrics = learner.validation_metrics(datamodule.validation_batch(learner.device))
-        metrics = {k: float(v) for k, v in metrics.items()}
-        checkpoint = checkpoint_dir / "final.ckpt"
-        trainer.save_checkpoint(checkpoint)
-        value_model = None
-        if config.game.name != TOY_GAME:
-            value_model = export_value_model(learner.problem, checkpoint_dir / "value_model.pt")
-        if logger is not None:
-            finish_tracking(logger, config, trainer.global_step, metrics, checkpoint, value_model)
-    except BaseException:
-        if logger is not None:
-            fail_tracking(logger)
-        raise
     finally:
         torch.set_num_threads(threads)
-    log.info("trained %s for %d steps%s", config.name, trainer.global_step, f" (MLflow run {run_id})" if run_id else "")
-    return FitResult(run_id, trainer.global_step, checkpoint, value_model, metrics, learner)
+    checkpoint = checkpoint_dir / "final.ckpt"
+    trainer.save_checkpoint(checkpoint)
+    step, end = trainer.global_step, config.trainer.max_steps
+    stopped_early = None
+    if step < end:
+        cause = "stop_after_steps" if stop_after_steps is not None and step >= stop_after_steps else "max_time"
+        stopped_early = f"{cause} at step {step} of {end}"
+        log.warning("stopped early: %s (the schedule did not finish; --resume %s continues it)", stopped_early,
+                    checkpoint)
+    return FitResult(None, step, checkpoint, None, {k: float(v) for k, v in metrics.items()}, learner,
+                     stopped_early=stopped_early)

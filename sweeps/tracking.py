@@ -9,7 +9,11 @@
 * inputs: the ground-truth dataset(s) with their content hash as digest;
 * artifacts: ``checkpoints/final.ckpt``, ``model/value_model.pt`` (the interchange TorchScript model),
   ``config.yaml`` (the resolved config);
-* tags: game, types, method, preset, git commit (``mlflow.source.git.commit``).
+* tags: game, types, method, preset, git commit (``mlflow.source.git.commit``), the owner process
+  (``nashlab.owner.*``, see :mod:`configs.tracking_store`), and ``nashlab.stopped_early``,
+  ``nashlab.interrupted``, ``nashlab.resumed`` when they apply.
+
+A run stopped by a signal ends KILLED; ``--resume`` reopens it (same run id).
 """
 
 from __future__ import annotations
@@ -17,6 +21,11 @@ from __future__ import annotations
 import json
 import subprocess
 from pathlib import Path
+
+from pytorch_lightning.loggers import MLFlowLogger  # this module is imported only to train
+
+#: run tags: why a finished run did not reach its schedule's end, what stopped a KILLED run, where a run resumed
+STOPPED_EARLY, INTERRUPTED, RESUMED = "nashlab.stopped_early", "nashlab.interrupted", "nashlab.resumed"
 
 
 def git_commit() -> str:
@@ -55,19 +64,22 @@ def _log_datasets(client, run_id: str, summary: dict) -> None:
         client.log_inputs(run_id, datasets=inputs)
 
 
-def start_tracking(config, datamodule, workdir: Path, tracking_uri: str | None, experiment: str, run_params: dict):
-    """An MLFlowLogger with its run created: tags, every config field and the run's budget as params, the
-    datasets as inputs."""
-    from pytorch_lightning.loggers import MLFlowLogger
-
+def start_tracking(config, datamodule, workdir: Path, tracking_uri: str | None, experiment: str, run_params: dict,
+                   resume=None):
+    """An MLFlowLogger with its run created: tags (with the owner process), every config field and the run's
+    budget as params, the datasets as inputs. With ``resume`` (a :class:`~sweeps.resume.ResumePoint` of a
+    tracked run) the checkpoint's own run is reopened instead: same id, RUNNING again, this process its owner."""
     from configs.loader import flatten
-    from configs.workdir import default_artifact_root, default_tracking_uri, initialise_tracking_store
+    from configs.tracking_store import open_tracking_store, owner_tags
+    from configs.workdir import default_artifact_root, default_tracking_uri
 
     tracking_uri = tracking_uri or default_tracking_uri(workdir)
-    initialise_tracking_store(tracking_uri)
+    open_tracking_store(tracking_uri)
+    if resume is not None and resume.run_id is not None:
+        return _reopen(resume, tracking_uri)
     logger = MLFlowLogger(experiment_name=experiment, run_name=config.name.replace("/", "-"),
-                          tracking_uri=tracking_uri,
-                          artifact_location=default_artifact_root(workdir), tags=_tags(config))
+                          tracking_uri=tracking_uri, artifact_location=default_artifact_root(workdir),
+                          tags={**_tags(config), **owner_tags()})
     params = {**flatten(config), **{f"run.{k}": str(v) for k, v in run_params.items()}}
     summary = datamodule.dataset_summary()
     for role, info in summary.items():
@@ -78,8 +90,49 @@ def start_tracking(config, datamodule, workdir: Path, tracking_uri: str | None, 
     return logger
 
 
-def finish_tracking(logger, config, step: int, metrics: dict, checkpoint: Path, value_model: Path | None) -> None:
-    """Final metrics and the artifacts: the resolved config, the checkpoint, the interchange model."""
+def _reopen(resume, tracking_uri: str):
+    """The logger of the run ``resume`` belongs to, marked RUNNING again; refused (before anything changes)
+    when that run is not in this store or is still running."""
+    from mlflow.exceptions import MlflowException
+    from mlflow.tracking import MlflowClient
+
+    from configs.tracking_store import FAILED_REASON, OWNER_HOST, OWNER_PID, owner_tags
+
+    client = MlflowClient(tracking_uri=tracking_uri)
+    try:
+        run = client.get_run(resume.run_id)
+    except MlflowException:
+        hint = f"pass --tracking-uri {resume.tracking_uri}" if resume.tracking_uri else "pass the --workdir or " \
+            "--tracking-uri of the run that wrote it"
+        raise ValueError(f"--resume: {resume.path} belongs to MLflow run {resume.run_id}, which is not in "
+                         f"{tracking_uri}; {hint}") from None
+    if run.info.status == "RUNNING":
+        owner = f"pid {run.data.tags.get(OWNER_PID, '?')} on {run.data.tags.get(OWNER_HOST, '?')}"
+        raise ValueError(f"--resume: MLflow run {resume.run_id} is still RUNNING (owner {owner}); stop that "
+                         "training first")
+    for stale in (FAILED_REASON, STOPPED_EARLY, INTERRUPTED):
+        if stale in run.data.tags:
+            client.delete_tag(resume.run_id, stale)
+    changed = f"; changed {', '.join(resume.changed)}" if resume.changed else ""
+    for key, value in {**owner_tags(), RESUMED: f"step {resume.step} from {resume.path}{changed}"}.items():
+        client.set_tag(resume.run_id, key, value)
+    client.update_run(resume.run_id, status="RUNNING")
+    return _ResumedLogger(tracking_uri=tracking_uri, run_id=resume.run_id)
+
+
+class _ResumedLogger(MLFlowLogger):
+    """The logger of a reopened run: its params were logged when it began and MLflow params are immutable,
+    so Lightning's hyper-parameter logging at fit start is skipped (an allowed cadence change is in the
+    ``nashlab.resumed`` tag instead)."""
+
+    def log_hyperparams(self, params) -> None:
+        return None
+
+
+def finish_tracking(logger, config, step: int, metrics: dict, checkpoint: Path, value_model: Path | None,
+                    stopped_early: str | None = None) -> None:
+    """Final metrics and the artifacts: the resolved config, the checkpoint, the interchange model; a run
+    cut short by its budget is tagged ``nashlab.stopped_early``."""
     import yaml
 
     client, run_id = logger.experiment, logger.run_id
@@ -90,8 +143,16 @@ def finish_tracking(logger, config, step: int, metrics: dict, checkpoint: Path, 
     client.log_artifact(run_id, str(checkpoint), artifact_path="checkpoints")
     if value_model is not None:
         client.log_artifact(run_id, str(value_model), artifact_path="model")
+    if stopped_early:
+        client.set_tag(run_id, STOPPED_EARLY, stopped_early)
     client.set_terminated(run_id, "FINISHED")
 
 
-def fail_tracking(logger) -> None:
-    logger.experiment.set_terminated(logger.run_id, "FAILED")
+def end_tracking(logger, interrupted=None) -> None:
+    """A run that did not finish: KILLED with what stopped it and where it resumes (a signal), else FAILED."""
+    if interrupted is not None:
+        resume = f"; resume from {interrupted.checkpoint}" if interrupted.checkpoint else ""
+        logger.experiment.set_tag(logger.run_id, INTERRUPTED, f"{interrupted}{resume}")
+        logger.experiment.set_terminated(logger.run_id, "KILLED")
+    else:
+        logger.experiment.set_terminated(logger.run_id, "FAILED")
