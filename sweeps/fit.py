@@ -83,8 +83,8 @@ def fit(config, *, workdir=None, tracking_uri: str | None = None, track: bool = 
 
     resume = read_resume_point(resume_from, config) if resume_from is not None else None
     if resume is not None and resume.finished:
-        log.warning("--resume: %s is at step %d, the end of its schedule (trainer.max_steps %d): nothing to do",
-                    resume.path, resume.step, resume.max_steps)
+        log.info("--resume: %s is at step %d, the end of its schedule (trainer.max_steps %d): nothing to do",
+                 resume.path, resume.step, resume.max_steps)
         return FitResult(resume.run_id, resume.step, resume.path, None, already_done=True)
     workdir = resolve_workdir(workdir)
     if track:  # an unreachable server fails here, in seconds, before any data is read
@@ -107,7 +107,7 @@ def fit(config, *, workdir=None, tracking_uri: str | None = None, track: bool = 
                                      "resume_from": resume_from}, resume=resume)
             run_id = logger.run_id
             checkpoint_dir = workdir / "checkpoints" / run_id
-            extra.append(RecordRun(run_id, logger._tracking_uri))
+            extra.append(RecordRun(run_id, tracking_uri))
         else:
             checkpoint_dir = Path(tempfile.mkdtemp(prefix="untracked-", dir=workdir / "checkpoints"))
         stopper.checkpoint_dir = checkpoint_dir

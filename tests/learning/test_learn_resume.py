@@ -80,20 +80,32 @@ def _assert_metrics_continue(workdir, run_id: str) -> None:
     assert sorted(steps) == sorted(set(steps)) and len(steps) == 40 and max(steps) >= 390, steps
 
 
-def test_sigterm_exits_143_naming_a_checkpoint_that_resumes_the_same_run_exactly(intersection_data, workdir,
-                                                                              tmp_path):
-    proc = _start_and_wait_for_a_checkpoint(_argv(intersection_data, workdir), workdir, tmp_path / "err")
-    proc.send_signal(signal.SIGTERM)
-    assert proc.wait(timeout=120) == 143
-    last = (tmp_path / "err").read_text().strip().splitlines()[-1]
-    match = re.fullmatch(r"nashlab train: interrupted by SIGTERM at step (\d+); resume with the same arguments "
-                         r"plus --resume (\S+)", last)
+def _interrupt(signum, data, workdir: Path, log: Path):
+    """Start a training, signal it once it has trained some steps; its exit code, step and checkpoint."""
+    proc = _start_and_wait_for_a_checkpoint(_argv(data, workdir), workdir, log)
+    proc.send_signal(signum)
+    code = proc.wait(timeout=120)
+    last = log.read_text().strip().splitlines()[-1]
+    match = re.fullmatch(rf"nashlab train: interrupted by {signum.name} at step (\d+); resume with the same "
+                         r"arguments plus --resume (\S+)", last)
     assert match, last
     step, checkpoint = int(match[1]), Path(match[2])
     assert checkpoint.name == "last.ckpt" and 0 < step < 400
     assert torch.load(checkpoint, weights_only=False)["global_step"] == step
     killed = _only_run(workdir)
     assert killed.info.status == "KILLED" and str(checkpoint) in killed.data.tags["nashlab.interrupted"]
+    return code, step, checkpoint, killed
+
+
+def test_ctrl_c_exits_130_naming_its_checkpoint(intersection_data, workdir, tmp_path):
+    code, *_ = _interrupt(signal.SIGINT, intersection_data, workdir, tmp_path / "err")
+    assert code == 130
+
+
+def test_sigterm_exits_143_naming_a_checkpoint_that_resumes_the_same_run_exactly(intersection_data, workdir,
+                                                                              tmp_path):
+    code, step, checkpoint, killed = _interrupt(signal.SIGTERM, intersection_data, workdir, tmp_path / "err")
+    assert code == 143
 
     resumed = subprocess.run(_argv(intersection_data, workdir, "--resume", str(checkpoint)), env=_env(), cwd=ROOT,
                              capture_output=True, text=True, timeout=300)
