@@ -74,9 +74,11 @@ def owner_dead(tags: dict) -> str | None:
 
 def reap_dead_runs(tracking_uri: str) -> list[str]:
     """Mark every RUNNING run whose owner process is dead FAILED, with the reason in ``nashlab.failed_reason``;
-    returns their ids."""
+    returns their ids. A sqlite store that does not exist yet is left uncreated (nothing to reap)."""
     from mlflow.tracking import MlflowClient
 
+    if tracking_uri.startswith("sqlite:///") and not Path(tracking_uri.removeprefix("sqlite:///")).exists():
+        return []
     client = MlflowClient(tracking_uri=tracking_uri)
     experiments = [e.experiment_id for e in client.search_experiments()]
     reaped = []

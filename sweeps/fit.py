@@ -114,7 +114,7 @@ def fit(config, *, workdir=None, tracking_uri: str | None = None, track: bool = 
         trainer = build_trainer(config, logger=logger, checkpoint_dir=checkpoint_dir, max_time=max_time,
                                 stop_after_steps=stop_after_steps, progress=progress,
                                 callbacks=[*extra, *(callbacks or [])])
-        result = _train(trainer, learner, datamodule, config, checkpoint_dir, resume, max_time, stop_after_steps)
+        result = _train(trainer, learner, datamodule, config, checkpoint_dir, resume, stop_after_steps)
         if config.game.name != TOY_GAME:
             result.value_model = export_value_model(learner.problem, checkpoint_dir / "value_model.pt")
         if logger is not None:
@@ -135,7 +135,7 @@ def fit(config, *, workdir=None, tracking_uri: str | None = None, track: bool = 
     return result
 
 
-def _train(trainer, learner, datamodule, config, checkpoint_dir: Path, resume, max_time, stop_after_steps):
+def _train(trainer, learner, datamodule, config, checkpoint_dir: Path, resume, stop_after_steps):
     """Fit, validate once more, save ``final.ckpt``; say so when the budget stopped the schedule short."""
     import torch
 

@@ -74,8 +74,11 @@ def start_tracking(config, datamodule, workdir: Path, tracking_uri: str | None, 
     from configs.workdir import default_artifact_root, default_tracking_uri
 
     tracking_uri = tracking_uri or default_tracking_uri(workdir)
+    reopen = resume is not None and resume.run_id is not None
+    if reopen and tracking_uri.startswith("sqlite:///") and not Path(tracking_uri.removeprefix("sqlite:///")).exists():
+        raise _not_in_store(resume, tracking_uri)  # before the open below creates an empty store
     open_tracking_store(tracking_uri)
-    if resume is not None and resume.run_id is not None:
+    if reopen:
         return _reopen(resume, tracking_uri)
     logger = MLFlowLogger(experiment_name=experiment, run_name=config.name.replace("/", "-"),
                           tracking_uri=tracking_uri, artifact_location=default_artifact_root(workdir),
@@ -102,10 +105,7 @@ def _reopen(resume, tracking_uri: str):
     try:
         run = client.get_run(resume.run_id)
     except MlflowException:
-        hint = f"pass --tracking-uri {resume.tracking_uri}" if resume.tracking_uri else "pass the --workdir or " \
-            "--tracking-uri of the run that wrote it"
-        raise ValueError(f"--resume: {resume.path} belongs to MLflow run {resume.run_id}, which is not in "
-                         f"{tracking_uri}; {hint}") from None
+        raise _not_in_store(resume, tracking_uri) from None
     if run.info.status == "RUNNING":
         owner = f"pid {run.data.tags.get(OWNER_PID, '?')} on {run.data.tags.get(OWNER_HOST, '?')}"
         raise ValueError(f"--resume: MLflow run {resume.run_id} is still RUNNING (owner {owner}); stop that "
@@ -118,6 +118,15 @@ def _reopen(resume, tracking_uri: str):
         client.set_tag(resume.run_id, key, value)
     client.update_run(resume.run_id, status="RUNNING")
     return _ResumedLogger(tracking_uri=tracking_uri, run_id=resume.run_id)
+
+
+def _not_in_store(resume, tracking_uri: str) -> ValueError:
+    if resume.tracking_uri and resume.tracking_uri != tracking_uri:
+        hint = f"pass --tracking-uri {resume.tracking_uri} (where it was written)"
+    else:
+        hint = "pass the --workdir or --tracking-uri of the run that wrote it (or was that run deleted?)"
+    return ValueError(f"--resume: {resume.path} belongs to MLflow run {resume.run_id}, which is not in "
+                      f"{tracking_uri}; {hint}")
 
 
 class _ResumedLogger(MLFlowLogger):

@@ -12,6 +12,8 @@ FORBIDDEN = {
     "configs": {"datamodules", "modules", "evaluation", "sweeps", "service"},
     "datamodules": {"modules", "evaluation", "sweeps", "service"},
     "modules": {"datamodules", "evaluation", "sweeps", "service"},
+    "evaluation": {"sweeps", "service"},
+    "sweeps": {"service"},
 }
 
 

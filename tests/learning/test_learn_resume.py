@@ -20,6 +20,7 @@ from mlflow import MlflowClient
 
 from configs import load_config
 from configs.tracking_store import FAILED_REASON, OWNER_PID, OWNER_START, owner_tags, reap_dead_runs
+from configs.workdir import initialise_tracking_store
 from service.cli import main
 from sweeps.fit import fit
 
@@ -154,10 +155,8 @@ def test_a_killed_run_is_reaped_failed_and_resume_continues_it(intersection_data
 
 def test_reaper_runs_when_train_opens_the_store(intersection_data, workdir, tmp_path):
     """A dead owner's RUNNING run is found by the next ``nashlab train`` (here a tiny toy run)."""
-    client = _client(workdir)
-    from configs.workdir import initialise_tracking_store
-
     initialise_tracking_store(f"sqlite:///{workdir / 'mlflow.db'}")
+    client = _client(workdir)
     gone = subprocess.Popen([sys.executable, "-c", "pass"])
     gone.wait()
     experiment = client.create_experiment("elsewhere")
@@ -274,3 +273,13 @@ def test_a_wall_clock_cap_that_cuts_the_schedule_says_so(intersection_data, work
     assert match, err
     assert _only_run(workdir).data.tags["nashlab.stopped_early"] == f"max_time at step {match[1]} of 100000"
 
+
+
+def test_resume_in_another_store_is_refused_naming_where_the_run_is(toy_mid_run, tmp_path, capsys):
+    work, mid_run = toy_mid_run
+    other = tmp_path / "other"
+    assert main(["train", "toy/sl", "--set", *TOY, "--workdir", str(other), "--resume", str(mid_run)]) == 2
+    message = capsys.readouterr().err
+    assert message.count("\n") == 1 and message.startswith("nashlab train: error: --resume: ")
+    assert f"--tracking-uri sqlite:///{work / 'mlflow.db'}" in message, message
+    assert not (other / "mlflow.db").exists()  # no store was created there
