@@ -68,8 +68,9 @@ def cell_config(spec: ComparisonSpec, cell: dict, datasets: dict[str, str], traj
     overrides = [f"{k}={json.dumps(v)}" for k, v in method.overrides.items()]
     if types:
         overrides.append(f"game.params.types={json.dumps(types.split(','))}")
-    overrides += [f"trainer.seed={cell['seed']}", f"data.dataset={json.dumps(datasets[f'data/{types or '-'}'])}"]
-    validation = datasets.get(f"validation/{types or '-'}")
+    key = types or "-"
+    overrides += [f"trainer.seed={cell['seed']}", f"data.dataset={json.dumps(datasets['data/' + key])}"]
+    validation = datasets.get(f"validation/{key}")
     if validation:
         overrides.append(f"data.validation_dataset={json.dumps(validation)}")
     if trajectories is not None:

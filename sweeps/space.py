@@ -1,11 +1,11 @@
 """A sweep's search space as a function of the Optuna trial, and the trial's training config.
 
 :func:`suggest` samples the spec's parameters (a parameter with ``when`` only where its condition holds);
-:func:`trial_config` turns the sampled values into ``--set`` overrides of the base preset, rebuilds the
-hardening schedule from the derived ``hardening.*`` keys (and picks the base preset by ``preset``), sets the seed, and rescales every schedule to
-the trial's step budget. :func:`check_space` validates the space against the base preset before any
-trial starts, so that a typo in a path or a range the config refuses is an error naming
-``search_space.<key>``, not a failed trial.
+:func:`trial_config` turns the sampled values into ``--set`` overrides of the base preset (picked by
+``preset`` when the space has that key), rebuilds the hardening schedule from the derived ``hardening.*``
+keys, sets the data, and rescales every schedule to the trial's step budget. :func:`check_space` validates
+the space against the base preset before any trial starts, so that a typo in a path or a range the config
+refuses is an error naming ``search_space.<key>``, not a failed trial.
 """
 
 from __future__ import annotations

@@ -1,0 +1,173 @@
+"""One training run: :func:`fit` is the only place that builds the Lightning Trainer, the learner and the
+datamodule (the game is built once and handed to both). ``nashlab train``, ``bench/``, the tests, sweeps
+and comparisons all call it; MLflow tracking lives in :mod:`sweeps.tracking`.
+
+The whole config, the dataset and the tracking store are checked before the run starts; every input
+error is a ``ValueError`` naming the field and the fix.
+"""
+
+from __future__ import annotations
+
+import logging
+import tempfile
+from dataclasses import dataclass, field
+from datetime import timedelta
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+EXPERIMENT = "nashlab"
+
+
+@dataclass
+class FitResult:
+    """What a run produced: its MLflow run id (None untracked), the step reached, the final checkpoint, the
+    exported interchange model (games only), the final validation metrics and the trained learner."""
+    run_id: str | None
+    steps: int
+    checkpoint: Path
+    value_model: Path | None
+    metrics: dict = field(default_factory=dict)
+    module: object = None
+    stopped_early: str | None = None  # e.g. "max_time at step 120 of 500": the schedule did not finish
+    already_done: bool = False  # a --resume whose schedule was complete: nothing was trained or changed
+
+
+def build_trainer(config, *, logger, checkpoint_dir: Path, max_time: timedelta | None = None,
+                  stop_after_steps: int | None = None, progress: bool = True, callbacks: list | None = None):
+    """The Lightning Trainer of a config (``stop_after_steps`` and ``max_time`` cut the run short without
+    changing its schedules; ``callbacks`` are added to the checkpointing and the progress bar)."""
+    import pytorch_lightning as pl
+    from pytorch_lightning.callbacks import ModelCheckpoint, TQDMProgressBar
+
+    trainer_config = config.trainer
+    max_steps = trainer_config.max_steps
+    if stop_after_steps is not None:
+        max_steps = min(stop_after_steps, max_steps)
+    periodic = ModelCheckpoint(dirpath=checkpoint_dir, filename="step-{step}", monitor="step", mode="max",
+                               every_n_train_steps=trainer_config.checkpoint_every_steps, save_top_k=1,
+                               save_last=True, auto_insert_metric_name=False)
+    bar = [TQDMProgressBar(refresh_rate=max(1, min(50, trainer_config.log_every_steps)))] if progress else []
+    return pl.Trainer(
+        max_steps=max_steps, max_epochs=-1, max_time=max_time, logger=logger if logger is not None else False,
+        callbacks=[periodic, *(callbacks or []), *bar], enable_progress_bar=progress, inference_mode=False,
+        val_check_interval=min(trainer_config.validate_every_steps, trainer_config.max_steps),
+        check_val_every_n_epoch=None, num_sanity_val_steps=0, log_every_n_steps=trainer_config.log_every_steps,
+        gradient_clip_val=config.optimiser.gradient_clip_norm, gradient_clip_algorithm="norm",
+        accelerator=trainer_config.accelerator, devices=1, enable_model_summary=False,
+        default_root_dir=str(checkpoint_dir.parent))
+
+
+def fit(config, *, workdir=None, tracking_uri: str | None = None, track: bool = True,
+        max_time: timedelta | None = None, stop_after_steps: int | None = None, resume_from: str | None = None,
+        experiment: str = EXPERIMENT, progress: bool = True, callbacks: list | None = None, export: bool = True,
+        run_name: str | None = None, run_tags: dict | None = None, run_params: dict | None = None,
+        on_run=None) -> FitResult:
+    """Train ``config``; with ``track`` log everything to MLflow at ``tracking_uri`` (default: the work
+    directory's SQLite store). Returns the run id, the step reached, the final checkpoint, the exported
+    interchange model (games only), the final validation metrics and the trained learner.
+
+    ``resume_from`` continues a checkpoint of the same config (see :mod:`sweeps.resume`) in the run that
+    wrote it; a checkpoint whose schedule is already complete changes nothing (``already_done``). SIGINT
+    and SIGTERM raise :class:`~sweeps.interrupt.TrainingInterrupted` naming the checkpoint to resume from
+    (see :mod:`sweeps.interrupt`); the run is then KILLED in MLflow, as it is when an Optuna pruner stops it.
+
+    Sweeps and comparisons name the run (``run_name``), add tags (``mlflow.parentRunId``, the trial and cell)
+    and params (``budget.*``) to it, and learn its id as soon as it exists (``on_run(run_id)``); ``export``
+    False skips the interchange model (step-rate measurements)."""
+    import pytorch_lightning as pl
+
+    from configs.experiment import TOY_GAME
+    from configs.identity import RunIdentity
+    from configs.tracking_store import check_tracking_uri
+    from configs.workdir import default_tracking_uri, resolve_workdir
+    from datamodules import build_datamodule
+    from modules.export import StoreTrainingData, export_value_model
+    from modules.learners import build_learner
+    from sweeps.interrupt import StopOnSignal, TrainingInterrupted
+    from sweeps.resume import RecordRun, read_resume_point
+    from sweeps.tracking import end_tracking, finish_tracking, start_tracking
+
+    resume = read_resume_point(resume_from, config) if resume_from is not None else None
+    if resume is not None and resume.finished:
+        log.info("--resume: %s is at step %d, the end of its schedule (trainer.max_steps %d): nothing to do",
+                 resume.path, resume.step, resume.max_steps)
+        return FitResult(resume.run_id, resume.step, resume.path, None, already_done=True)
+    workdir = resolve_workdir(workdir)
+    if track:  # an unreachable server fails here, in seconds, before any data is read
+        tracking_uri = tracking_uri or default_tracking_uri(workdir)
+        check_tracking_uri(tracking_uri)
+    # until the run's checkpoint directory is known, a signal names the checkpoint resumed from (if any)
+    stopper = StopOnSignal(None, fallback=resume.path if resume else None)
+    stopper.install()
+    logger, run_id = None, None
+    try:
+        pl.seed_everything(config.trainer.seed, verbose=False)
+        game = config.game.build()
+        learner = build_learner(config, game)
+        datamodule = build_datamodule(config, game)  # reads and checks the data before any run exists
+        identity = RunIdentity.from_config(config, training_data=datamodule.dataset_summary())
+        (workdir / "checkpoints").mkdir(exist_ok=True)
+        extra = [stopper, StoreTrainingData(datamodule.dataset_summary())]
+        if track:
+            logger = start_tracking(config, datamodule, workdir, tracking_uri, experiment,
+                                    {"max_time": max_time, "stop_after_steps": stop_after_steps,
+                                     "resume_from": resume_from}, resume=resume,
+                                    identity=identity, run_name=run_name, run_tags=run_tags, params=run_params)
+            run_id = logger.run_id
+            if on_run is not None:
+                on_run(run_id)
+            checkpoint_dir = workdir / "checkpoints" / run_id
+            extra.append(RecordRun(run_id, tracking_uri))
+        else:
+            checkpoint_dir = Path(tempfile.mkdtemp(prefix="untracked-", dir=workdir / "checkpoints"))
+        stopper.checkpoint_dir = checkpoint_dir
+        trainer = build_trainer(config, logger=logger, checkpoint_dir=checkpoint_dir, max_time=max_time,
+                                stop_after_steps=stop_after_steps, progress=progress,
+                                callbacks=[*extra, *(callbacks or [])])
+        result = _train(trainer, learner, datamodule, config, checkpoint_dir, resume, stop_after_steps)
+        if export and config.game.name != TOY_GAME:
+            result.value_model = export_value_model(learner.problem, checkpoint_dir / "value_model.pt",
+                                                    identity=identity)
+        if logger is not None:
+            finish_tracking(logger, config, result.steps, result.metrics, result.checkpoint, result.value_model,
+                            result.stopped_early)
+    except TrainingInterrupted as exc:
+        if logger is not None:
+            end_tracking(logger, exc)
+        raise
+    except BaseException as exc:
+        if logger is not None:
+            end_tracking(logger, error=exc)
+        raise
+    finally:
+        stopper.restore()
+    log.info("trained %s for %d steps%s", config.name, result.steps, f" (MLflow run {run_id})" if run_id else "")
+    result.run_id = run_id
+    return result
+
+
+def _train(trainer, learner, datamodule, config, checkpoint_dir: Path, resume, stop_after_steps):
+    """Fit, validate once more, save ``final.ckpt``; say so when the budget stopped the schedule short."""
+    import torch
+
+    threads = torch.get_num_threads()
+    if config.trainer.cpu_threads is not None:
+        torch.set_num_threads(config.trainer.cpu_threads)
+    try:
+        trainer.fit(learner, datamodule=datamodule, ckpt_path=str(resume.path) if resume else None)
+        with torch.enable_grad():
+            metrics = learner.validation_metrics(datamodule.validation_batch(learner.device))
+    finally:
+        torch.set_num_threads(threads)
+    checkpoint = checkpoint_dir / "final.ckpt"
+    trainer.save_checkpoint(checkpoint)
+    step, end = trainer.global_step, config.trainer.max_steps
+    stopped_early = None
+    if step < end:
+        cause = "stop_after_steps" if stop_after_steps is not None and step >= stop_after_steps else "max_time"
+        stopped_early = f"{cause} at step {step} of {end}"
+        log.warning("stopped early: %s (the schedule did not finish; --resume %s continues it)", stopped_early,
+                    checkpoint)
+    return FitResult(None, step, checkpoint, None, {k: float(v) for k, v in metrics.items()}, learner,
+                     stopped_early=stopped_early)

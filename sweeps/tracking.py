@@ -1,0 +1,177 @@
+"""MLflow tracking of one training run, through Lightning's ``MLFlowLogger`` with an explicit tracking URI
+(default: the SQLite store ``<workdir>/mlflow.db``, artifacts under ``<workdir>/mlartifacts``):
+
+* params: every config field (``network.width``, ``method.normalisers.value.value``, ...) plus the run's
+  budget (``run.max_time``, ``run.stop_after_steps``) and the datasets' content hashes;
+* metrics: every loss term (``train/loss_value`` ...), the total, ``train/time_window``,
+  ``train/hardening_gamma``, ``train/lr``; validation ``val/value_mae``, ``val/value_median_abs_error``,
+  ``val/costate_mae``, ``val/hji_residual_{mean,median,max}_abs``;
+* inputs: the ground-truth dataset(s) with their content hash as digest;
+* artifacts: ``checkpoints/final.ckpt``, ``model/value_model.pt`` (the interchange TorchScript model),
+  ``config.yaml`` (the resolved config);
+* tags: game, types, method, preset, git commit (``mlflow.source.git.commit``), the owner process
+  (``nashlab.owner.*``, see :mod:`configs.tracking_store`), and ``nashlab.stopped_early``,
+  ``nashlab.interrupted``, ``nashlab.resumed`` when they apply.
+
+A run stopped by a signal ends KILLED; ``--resume`` reopens it (same run id).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+from pytorch_lightning.loggers import MLFlowLogger  # this module is imported only to train
+
+#: run tags: why a finished run did not reach its schedule's end, what stopped a KILLED run, where a run resumed
+STOPPED_EARLY, INTERRUPTED, RESUMED = "nashlab.stopped_early", "nashlab.interrupted", "nashlab.resumed"
+PRUNED, ERROR = "nashlab.pruned", "nashlab.error"
+
+
+def git_commit() -> str:
+    """The commit of the checked-out nashlab source, ``unknown`` outside a git checkout."""
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent, capture_output=True,
+                             text=True, timeout=5, check=True)
+        return out.stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def _tags(identity) -> dict[str, str]:
+    """The run's recorded identity (``nashlab.*`` and the plain game, types, method, preset) and the commit."""
+    return {**identity.to_tags(), "mlflow.source.git.commit": git_commit()}
+
+
+def _log_datasets(client, run_id: str, summary: dict) -> None:
+    """One MLflow input per dataset directory, digest = its content hash (MLflow keeps 32 characters); a
+    dataset split into training and validation trajectories is one input with both contexts."""
+    from mlflow.entities import Dataset, DatasetInput, InputTag
+
+    by_path: dict[str, dict] = {}
+    for role, info in summary.items():
+        entry = by_path.setdefault(str(Path(info["path"]).resolve()), {"info": info, "roles": {}})
+        entry["roles"][role] = info["trajectories"]
+    inputs = []
+    for path, entry in by_path.items():
+        info, roles = entry["info"], entry["roles"]
+        dataset = Dataset(name=Path(path).name, digest=info["content_hash"][:32], source_type="local",
+                          source=json.dumps({"uri": path}),
+                          profile=json.dumps({"content_hash": info["content_hash"], "trajectories": roles}))
+        inputs.append(DatasetInput(dataset, tags=[InputTag("mlflow.data.context", ",".join(roles))]))
+    if inputs:
+        client.log_inputs(run_id, datasets=inputs)
+
+
+def start_tracking(config, datamodule, workdir: Path, tracking_uri: str | None, experiment: str, run_params: dict,
+                   resume=None, *, identity, run_name: str | None = None, run_tags: dict | None = None,
+                   params: dict | None = None):
+    """An MLFlowLogger with its run created: tags (with the owner process), every config field and the run's
+    budget as params, the datasets as inputs. With ``resume`` (a :class:`~sweeps.resume.ResumePoint` of a
+    tracked run) the checkpoint's own run is reopened instead: same id, RUNNING again, this process its owner."""
+    from configs.loader import flatten
+    from configs.tracking_store import open_tracking_store, owner_tags
+    from configs.workdir import default_artifact_root, default_tracking_uri
+
+    tracking_uri = tracking_uri or default_tracking_uri(workdir)
+    reopen = resume is not None and resume.run_id is not None
+    if reopen and tracking_uri.startswith("sqlite:///") and not Path(tracking_uri.removeprefix("sqlite:///")).exists():
+        raise _not_in_store(resume, tracking_uri)  # before the open below creates an empty store
+    open_tracking_store(tracking_uri)
+    if reopen:
+        return _reopen(resume, tracking_uri)
+    logger = MLFlowLogger(experiment_name=experiment, run_name=run_name or config.name.replace("/", "-"),
+                          tracking_uri=tracking_uri, artifact_location=default_artifact_root(workdir),
+                          tags={**_tags(identity), **owner_tags(), **(run_tags or {})})
+    params = {**flatten(config), **{f"run.{k}": str(v) for k, v in run_params.items()}, **(params or {})}
+    summary = datamodule.dataset_summary()
+    for role, info in summary.items():
+        params[f"run.{role}_content_hash"] = info["content_hash"]
+        params[f"run.{role}_trajectories"] = str(info["trajectories"])
+    logger.log_hyperparams(params)
+    _log_datasets(logger.experiment, logger.run_id, summary)
+    return logger
+
+
+def _reopen(resume, tracking_uri: str):
+    """The logger of the run ``resume`` belongs to, marked RUNNING again; refused (before anything changes)
+    when that run is not in this store or is still running."""
+    from mlflow.exceptions import MlflowException
+    from mlflow.tracking import MlflowClient
+
+    from configs.tracking_store import FAILED_REASON, OWNER_HOST, OWNER_PID, owner_tags
+
+    client = MlflowClient(tracking_uri=tracking_uri)
+    try:
+        run = client.get_run(resume.run_id)
+    except MlflowException:
+        raise _not_in_store(resume, tracking_uri) from None
+    if run.info.status == "RUNNING":
+        owner = f"pid {run.data.tags.get(OWNER_PID, '?')} on {run.data.tags.get(OWNER_HOST, '?')}"
+        raise ValueError(f"--resume: MLflow run {resume.run_id} is still RUNNING (owner {owner}); stop that "
+                         "training first")
+    for stale in (FAILED_REASON, STOPPED_EARLY, INTERRUPTED):
+        if stale in run.data.tags:
+            client.delete_tag(resume.run_id, stale)
+    changed = f"; changed {', '.join(resume.changed)}" if resume.changed else ""
+    for key, value in {**owner_tags(), RESUMED: f"step {resume.step} from {resume.path}{changed}"}.items():
+        client.set_tag(resume.run_id, key, value)
+    client.update_run(resume.run_id, status="RUNNING")
+    return _ResumedLogger(tracking_uri=tracking_uri, run_id=resume.run_id)
+
+
+def _not_in_store(resume, tracking_uri: str) -> ValueError:
+    if resume.tracking_uri and resume.tracking_uri != tracking_uri:
+        hint = f"pass --tracking-uri {resume.tracking_uri} (where it was written)"
+    else:
+        hint = "pass the --workdir or --tracking-uri of the run that wrote it (or was that run deleted?)"
+    return ValueError(f"--resume: {resume.path} belongs to MLflow run {resume.run_id}, which is not in "
+                      f"{tracking_uri}; {hint}")
+
+
+class _ResumedLogger(MLFlowLogger):
+    """The logger of a reopened run: its params were logged when it began and MLflow params are immutable,
+    so Lightning's hyper-parameter logging at fit start is skipped (an allowed cadence change is in the
+    ``nashlab.resumed`` tag instead)."""
+
+    def log_hyperparams(self, params) -> None:
+        return None
+
+
+def finish_tracking(logger, config, step: int, metrics: dict, checkpoint: Path, value_model: Path | None,
+                    stopped_early: str | None = None) -> None:
+    """Final metrics and the artifacts: the resolved config, the checkpoint, the interchange model; a run
+    cut short by its budget is tagged ``nashlab.stopped_early``."""
+    import yaml
+
+    client, run_id = logger.experiment, logger.run_id
+    logger.log_metrics(metrics, step=step)
+    config_file = checkpoint.parent / "config.yaml"
+    config_file.write_text(yaml.safe_dump(config.model_dump(mode="json"), sort_keys=False))
+    client.log_artifact(run_id, str(config_file))
+    client.log_artifact(run_id, str(checkpoint), artifact_path="checkpoints")
+    if value_model is not None:
+        client.log_artifact(run_id, str(value_model), artifact_path="model")
+    if stopped_early:
+        client.set_tag(run_id, STOPPED_EARLY, stopped_early)
+    client.set_terminated(run_id, "FINISHED")
+
+
+def end_tracking(logger, interrupted=None, error: BaseException | None = None) -> None:
+    """A run that did not finish: KILLED with what stopped it and where it resumes (a signal) or when an
+    Optuna pruner stopped it, else FAILED with the error text (tag ``nashlab.error``)."""
+    import optuna
+
+    if isinstance(error, optuna.TrialPruned):
+        logger.experiment.set_tag(logger.run_id, PRUNED, str(error) or "pruned")
+        logger.experiment.set_terminated(logger.run_id, "KILLED")
+        return
+    if error is not None:
+        logger.experiment.set_tag(logger.run_id, ERROR, f"{type(error).__name__}: {error}"[:4000])
+    if interrupted is not None:
+        resume = f"; resume from {interrupted.checkpoint}" if interrupted.checkpoint else ""
+        logger.experiment.set_tag(logger.run_id, INTERRUPTED, f"{interrupted}{resume}")
+        logger.experiment.set_terminated(logger.run_id, "KILLED")
+    else:
+        logger.experiment.set_terminated(logger.run_id, "FAILED")
