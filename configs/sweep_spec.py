@@ -190,9 +190,8 @@ class SweepSpec(_Spec):
                                  f"search_space.{conditional[0]}.when or use another sampler")
         if self.pruner.name != "none" and len(self.objectives) > 1:
             raise ValueError("pruner.name: Optuna cannot prune multi-objective studies; use none")
-        sets = {"validation": self.validation}
-        if self.data is not None:
-            sets["data"] = self.data
+        sets = {"data": self.data} if self.data is not None else {}
+        sets["validation"] = self.validation
         _check_disjoint(sets)
         return self
 
@@ -272,13 +271,15 @@ def _explain(exc: ValidationError) -> str:
     lines = []
     for error in exc.errors():
         where = ".".join(str(p) for p in error["loc"] if p not in ("choice", "float", "int")) or "spec"
+        where = where.replace(".[", "[")
         message = error["msg"].removeprefix("Value error, ")
         if error["type"] == "extra_forbidden":
             lines.append(f"{where}: unknown key")
         elif error["type"] == "missing":
             lines.append(f"{where}: missing")
         elif error["type"] == "value_error":
-            lines.append(message if message.split(":")[0] in where or ":" in message[:40] else f"{where}: {message}")
+            # a nested model's check names its own fields: put the path in front; the spec's own checks name theirs
+            lines.append(f"{where}: {message}" if error["loc"] else message)
         else:
             lines.append(f"{where}: {message} (got {error.get('input')!r})")
     return "; ".join(lines)

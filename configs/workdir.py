@@ -30,6 +30,12 @@ def default_tracking_uri(workdir: Path) -> str:
     return f"sqlite:///{Path(workdir) / 'mlflow.db'}"
 
 
+def resolve_tracking_uri(tracking_uri: str | None, workdir: Path) -> str:
+    """The MLflow tracking URI of a command: ``--tracking-uri``, else ``$MLFLOW_TRACKING_URI`` (as every MLflow
+    user expects), else the work directory's embedded SQLite store."""
+    return tracking_uri or os.environ.get("MLFLOW_TRACKING_URI") or default_tracking_uri(workdir)
+
+
 def default_artifact_root(workdir: Path) -> str:
     return (Path(workdir) / "mlartifacts").as_uri()
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import logging
 
-from configs.workdir import default_tracking_uri, resolve_workdir
+from configs.workdir import resolve_tracking_uri, resolve_workdir
 from evaluation.choices import INTEGRATORS, VALUE_RULES
 from games.registry import make_game
 
@@ -66,7 +66,7 @@ def run(args) -> int:
 
         torch.set_num_threads(args.threads)
     workdir = resolve_workdir(args.workdir)
-    tracking_uri = args.tracking_uri or default_tracking_uri(workdir)
+    tracking_uri = resolve_tracking_uri(args.tracking_uri, workdir)
     models = load_models(args.model, tracking_uri=tracking_uri, device=args.device, game=args.game,
                          types=parse_types(args.types) if args.types else None)
     if args.test:

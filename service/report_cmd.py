@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from configs.workdir import default_artifact_root, default_tracking_uri
+from configs.workdir import default_artifact_root, resolve_tracking_uri
 
 log = logging.getLogger(__name__)
 
@@ -26,8 +26,8 @@ def run(args) -> int:
         torch.set_num_threads(args.threads)
     # nothing may be created before the store is known to exist: a mistyped --workdir must not become a new one
     workdir = Path(args.workdir or os.environ.get("NASHLAB_WORKDIR") or "nashlab-work").resolve()
-    tracking_uri = args.tracking_uri or default_tracking_uri(workdir)
-    field = "--tracking-uri" if args.tracking_uri else "--workdir"
+    tracking_uri = resolve_tracking_uri(args.tracking_uri, workdir)
+    field = "--tracking-uri" if args.tracking_uri or os.environ.get("MLFLOW_TRACKING_URI") else "--workdir"
     starts = None
     if args.belief_starts:
         from games.pmp.generate import read_initial_states

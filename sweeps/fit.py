@@ -80,7 +80,7 @@ def fit(config, *, workdir=None, tracking_uri: str | None = None, track: bool = 
     from configs.experiment import TOY_GAME
     from configs.identity import RunIdentity
     from configs.tracking_store import check_tracking_uri
-    from configs.workdir import default_tracking_uri, resolve_workdir
+    from configs.workdir import resolve_tracking_uri, resolve_workdir
     from datamodules import build_datamodule
     from modules.export import StoreTrainingData, export_value_model
     from modules.learners import build_learner
@@ -95,7 +95,7 @@ def fit(config, *, workdir=None, tracking_uri: str | None = None, track: bool = 
         return FitResult(resume.run_id, resume.step, resume.path, None, already_done=True)
     workdir = resolve_workdir(workdir)
     if track:  # an unreachable server fails here, in seconds, before any data is read
-        tracking_uri = tracking_uri or default_tracking_uri(workdir)
+        tracking_uri = resolve_tracking_uri(tracking_uri, workdir)
         check_tracking_uri(tracking_uri)
     # until the run's checkpoint directory is known, a signal names the checkpoint resumed from (if any)
     stopper = StopOnSignal(None, fallback=resume.path if resume else None)

@@ -18,7 +18,7 @@ import optuna
 from optuna.trial import TrialState
 
 from configs.sweep_spec import ComparisonSpec, SweepSpec
-from sweeps.study import process_identity
+from configs.tracking_store import owner_tags
 
 log = logging.getLogger(__name__)
 
@@ -51,11 +51,12 @@ def _sweep_has_room(trial, spec: SweepSpec) -> bool:
     return taken < spec.trials
 
 
-def _tests_of(spec, cell: dict | None, datasets: dict[str, str]) -> list[tuple[str, str]]:
+def _tests_of(spec, cell: dict | None, datasets: dict[str, str]) -> list[tuple[str, str, object]]:
+    """``(label, directory, its DatasetSpec)`` of every set the trial is scored on."""
     if isinstance(spec, SweepSpec):
-        return [("validation", datasets["validation"])]
+        return [("validation", datasets["validation"], spec.validation)]
     types = cell["types"] or "-"
-    return [(test.label or test.domain, datasets[f"tests/{types}/{test.label or test.domain}"]) for test in spec.tests]
+    return [(t.label or t.domain, datasets[f"tests/{types}/{t.label or t.domain}"], t) for t in spec.tests]
 
 
 def _objectives(spec, results: dict[str, dict]) -> list[float]:
@@ -75,7 +76,7 @@ def run_trial(trial: optuna.Trial, spec: SweepSpec | ComparisonSpec, ctx: TrialC
     from sweeps.evaluate import evaluate_run
     from sweeps.fit import fit
 
-    trial.set_user_attr("owner", process_identity())
+    trial.set_user_attr("owner", owner_tags())
     cell = trial.user_attrs.get("cell")
     tags = {"mlflow.parentRunId": ctx.parent_run_id, "nashlab.study": spec.name, "nashlab.trial": str(trial.number)}
     callbacks = []
@@ -107,9 +108,10 @@ def run_trial(trial: optuna.Trial, spec: SweepSpec | ComparisonSpec, ctx: TrialC
                  max_time=max_time, progress=False, callbacks=callbacks, run_name=run_name, run_tags=tags,
                  run_params=params, on_run=lambda run_id: trial.set_user_attr("mlflow_run_id", run_id))
     results = {}
-    for label, path in _tests_of(spec, cell, ctx.datasets):
+    for label, path, test in _tests_of(spec, cell, ctx.datasets):
         results[label] = evaluate_run(result.run_id, Path(path), label=label, tracking_uri=ctx.tracking_uri,
-                                      workdir=ctx.workdir, device=ctx.device)
+                                      workdir=ctx.workdir, device=ctx.device, collision_free=test.collision_free,
+                                      limit=test.limit)
     trial.set_user_attr("results", results)
     trial.set_user_attr("steps", result.steps)
     values = _objectives(spec, results)

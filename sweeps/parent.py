@@ -19,27 +19,32 @@ PARENT_ATTR = "mlflow_parent_run_id"
 
 def ensure_parent_run(tracking_uri: str, experiment: str, study, spec) -> str:
     """The study's parent run id, created on first use and recorded in the study's user attributes."""
+    from mlflow.entities import Param
     from mlflow.tracking import MlflowClient
 
-    from sweeps.study import process_identity, spec_record
+    from configs.tracking_store import open_tracking_store, owner_tags
+    from sweeps.study import spec_record
 
+    open_tracking_store(tracking_uri)  # checks a server answers, creates an embedded schema once, reaps dead runs
     client = MlflowClient(tracking_uri=tracking_uri)
     run_id = study.user_attrs.get(PARENT_ATTR)
     if run_id:
         client.update_run(run_id, status="RUNNING")
-        client.set_tag(run_id, "nashlab.owner", process_identity())
+        for key, value in owner_tags().items():
+            client.set_tag(run_id, key, value)
         return run_id
     found = client.get_experiment_by_name(experiment)
     experiment_id = found.experiment_id if found else client.create_experiment(experiment)
     run = client.create_run(experiment_id, run_name=spec.name, tags={
         "nashlab.role": "study", "nashlab.study": spec.name, "nashlab.kind": spec.kind,
-        "nashlab.owner": process_identity(),
+        **owner_tags(),
         "mlflow.note.content": spec.description or f"nashlab {spec.kind} {spec.name}"})
     client.log_dict(run.info.run_id, spec_record(spec), "spec.json")
-    client.log_params(run.info.run_id, {"spec.kind": spec.kind, "spec.name": spec.name,
-                                        **({"spec.base": spec.base, "spec.trials": spec.trials}
-                                           if spec.kind == "sweep" else
-                                           {"spec.game": spec.game, "spec.cells": len(spec.cells())})})
+    params = {"spec.kind": spec.kind, "spec.name": spec.name,
+              **({"spec.base": spec.base, "spec.trials": spec.trials} if spec.kind == "sweep" else
+                 {"spec.game": spec.game, "spec.cells": len(spec.cells())}),
+              **{f"spec.budget.{spec.budget.mode}": getattr(spec.budget, spec.budget.mode)}}
+    client.log_batch(run.info.run_id, params=[Param(k, str(v)) for k, v in params.items()])
     study.set_user_attr(PARENT_ATTR, run.info.run_id)
     return run.info.run_id
 

@@ -8,23 +8,23 @@ Storage (``--storage``):
   (a trial whose worker stops beating is failed after the grace period) and failed-trial retry. Its schema
   is created once, under a PostgreSQL advisory lock, so workers starting together do not race.
 
-A journal store has no heartbeats: a trial records its owner (host, pid, process start time), and
-:func:`reap` fails the RUNNING trials whose owner is gone (on this host), so their cells run again.
+A journal store has no heartbeats: a trial records its owner (host, boot, pid, process start time, as an
+MLflow run does), and :func:`reap` fails the RUNNING trials whose owner is gone (on this host), so their
+cells run again.
 """
 
 from __future__ import annotations
 
 import json
 import logging
-import os
 import re
-import socket
 from pathlib import Path
 
 import optuna
 from optuna.trial import TrialState
 
 from configs.sweep_spec import ComparisonSpec, SweepSpec
+from configs.tracking_store import owner_dead
 
 log = logging.getLogger(__name__)
 
@@ -146,28 +146,8 @@ def load_study(name: str, storage) -> tuple[optuna.Study, SweepSpec | Comparison
 
 
 # ------------------------------------------------------------------------------------ owners
-def process_identity(pid: int | None = None) -> str:
-    """``host:pid:start`` of a process (start time in clock ticks since boot; tells a reused pid apart)."""
-    pid = os.getpid() if pid is None else pid
-    try:
-        start = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19]
-    except (OSError, IndexError):
-        start = "?"
-    return f"{socket.gethostname()}:{pid}:{start}"
-
-
-def owner_alive(owner: str | None) -> bool | None:
-    """Whether the process ``owner`` names still runs; ``None`` when it ran on another host (unknowable)."""
-    if not owner:
-        return None
-    host, _, rest = owner.partition(":")
-    if host != socket.gethostname():
-        return None
-    pid, _, start = rest.partition(":")
-    try:
-        return process_identity(int(pid)) == owner
-    except ValueError:
-        return None
+# A trial's owner is recorded as the same tags an MLflow run's owner is (configs.tracking_store.owner_tags),
+# in the trial's user attribute ``owner``, and judged by the same check.
 
 
 def reap(study: optuna.Study, storage) -> list[int]:
@@ -175,9 +155,10 @@ def reap(study: optuna.Study, storage) -> list[int]:
     study_id = storage.get_study_id_from_name(study.study_name)
     failed = []
     for trial in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-        if owner_alive(trial.user_attrs.get("owner")) is False:
+        dead = owner_dead(trial.user_attrs.get("owner") or {})
+        if dead:
             trial_id = storage.get_trial_id_from_study_id_trial_number(study_id, trial.number)
-            storage.set_trial_user_attr(trial_id, "failure", "its worker process died")
+            storage.set_trial_user_attr(trial_id, "failure", dead)
             storage.set_trial_state_values(trial_id, TrialState.FAIL)
             failed.append(trial.number)
     if failed:

@@ -64,6 +64,14 @@ def _log_datasets(client, run_id: str, summary: dict) -> None:
         client.log_inputs(run_id, datasets=inputs)
 
 
+def _artifact_location(tracking_uri: str, workdir: Path) -> str | None:
+    """Where a new experiment keeps artifacts: the work directory for an embedded store; a tracking server's
+    own choice otherwise (``mlflow-artifacts:`` with ``--serve-artifacts``, so its UI shows every artifact)."""
+    from configs.workdir import default_artifact_root
+
+    return default_artifact_root(workdir) if tracking_uri.startswith(("sqlite:", "file:")) else None
+
+
 def start_tracking(config, datamodule, workdir: Path, tracking_uri: str | None, experiment: str, run_params: dict,
                    resume=None, *, identity, run_name: str | None = None, run_tags: dict | None = None,
                    params: dict | None = None):
@@ -72,9 +80,9 @@ def start_tracking(config, datamodule, workdir: Path, tracking_uri: str | None, 
     tracked run) the checkpoint's own run is reopened instead: same id, RUNNING again, this process its owner."""
     from configs.loader import flatten
     from configs.tracking_store import open_tracking_store, owner_tags
-    from configs.workdir import default_artifact_root, default_tracking_uri
+    from configs.workdir import resolve_tracking_uri
 
-    tracking_uri = tracking_uri or default_tracking_uri(workdir)
+    tracking_uri = resolve_tracking_uri(tracking_uri, workdir)
     reopen = resume is not None and resume.run_id is not None
     if reopen and tracking_uri.startswith("sqlite:///") and not Path(tracking_uri.removeprefix("sqlite:///")).exists():
         raise _not_in_store(resume, tracking_uri)  # before the open below creates an empty store
@@ -82,7 +90,7 @@ def start_tracking(config, datamodule, workdir: Path, tracking_uri: str | None, 
     if reopen:
         return _reopen(resume, tracking_uri)
     logger = MLFlowLogger(experiment_name=experiment, run_name=run_name or config.name.replace("/", "-"),
-                          tracking_uri=tracking_uri, artifact_location=default_artifact_root(workdir),
+                          tracking_uri=tracking_uri, artifact_location=_artifact_location(tracking_uri, workdir),
                           tags={**_tags(identity), **owner_tags(), **(run_tags or {})})
     params = {**flatten(config), **{f"run.{k}": str(v) for k, v in run_params.items()}, **(params or {})}
     summary = datamodule.dataset_summary()

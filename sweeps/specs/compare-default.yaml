@@ -10,7 +10,7 @@ methods:
   - {label: SSL, preset: intersection/ssl-fast}
   - {label: HL, preset: intersection/hl-fast}
   - {label: VH, preset: intersection/vh-fast}
-types: [a,a]
+types: ["a,a"]
 seeds: [0, 1, 2]
 budget: {seconds: 500}
 ground_truth: {max_share: 0.5, min_trajectories: 50}

@@ -9,6 +9,7 @@ import optuna
 import pytest
 
 from configs.sweep_spec import ComparisonSpec, SweepSpec, list_specs, load_spec, load_spec_text, parse_spec
+from configs.tracking_store import owner_tags
 from service.sweep_cmd import parse_budget
 from sweeps import study as st
 from sweeps.space import check_space, suggest, trial_config
@@ -134,13 +135,12 @@ def test_a_study_of_the_same_name_with_another_spec_is_refused(tmp_path):
 def test_reaper_fails_trials_of_dead_processes_only(tmp_path):
     storage = st.open_storage(st.default_storage(tmp_path))
     study = st.open_study(load_spec("compare-default"), storage)
-    dead = subprocess.Popen([sys.executable, "-c", "pass"])
-    dead_owner = st.process_identity(dead.pid)
+    dead = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(0.5)"])
+    dead_owner = owner_tags(dead.pid)
     dead.wait()
     orphan, alive = study.ask(), study.ask()
     orphan.set_user_attr("owner", dead_owner)
-    alive.set_user_attr("owner", st.process_identity())
-    assert st.owner_alive(dead_owner) is False and st.owner_alive(st.process_identity()) is True
+    alive.set_user_attr("owner", owner_tags())
     assert st.reap(study, storage) == [orphan.number]
     states = {t.number: t.state for t in study.get_trials()}
     assert states[orphan.number] == optuna.trial.TrialState.FAIL
