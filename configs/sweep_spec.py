@@ -165,6 +165,8 @@ class SweepSpec(_Spec):
     types: str | None = None
     #: fixed ``--set`` overrides of every trial (config paths -> values), applied before the sampled ones
     overrides: dict[str, Any] = Field(default_factory=dict)
+    #: more fixed overrides for the trials of one base preset (with a ``preset`` parameter), after ``overrides``
+    preset_overrides: dict[str, dict[str, Any]] = Field(default_factory=dict)
     data: DatasetSpec | None = None
     validation: DatasetSpec
     search_space: dict[str, Param] = Field(min_length=1)

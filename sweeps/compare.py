@@ -142,3 +142,17 @@ def plan_cell(spec: ComparisonSpec, cell: dict, datasets: dict[str, str], workdi
     if n is not None:
         params["budget.rule"] = f"largest n with solver seconds <= {spec.ground_truth.max_share:g} x budget"
     return CellPlan(plan.config, params, plan.max_time)
+
+
+def check_cells(spec: ComparisonSpec, datasets: dict[str, str]) -> None:
+    """Refuse, before any trial starts, a cell whose preset cannot take the budget (steps and points modes;
+    a wall-clock budget is converted to steps only inside the trial, where the step rate is measured)."""
+    if spec.budget.seconds is not None:
+        return
+    for cell in spec.cells():
+        config = cell_config(spec, cell, datasets)
+        steps = spec.budget.steps or steps_for_points(config, spec.budget.points)
+        try:
+            scale_to_steps(config, steps, name="budget")
+        except ValueError as exc:
+            raise ValueError(f"{exc} (cell {cell['slot']})") from None

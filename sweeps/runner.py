@@ -168,6 +168,9 @@ def launch(spec, stores: Stores, *, workers: int = 1, threads: int | None = None
     study.set_user_attr(DATASETS_ATTR, datasets)
     parent = ensure_parent_run(stores.tracking_uri, stores.experiment, study, spec)
     if isinstance(spec, ComparisonSpec):
+        from sweeps.compare import check_cells
+
+        check_cells(spec, datasets)
         added = st.enqueue_cells(study, spec.cells())
         report(f"{spec.name}: {added} cells enqueued, {len(spec.cells()) - added} already done or under way")
     started = time.time()

@@ -89,7 +89,8 @@ def trial_raw(spec: SweepSpec, values: dict[str, Any], *, seed: int | None = Non
     base = values.get(PRESET_KEY, spec.base)
     raw = read_preset(base)
     raw.setdefault("name", base)
-    overrides = [f"{k}={json.dumps(v)}" for k, v in spec.overrides.items()] + overrides_for(values)
+    fixed = {**spec.overrides, **spec.preset_overrides.get(base, {})}
+    overrides = [f"{k}={json.dumps(v)}" for k, v in fixed.items()] + overrides_for(values)
     if spec.types is not None:
         overrides.append(f"game.params.types={json.dumps(spec.types.split(','))}")
     if seed is not None:
@@ -108,7 +109,7 @@ def trial_raw(spec: SweepSpec, values: dict[str, Any], *, seed: int | None = Non
 def trial_config(spec: SweepSpec, values: dict[str, Any], steps: int | None, **data):
     """The validated config of a trial, every schedule rescaled to ``steps`` (None: the preset's own)."""
     config = validate(trial_raw(spec, values, **data))
-    return config if steps is None else scale_to_steps(config, steps)
+    return config if steps is None else scale_to_steps(config, steps, name="budget.steps")
 
 
 def _probe_values(spec: SweepSpec) -> list[dict[str, Any]]:

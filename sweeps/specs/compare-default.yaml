@@ -1,5 +1,5 @@
 # The default equal-budget comparison (Table I, Case 1 (a,a)): SL, SSL, HL and VH, three seeds, each cell
-# 500 s of wall-clock that includes the ground truth it trains on (SL and HL pay the recorded solver
+# 450 s of wall-clock that includes the ground truth it trains on (SL and HL pay the recorded solver
 # seconds of their trajectories, SSL and VH pay nothing). 12 cells; with --workers 2 about an hour here.
 kind: comparison
 name: compare-default
@@ -12,7 +12,7 @@ methods:
   - {label: VH, preset: intersection/vh-fast}
 types: ["a,a"]
 seeds: [0, 1, 2]
-budget: {seconds: 500}
+budget: {seconds: 450}
 ground_truth: {max_share: 0.5, min_trajectories: 50}
 data: {n: 1000, domain: gt, seed: 0}
 tests:

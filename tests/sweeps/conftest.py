@@ -32,19 +32,18 @@ def tiny_overrides(preset: str) -> dict:
     return out
 
 
-def shrink(name: str, *, steps: int = 20, trials: int = 2, seeds=None, budget=None) -> object:
+def shrink(name: str, *, steps: int = 60, trials: int = 2, seeds=None, budget=None) -> object:
     """The shipped spec ``name`` at test size."""
     raw = load_spec(name).model_dump(mode="json")
     raw["budget"] = budget or {"steps": steps}
     if raw["kind"] == "sweep":
-        presets = [raw["base"]]
         preset_param = raw["search_space"].get("preset")
-        if preset_param:
-            presets += preset_param["values"]
-        merged: dict = {}
-        for preset in presets:  # the union is harmless: every preset accepts every key here
-            merged.update(tiny_overrides(preset))
-        raw["overrides"] = {**raw.get("overrides", {}), **merged}
+        if preset_param:  # each base preset its own tiny overrides (SL takes no collocation points)
+            for preset in preset_param["values"]:
+                raw["preset_overrides"][preset] = {**raw["preset_overrides"].get(preset, {}),
+                                                   **tiny_overrides(preset)}
+        else:
+            raw["overrides"] = {**raw.get("overrides", {}), **tiny_overrides(raw["base"])}
         raw["trials"] = trials
         if raw.get("data"):
             raw["data"]["n"] = 6

@@ -31,6 +31,7 @@ def _children(stores, parent_id):
 
 @pytest.mark.parametrize("name", SHIPPED)
 def test_every_shipped_spec_runs_two_tiny_trials(name, stores):
+    # 60 steps: VH presets hold 50 gamma levels and the VH space up to 60, each needs a step
     spec = shrink(name, seeds=[0], trials=2)
     if spec.kind == "comparison":  # two cells are enough: two methods, one seed
         raw = spec.model_dump(mode="json")
@@ -78,6 +79,14 @@ def _comparison():
     return shrink("compare-default", seeds=[0, 1])  # 4 methods x 2 seeds = 8 cells
 
 
+def test_a_budget_a_cell_cannot_take_is_refused_before_any_trial(stores):
+    spec = shrink("compare-default", seeds=[0], steps=20)  # VH needs a step per gamma level (50)
+    with pytest.raises(ValueError, match=r"^budget: 20 is too few steps .* \(cell VH\|a,a\|0\)"):
+        launch(spec, stores, workers=1, poll_seconds=1)
+    study = optuna.load_study(study_name=spec.name, storage=st.open_storage(stores.storage_url))
+    assert study.get_trials() == []
+
+
 def _complete_cells(stores, name):
     study = optuna.load_study(study_name=name, storage=st.open_storage(stores.storage_url))
     complete = [t.user_attrs["slot"] for t in study.get_trials() if t.state == optuna.trial.TrialState.COMPLETE]
@@ -94,8 +103,9 @@ def test_comparison_with_two_workers_gives_one_complete_trial_per_cell_and_a_tab
     table = next(f for f in files if f.name == "table1.csv")
     import pandas as pd
 
-    frame = pd.read_csv(table)
-    assert set(frame["Method"].str.split().str[0]) >= {"SL", "SSL", "HL", "VH"}
+    frame = pd.read_csv(table)  # one pooled row per test set and method, both seeds in each
+    assert sorted(frame["method"].str.split().str[0]) == sorted(["SL", "SSL", "HL", "VH"] * 2)
+    assert set(frame["seeds"]) == {"0,1"} and set(frame["runs"]) == {2}
 
 
 def test_a_comparison_killed_mid_run_resumes_to_the_same_cells(stores, tmp_path):
