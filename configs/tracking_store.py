@@ -42,12 +42,14 @@ def _boot_id() -> str:
 
 
 def _start_ticks(pid: int) -> str | None:
-    """The process's start time in clock ticks since boot (``/proc/PID/stat`` field 22); None if it is gone."""
+    """The process's start time in clock ticks since boot (``/proc/PID/stat`` field 22); None if it is gone,
+    a zombie (killed, not yet reaped by its parent) included."""
     try:
         stat = Path(f"/proc/{pid}/stat").read_text()
     except OSError:
         return None
-    return stat.rsplit(")", 1)[1].split()[19]  # the command name may hold spaces; fields after it are plain
+    fields = stat.rsplit(")", 1)[1].split()  # the command name may hold spaces; fields after it are plain
+    return None if fields[0] in ("Z", "X") else fields[19]
 
 
 def owner_tags(pid: int | None = None) -> dict[str, str]:

@@ -115,6 +115,10 @@ def work(stores: Stores, study_name: str, *, threads: int | None = None, device:
     while remaining(study, spec) and (max_trials is None or ran < max_trials):
         if isinstance(spec, ComparisonSpec) and not st.counts(study)["waiting"]:
             break  # the rest is running elsewhere
+        if isinstance(spec, SweepSpec) and _too_many_failures(study, spec):
+            log.error("study %s: %d trials failed; stopping (see the failed MLflow runs' nashlab.error tags)",
+                      study.study_name, st.counts(study)["failed"])
+            break
         study.optimize(lambda trial: run_trial(trial, spec, ctx), n_trials=1, catch=(Exception,),
                        gc_after_trial=True)
         ran += 1
@@ -174,22 +178,12 @@ def launch(spec, stores: Stores, *, workers: int = 1, threads: int | None = None
         added = st.enqueue_cells(study, spec.cells())
         report(f"{spec.name}: {added} cells enqueued, {len(spec.cells()) - added} already done or under way")
     started = time.time()
-    if remaining(study, spec):
-        procs = [subprocess.Popen(worker_command(stores, spec.name, threads), preexec_fn=_die_with_parent,
-                                  env={**os.environ, "PYTHONUNBUFFERED": "1"}) for _ in range(workers)]
-        try:
-            while any(p.poll() is None for p in procs):
-                report(progress(study, spec, started))
-                time.sleep(poll_seconds)
-        except KeyboardInterrupt:
-            for p in procs:
-                p.terminate()
-            raise
-        failed = [p.returncode for p in procs if p.returncode not in (0, None)]
-        if failed:
-            log.warning("%d worker(s) exited with %s", len(failed), failed)
-    else:
+    if not remaining(study, spec):
         report(f"{spec.name}: nothing left to run")
+    for _ in range(1 + st.MAX_RETRY):  # a round more when a dead worker's cells were put back
+        if not _has_work(study, spec):
+            break
+        _run_workers(spec, stores, study, storage, workers, threads, report, started, poll_seconds)
     report(progress(study, spec, started))
     summary = trials_summary(study)
     done = remaining(study, spec) == 0
@@ -197,6 +191,41 @@ def launch(spec, stores: Stores, *, workers: int = 1, threads: int | None = None
     files = list(tabulate(summary)) if tabulate is not None else []
     finish_parent_run(stores.tracking_uri, parent, study, summary, runs, done, extra=files)
     return summary, done, files
+
+
+def _has_work(study: optuna.Study, spec) -> bool:
+    if isinstance(spec, ComparisonSpec):
+        return st.counts(study)["waiting"] > 0
+    return remaining(study, spec) > 0 and not _too_many_failures(study, spec)
+
+
+def _too_many_failures(study: optuna.Study, spec: SweepSpec) -> bool:
+    """A sweep whose trials keep failing stops instead of trying forever (each failure is in MLflow)."""
+    return st.counts(study)["failed"] >= max(3, spec.trials)
+
+
+def _requeue(study: optuna.Study, storage, spec) -> None:
+    """Fail the trials of dead workers and put their cells back (comparisons)."""
+    if st.reap(study, storage) and isinstance(spec, ComparisonSpec):
+        st.enqueue_cells(study, spec.cells(), max_attempts=1 + st.MAX_RETRY)
+
+
+def _run_workers(spec, stores: Stores, study, storage, workers: int, threads, report, started, poll_seconds) -> None:
+    procs = [subprocess.Popen(worker_command(stores, spec.name, threads), preexec_fn=_die_with_parent,
+                              env={**os.environ, "PYTHONUNBUFFERED": "1"}) for _ in range(workers)]
+    try:
+        while any(p.poll() is None for p in procs):
+            report(progress(study, spec, started))
+            _requeue(study, storage, spec)
+            time.sleep(poll_seconds)
+    except KeyboardInterrupt:
+        for p in procs:
+            p.terminate()
+        raise
+    _requeue(study, storage, spec)
+    failed = [p.returncode for p in procs if p.returncode != 0]
+    if failed:
+        log.warning("%d worker(s) exited with %s", len(failed), failed)
 
 
 def trials_summary(study: optuna.Study) -> pd.DataFrame:

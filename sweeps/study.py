@@ -15,6 +15,7 @@ cells run again.
 
 from __future__ import annotations
 
+import datetime
 import json
 import logging
 import re
@@ -33,6 +34,8 @@ JOURNAL_PREFIX = "journal:"
 HEARTBEAT_INTERVAL, GRACE_PERIOD = 20, 90
 #: a failed trial is retried with the same params at most this often
 MAX_RETRY = 2
+#: a trial records its owner within milliseconds of starting; one still without an owner this long is orphaned
+OWNERLESS_S = 60
 _ADVISORY_LOCK = 0x6E6173686C6162  # "nashlab"
 _PASSWORD = re.compile(r"(://[^:/@]+:)[^@]*@")
 
@@ -154,8 +157,12 @@ def reap(study: optuna.Study, storage) -> list[int]:
     """Fail RUNNING trials whose owner process on this host is gone; the trial numbers failed."""
     study_id = storage.get_study_id_from_name(study.study_name)
     failed = []
+    now = datetime.datetime.now()
     for trial in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-        dead = owner_dead(trial.user_attrs.get("owner") or {})
+        owner = trial.user_attrs.get("owner")
+        dead = owner_dead(owner) if owner else None
+        if owner is None and trial.datetime_start and (now - trial.datetime_start).total_seconds() > OWNERLESS_S:
+            dead = f"no worker claimed it within {OWNERLESS_S} s of its start (its worker died at once)"
         if dead:
             trial_id = storage.get_trial_id_from_study_id_trial_number(study_id, trial.number)
             storage.set_trial_user_attr(trial_id, "failure", dead)
@@ -167,11 +174,11 @@ def reap(study: optuna.Study, storage) -> list[int]:
 
 
 # ------------------------------------------------------------------------------------ cells
-def enqueue_cells(study: optuna.Study, cells: list[dict]) -> int:
+def enqueue_cells(study: optuna.Study, cells: list[dict], max_attempts: int | None = None) -> int:
     """Enqueue every cell that has no COMPLETE, RUNNING or WAITING trial yet; returns how many.
 
-    Called from one process before workers start, so concurrent workers never duplicate a cell. A cell
-    whose trials all failed is enqueued again (a retry with the same settings)."""
+    Called from the launching process only, so concurrent workers never duplicate a cell. A cell whose trials
+    all failed is enqueued again (a retry with the same settings), unless it already had ``max_attempts``."""
     states: dict[str, list[TrialState]] = {}
     for trial in study.get_trials(deepcopy=False):
         slot = trial.user_attrs.get("slot")
@@ -181,7 +188,7 @@ def enqueue_cells(study: optuna.Study, cells: list[dict]) -> int:
     added = 0
     for cell in cells:
         tried = states.get(cell["slot"], [])
-        if any(s in live for s in tried):
+        if any(s in live for s in tried) or (max_attempts is not None and len(tried) >= max_attempts):
             continue
         study.enqueue_trial({}, user_attrs={"slot": cell["slot"], "cell": cell, "attempt": len(tried) + 1})
         added += 1

@@ -153,3 +153,13 @@ def test_storage_urls():
     with pytest.raises(ValueError, match="^--storage: "):
         st.open_storage("redis://x")
     assert st.mask("postgresql+psycopg://u:secret@h/db") == "postgresql+psycopg://u:***@h/db"
+
+
+def test_reaper_fails_a_trial_no_worker_claimed(tmp_path, monkeypatch):
+    """A worker killed between taking a trial and recording itself leaves an ownerless RUNNING trial."""
+    storage = st.open_storage(st.default_storage(tmp_path))
+    study = st.open_study(load_spec("compare-default"), storage)
+    orphan = study.ask()
+    assert st.reap(study, storage) == []  # young: its worker may be about to claim it
+    monkeypatch.setattr(st, "OWNERLESS_S", 0)
+    assert st.reap(study, storage) == [orphan.number]
