@@ -7,9 +7,11 @@ Budget modes (``budget`` of a :class:`~configs.sweep_spec.ComparisonSpec`):
   they were generated now or reused from the work directory, so a warm cache changes no result. It buys the
   largest ``n`` (at most the pool's size) whose cost is at most ``ground_truth.max_share`` of the budget;
   methods without ground truth (SSL, VH) pay nothing. The rest, less the few seconds spent measuring the
-  step rate, trains: the trainer measures its own seconds per step on this machine (each phase of a hybrid
-  run separately), schedules ``SAFETY`` of the steps that fit, rescales every schedule of the preset to
-  them, and caps the run at the remaining seconds (a cap that cuts the schedule is tagged on the run).
+  step rate and the fixed cost of a run around its steps (building it, the final validation, checkpoint,
+  export and MLflow logging), trains: the trainer measures its own seconds per step on this machine (each
+  phase of a hybrid run separately), schedules ``SAFETY`` of the steps that fit, rescales every schedule
+  of the preset to them, and caps the run at the remaining seconds (a cap that cuts the schedule is tagged
+  on the run, ``nashlab.stopped_early``).
 * ``steps``: every cell trains that many gradient steps (schedules rescaled), ground truth free.
 * ``points``: every cell sees that many points (steps = points / rows per step of its preset).
 
@@ -29,8 +31,9 @@ from pathlib import Path
 import numpy as np
 
 from configs.budget import scale_to_steps, steps_for_points
-from configs.experiment import uses_supervised
+from configs.experiment import uses_collocation, uses_supervised
 from configs.loader import load_config
+from configs.schedules import TimeWindow
 from configs.sweep_spec import ComparisonSpec, GroundTruthRule
 from sweeps.data import trajectory_seconds
 
@@ -38,6 +41,8 @@ log = logging.getLogger(__name__)
 
 #: share of the steps that fit the measured rate that is scheduled (validation and checkpoints cost time too)
 SAFETY = 0.9
+#: seconds a tracked run spends on MLflow beyond an untracked one (creating the run, params, artifacts)
+TRACKING_SECONDS = 3.0
 #: steps timed per measurement (after a few warm-up steps)
 CALIBRATION_STEPS = 40
 
@@ -82,26 +87,36 @@ def cell_config(spec: ComparisonSpec, cell: dict, datasets: dict[str, str], traj
     return config
 
 
-def seconds_per_step(config, workdir: Path) -> tuple[float, float]:
-    """Measured seconds per step of ``config`` on this machine (phase-weighted for hybrid) and the seconds
-    the measurement took."""
+def seconds_per_step(config, workdir: Path) -> tuple[float, float, float]:
+    """Measured seconds per step of ``config`` on this machine (phase-weighted for hybrid), the fixed seconds
+    of a run around its steps (building the learner and data, the final validation, checkpoint and export),
+    and the seconds the measurement took."""
     from sweeps.fit import fit
     from sweeps.pruning import StepTimer
 
     started = time.perf_counter()
     probe = scale_to_steps(config, max(config.trainer.max_steps, 10 * CALIBRATION_STEPS))
+    if uses_collocation(config.method):  # time the steps with the HJI term: the boundary-only start is cheaper
+        window = TimeWindow(start_step=0, growth_steps=1)
+        probe = probe.model_copy(update={"data": probe.data.model_copy(update={"time_window": window})})
     variants = [(probe, 1.0)]
     if config.method.name == "hybrid":  # the hybrid phase carries more rows than the supervised one
         share = config.method.supervised_steps / config.trainer.max_steps
+        supervised = probe.model_copy(update={"method": probe.method.model_copy(
+            update={"supervised_steps": probe.trainer.max_steps - 1})})
         hybrid = probe.model_copy(update={"method": probe.method.model_copy(update={"supervised_steps": 0})})
-        variants = [(probe, share), (hybrid, 1.0 - share)]
-    cost = 0.0
+        variants = [(supervised, share), (hybrid, 1.0 - share)]
+    cost, fixed = 0.0, None
     for variant, weight in variants:
         timer = StepTimer(warmup=5)
+        t0 = time.perf_counter()
         fit(variant, workdir=workdir, track=False, stop_after_steps=CALIBRATION_STEPS + 5, progress=False,
-            callbacks=[timer], export=False)
-        cost += weight * (timer.seconds_per_step or math.inf)
-    return cost, time.perf_counter() - started
+            callbacks=[timer], export=fixed is None)
+        per_step = timer.seconds_per_step or math.inf
+        if fixed is None:
+            fixed = max(0.0, time.perf_counter() - t0 - (CALIBRATION_STEPS + 5) * per_step)
+        cost += weight * per_step
+    return cost, fixed, time.perf_counter() - started
 
 
 def spend(config, budget, workdir: Path, charged: float = 0.0, trajectories: int | None = None) -> CellPlan:
@@ -109,8 +124,8 @@ def spend(config, budget, workdir: Path, charged: float = 0.0, trajectories: int
     params = {"budget.mode": budget.mode}
     max_time = None
     if budget.seconds is not None:
-        per_step, measuring = seconds_per_step(config, workdir)
-        training = budget.seconds - charged - measuring
+        per_step, fixed, measuring = seconds_per_step(config, workdir)
+        training = budget.seconds - charged - measuring - fixed - TRACKING_SECONDS
         steps = int(SAFETY * training / per_step)
         if steps < 10:
             raise ValueError(f"budget.seconds: {budget.seconds:g} s leaves {training:.0f} s of training "
@@ -119,6 +134,7 @@ def spend(config, budget, workdir: Path, charged: float = 0.0, trajectories: int
         params.update({"budget.total_seconds": f"{budget.seconds:g}", "budget.ground_truth_seconds": f"{charged:.2f}",
                        "budget.trajectories": str(trajectories or 0), "budget.measuring_seconds": f"{measuring:.2f}",
                        "budget.training_seconds": f"{training:.2f}", "budget.seconds_per_step": f"{per_step:.6f}",
+                       "budget.fixed_seconds": f"{fixed + TRACKING_SECONDS:.2f}",
                        "budget.safety": f"{SAFETY:g}"})
     elif budget.steps is not None:
         steps = budget.steps
@@ -126,7 +142,11 @@ def spend(config, budget, workdir: Path, charged: float = 0.0, trajectories: int
         steps = steps_for_points(config, budget.points)
         params["budget.points"] = str(budget.points)
     params["budget.steps"] = str(steps)
-    return CellPlan(scale_to_steps(config, steps, name="budget"), params, max_time)
+    scaled = scale_to_steps(config, steps, name="budget")
+    # logging is observation, not schedule: a shorter run logs no more often than its preset (MLflow writes cost)
+    logging_every = min(config.trainer.log_every_steps, steps)
+    scaled = scaled.model_copy(update={"trainer": scaled.trainer.model_copy(update={"log_every_steps": logging_every})})
+    return CellPlan(scaled, params, max_time)
 
 
 def plan_cell(spec: ComparisonSpec, cell: dict, datasets: dict[str, str], workdir: Path) -> CellPlan:

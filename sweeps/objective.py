@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -71,6 +72,22 @@ def _objectives(spec, results: dict[str, dict]) -> list[float]:
     return values
 
 
+#: what a study's child runs carry under plain names (``gt/avoidable_collision_rate``), beside the evaluation's
+#: own ``eval/<label>-<test hash>/...``, so the MLflow UI compares the trials without knowing the hash
+PLAIN_METRICS = ("avoidable_collision_rate", "collision_rate", "value_mae", "value_median_ae", "control_mae")
+
+
+def _log_plain_metrics(tracking_uri: str, run_id: str, results: dict[str, dict]) -> None:
+    from mlflow.entities import Metric
+    from mlflow.tracking import MlflowClient
+
+    now = int(time.time() * 1000)
+    metrics = [Metric(f"{label}/{name}", float(values[name]), now, 0) for label, values in results.items()
+               for name in PLAIN_METRICS if name in values and math.isfinite(values[name])]
+    if metrics:
+        MlflowClient(tracking_uri=tracking_uri).log_batch(run_id, metrics=metrics)
+
+
 def run_trial(trial: optuna.Trial, spec: SweepSpec | ComparisonSpec, ctx: TrialContext):
     """The Optuna objective of every nashlab trial."""
     from sweeps.evaluate import evaluate_run
@@ -88,7 +105,7 @@ def run_trial(trial: optuna.Trial, spec: SweepSpec | ComparisonSpec, ctx: TrialC
         plan = plan_cell(spec, cell, ctx.datasets, ctx.workdir)
         config, params, max_time = plan.config, plan.params, plan.max_time
         tags["nashlab.cell"] = cell["slot"]
-        run_name = f"{spec.name}-{cell['slot'].replace('|', '-')}"
+        run_name = f"{cell['method']}-{cell['types'] or 'all'}-s{cell['seed']}"  # nested under the study's run
     else:
         from sweeps.compare import spend
         from sweeps.pruning import OptunaPruning
@@ -101,7 +118,7 @@ def run_trial(trial: optuna.Trial, spec: SweepSpec | ComparisonSpec, ctx: TrialC
                               validation_dataset=ctx.datasets["validation"])
         plan = spend(config, spec.budget, ctx.workdir)
         config, params, max_time = plan.config, plan.params, plan.max_time
-        run_name = f"{spec.name}-{trial.number}"
+        run_name = f"trial-{trial.number}"
         if spec.pruner.name != "none":
             callbacks.append(OptunaPruning(trial, spec.pruner.metric, spec.pruner.warmup_reports))
     result = fit(config, workdir=ctx.workdir, tracking_uri=ctx.tracking_uri, experiment=ctx.experiment,
@@ -112,6 +129,7 @@ def run_trial(trial: optuna.Trial, spec: SweepSpec | ComparisonSpec, ctx: TrialC
         results[label] = evaluate_run(result.run_id, Path(path), label=label, tracking_uri=ctx.tracking_uri,
                                       workdir=ctx.workdir, device=ctx.device, collision_free=test.collision_free,
                                       limit=test.limit)
+    _log_plain_metrics(ctx.tracking_uri, result.run_id, results)
     trial.set_user_attr("results", results)
     trial.set_user_attr("steps", result.steps)
     values = _objectives(spec, results)
