@@ -48,7 +48,6 @@ CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic
 ONBOARDING = "Send your first trace"
 # the run-name cell's expand/collapse button (MLflow 3.18's RunNameCellRenderer)
 EXPANDER = 'button[data-component-id*="runnamecellrenderer"]'
-RUN_NAME_COLUMN = "attributes.`Run Name`"
 ASSISTANT_CLOSE = 'button[data-component-id="mlflow.assistant.chat_panel.close"]'
 
 
@@ -228,10 +227,16 @@ def row_names_js() -> str:
     return "[...document.querySelectorAll('a[href*=\"/runs/\"]')].map(a => a.textContent.trim())"
 
 
+def all_listed_js(names: list[str]) -> str:
+    """True when every one of ``names`` is listed in the runs table."""
+    return f"(() => {{ const n = {row_names_js()}; return {json.dumps(names)}.every(x => n.includes(x)); }})()"
+
+
 def expand_js(parent: str) -> str:
     """Click the expander in the row whose run-name link reads ``parent``; true when one was found."""
     return f"""(() => {{
-      const link = [...document.querySelectorAll('a[href*="/runs/"]')].find(a => a.textContent.trim() === {json.dumps(parent)});
+      const link = [...document.querySelectorAll('a[href*="/runs/"]')]
+        .find(a => a.textContent.trim() === {json.dumps(parent)});
       const cell = link && link.closest('[role="gridcell"]');
       const button = cell && cell.querySelector('{EXPANDER}');
       if (!button) return false;
@@ -241,19 +246,9 @@ def expand_js(parent: str) -> str:
 
 
 async def tidy_for_picture(page: Page) -> None:
-    """Room for the runs in the screenshot: the assistant panel closed, the run-name column widened so the
-    children's names are not cut off. Only the picture; the checks above are done by then."""
+    """The assistant panel a fresh profile opens, closed so the picture shows the table (checks are done)."""
     await page.js(f"document.querySelector('{ASSISTANT_CLOSE}')?.click()")
-    handle = await page.js(f"""(() => {{
-      const r = document.querySelector('[col-id="{RUN_NAME_COLUMN}"] .ag-header-cell-resize')?.getBoundingClientRect();
-      return r && [r.x + r.width / 2, r.y + r.height / 2]; }})()""")
-    if handle:  # drag the column's edge, as a user would
-        x, y = handle
-        for kind, at in (("mousePressed", x), ("mouseMoved", x + 80), ("mouseMoved", x + 160),
-                         ("mouseReleased", x + 160)):
-            await page.call("Input.dispatchMouseEvent", type=kind, x=at, y=y, button="left", clickCount=1,
-                            buttons=0 if kind == "mouseReleased" else 1)
-    await asyncio.sleep(1.0)  # let the expanded rows and the new width paint
+    await asyncio.sleep(1.0)  # let the expanded rows paint
 
 
 async def check_page(socket_url: str, link: str, studies: dict[str, list[str]], screenshot: Path) -> list[str]:
@@ -267,9 +262,7 @@ async def check_page(socket_url: str, link: str, studies: dict[str, list[str]], 
         await page.call("Emulation.setDeviceMetricsOverride", width=1600, height=900, deviceScaleFactor=1,
                         mobile=False)
         await page.call("Page.navigate", url=link)
-        parents = list(studies)
-        shown = await page.wait_for(f"(() => {{ const n = {row_names_js()}; "
-                                    f"return {json.dumps(parents)}.every(p => n.includes(p)) && n; }})()")
+        shown = await page.wait_for(all_listed_js(list(studies)))
         names = await page.js(row_names_js()) or []
         onboarding = await page.js(f"document.body.innerText.includes({json.dumps(ONBOARDING)})")
         findings.append(f"FAIL: {ONBOARDING!r} onboarding shown" if onboarding else "no GenAI onboarding")
@@ -279,13 +272,12 @@ async def check_page(socket_url: str, link: str, studies: dict[str, list[str]], 
                 continue
             hidden = [c for c in children if c not in names]
             findings.append(f"parent {parent!r} listed, {len(hidden)} of {len(children)} children collapsed")
-            if not children:
+            if not hidden:  # listed already (expanding now would collapse them)
                 continue
             if not await page.js(expand_js(parent)):
                 findings.append(f"FAIL: parent {parent!r} shows no expander for its {len(children)} children")
                 continue
-            wanted = json.dumps(children)
-            await page.wait_for(f"(() => {{ const n = {row_names_js()}; return {wanted}.every(c => n.includes(c)); }})()")
+            await page.wait_for(all_listed_js(children))
             names = await page.js(row_names_js()) or []
             missing = [c for c in children if c not in names]
             findings.append(f"FAIL: after expanding {parent!r}, children not listed: {missing}" if missing
