@@ -19,7 +19,7 @@ aiohttp's websocket client, already a pinned dependency), and checks what a user
 As a control it also loads the bare experiment URL (no ``workflowType``) in a fresh profile and reports
 whether MLflow shows the onboarding page there (it does in 3.18: that is why the link carries the query).
 The screenshot (parents expanded) goes to ``--screenshot``. One PASS/FAIL line; exit 0 on pass, 1 on fail,
-2 when a tool is missing (nothing is ever installed). The server and the browser are always stopped.
+2 when a tool is missing (nothing is ever installed) or ``--workdir`` holds no store. The server and the browser are always stopped.
 """
 
 from __future__ import annotations
@@ -306,7 +306,8 @@ def bare_url_shows_onboarding(link: str, scratch: Path) -> bool:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--workdir", help="a finished study's work directory (default: make a tiny comparison)")
+    parser.add_argument("--workdir", help="a finished study's work directory, its embedded store (mlflow.db) "
+                        "browsed (default: make a tiny comparison in a temporary directory)")
     parser.add_argument("--experiment", default=None, help="MLflow experiment name (default: nashlab's)")
     parser.add_argument("--screenshot", default=str(ROOT / "docs" / "figures" / "mlflow_comparison.png"))
     args = parser.parse_args(argv)
@@ -321,12 +322,14 @@ def main(argv=None) -> int:
     from sweeps.runner import Stores
     from sweeps.study import default_storage
 
+    if args.workdir and not (Path(args.workdir) / "mlflow.db").is_file():
+        # checked here: opening a missing sqlite store would create an empty one in the user's directory
+        print(f"--workdir: no mlflow.db in {args.workdir}; give the work directory of a finished sweep or comparison")
+        return 2
     scratch = Path(tempfile.mkdtemp(prefix="browse-mlflow-"))
     server = browser = None
     try:
         workdir = Path(args.workdir) if args.workdir else scratch / "work"
-        if args.workdir and not workdir.is_dir():
-            raise FileNotFoundError(f"--workdir: {workdir} is not a directory; give a finished study's work dir")
         if not args.workdir:
             make_store(workdir)
         stores = Stores(workdir, default_storage(workdir), default_tracking_uri(workdir),
