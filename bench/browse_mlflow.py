@@ -19,7 +19,8 @@ aiohttp's websocket client, already a pinned dependency), and checks what a user
 As a control it also loads the bare experiment URL (no ``workflowType``) in a fresh profile and reports
 whether MLflow shows the onboarding page there (it does in 3.18: that is why the link carries the query).
 The screenshot (parents expanded) goes to ``--screenshot``. One PASS/FAIL line; exit 0 on pass, 1 on fail,
-2 when a tool is missing (nothing is ever installed) or ``--workdir`` holds no store. The server and the browser are always stopped.
+2 when a tool is missing (nothing is ever installed) or ``--workdir`` holds no store. The server and the
+browser are always stopped (bounded waits: SIGTERM to their process groups, SIGKILL after 10 s).
 """
 
 from __future__ import annotations
