@@ -52,9 +52,13 @@ EXPANDER = 'button[data-component-id*="runnamecellrenderer"]'
 ASSISTANT_CLOSE = 'button[data-component-id="mlflow.assistant.chat_panel.close"]'
 
 
-def missing_tools() -> list[str]:
-    """What this script needs and cannot find, each with the command that installs it."""
+def missing_tools(make: bool) -> list[str]:
+    """What this script needs and cannot find, each with the command that installs it (``make``: the tiny
+    comparison is made here, through the test helper ``shrink``, which needs pytest)."""
     missing = []
+    if make and importlib.util.find_spec("pytest") is None:
+        missing.append("pytest: not importable (the tiny comparison uses tests/sweeps/conftest.py::shrink); "
+                       "`pip install -r requirements.lock`, or give --workdir")
     if not Path(CHROMIUM).is_file():
         missing.append(f"{CHROMIUM}: not installed; install it with `sudo apt-get install chromium`")
     if shutil.which("mlflow") is None:
@@ -313,7 +317,7 @@ def main(argv=None) -> int:
     parser.add_argument("--screenshot", default=str(ROOT / "docs" / "figures" / "mlflow_comparison.png"))
     args = parser.parse_args(argv)
 
-    missing = missing_tools()
+    missing = missing_tools(make=not args.workdir)
     if missing:
         print("MISSING: " + "; ".join(missing))
         return 2
