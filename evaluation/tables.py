@@ -152,7 +152,10 @@ def _cell_numbers(group: list[Record]) -> dict:
     avoid_c = _pool(r.rate("avoidable_collision_continuous") for r in group)
     coll = _pool(r.rate("collision") for r in group)
     seeds = sorted({r.seed for r in group if r.seed is not None}, key=str)
+    per_run = [r.rate("avoidable_collision") for r in group]
+    per_run = sorted(x.rate for x in per_run if x is not None and x.n)
     return {
+        "avoidable_min": per_run[0] if per_run else None, "avoidable_max": per_run[-1] if per_run else None,
         "value_mae": _mean(get("value_mae")), "value_mae_sd": _sd(get("value_mae")),
         "value_median_ae": _mean(get("value_median_ae")),
         "control_mae": _mean(get("control_mae")),
@@ -160,6 +163,13 @@ def _cell_numbers(group: list[Record]) -> dict:
         "avoidable": avoid, "avoidable_continuous": avoid_c, "collision": coll,
         "seeds": ",".join(seeds) if seeds else "n/a", "runs": len(group),
     }
+
+
+def _spread(c: dict) -> str:
+    """The per-run (per-seed) spread of the avoidable-collision rate behind a pooled cell."""
+    if c["avoidable_min"] is None or c["runs"] < 2:
+        return "-"
+    return f"{100 * c['avoidable_min']:.2f}-{100 * c['avoidable_max']:.2f}%"
 
 
 def _rate_columns(prefix: str, rate: Rate | None) -> dict:
@@ -191,13 +201,14 @@ def table1(records: list[Record]) -> Table | None:
                         "|V - V̂|": _num(c["value_mae"]), "median |V - V̂|": _num(c["value_median_ae"], 3),
                         "|u - û| ± variance": control, "Col.% (avoidable) [95% CI]": _pct(c["avoidable"]),
                         "Col.% continuous [95% CI]": _pct(c["avoidable_continuous"]),
-                        "seeds": c["seeds"], "runs": c["runs"]})
+                        "per-run Col.% (min-max)": _spread(c), "seeds": c["seeds"], "runs": c["runs"]})
         numbers.append({"domain": label, "types": types, "method": method,
                         **{k: c[k] for k in ("value_mae", "value_mae_sd", "value_median_ae", "control_mae",
                                              "control_abs_error_variance")},
                         **_rate_columns("avoidable", c["avoidable"]),
                         **_rate_columns("avoidable_continuous", c["avoidable_continuous"]),
-                        **_rate_columns("collision", c["collision"]), "seeds": c["seeds"], "runs": c["runs"]})
+                        **_rate_columns("collision", c["collision"]), "avoidable_min": c["avoidable_min"],
+                        "avoidable_max": c["avoidable_max"], "seeds": c["seeds"], "runs": c["runs"]})
     return Table("table1", "Generalization and safety performance on complete-information games (Case 1)",
                  pd.DataFrame(display), pd.DataFrame(numbers))
 

@@ -106,6 +106,10 @@ def test_comparison_with_two_workers_gives_one_complete_trial_per_cell_and_a_tab
     frame = pd.read_csv(table)  # one pooled row per test set and method, both seeds in each
     assert sorted(frame["method"].str.split().str[0]) == sorted(["SL", "SSL", "HL", "VH"] * 2)
     assert set(frame["seeds"]) == {"0,1"} and set(frame["runs"]) == {2}
+    # pooled over the seeds, with the per-seed spread beside it
+    assert (frame["avoidable_min"] <= frame["avoidable_rate"] + 1e-12).all()
+    assert (frame["avoidable_rate"] <= frame["avoidable_max"] + 1e-12).all()
+    assert (frame["avoidable_n"] == 2 * 4).all()  # two seeds x four test starts
 
 
 def test_a_comparison_killed_mid_run_resumes_to_the_same_cells(stores, tmp_path):
