@@ -9,6 +9,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 FORBIDDEN = {
+    "games": {"configs", "datamodules", "modules", "evaluation", "sweeps", "service"},
     "configs": {"datamodules", "modules", "evaluation", "sweeps", "service"},
     "datamodules": {"modules", "evaluation", "sweeps", "service"},
     "modules": {"datamodules", "evaluation", "sweeps", "service"},
@@ -26,10 +27,3 @@ def test_package_does_not_import_upward(package):
                 [node.module or ""] if isinstance(node, ast.ImportFrom) and node.level == 0 else []
             for name in names:
                 assert name.split(".")[0] not in FORBIDDEN[package], f"{path.relative_to(ROOT)} imports {name}"
-
-
-def test_games_do_not_import_the_learning_packages():
-    for path in (ROOT / "games").rglob("*.py"):
-        text = path.read_text()
-        for package in ("configs", "datamodules", "modules", "service"):
-            assert f"from {package}" not in text and f"import {package}" not in text, path
