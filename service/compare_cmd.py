@@ -6,7 +6,7 @@ table is built from the cells' MLflow runs by the same code as ``nashlab report`
 
 from __future__ import annotations
 
-from service.sweep_cmd import add_study_arguments, run_study
+from service.sweep_cmd import add_study_parser
 
 
 def table_files(stores, spec, summary) -> list:
@@ -24,10 +24,5 @@ def table_files(stores, spec, summary) -> list:
 
 
 def add_parser(sub) -> None:
-    from configs.sweep_spec import list_specs
-
-    p = sub.add_parser("compare", help="equal-budget comparison of methods (Table I with intervals)",
-                       description=__doc__.splitlines()[0], epilog="shipped specs: " + ", ".join(list_specs()))
-    p.add_argument("spec", help="a shipped comparison spec name (compare-default) or a YAML file")
-    add_study_arguments(p)
-    p.set_defaults(func=lambda args: run_study(args, "comparison"))
+    add_study_parser(sub, "compare", "comparison", "equal-budget comparison of methods (Table I with intervals)",
+                     __doc__, "a shipped comparison spec name (compare-default) or a YAML file")

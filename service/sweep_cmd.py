@@ -133,11 +133,17 @@ def add_study_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--validate-only", action="store_true", help="check the spec and stop")
 
 
-def add_parser(sub) -> None:
+def add_study_parser(sub, command: str, kind: str, help: str, doc: str, spec_help: str) -> None:
+    """The parser of ``nashlab sweep`` or ``nashlab compare`` (they differ in the spec kind only)."""
     from configs.sweep_spec import list_specs
 
-    p = sub.add_parser("sweep", help="run or resume an Optuna sweep; each trial an MLflow child run",
-                       description=__doc__.splitlines()[0], epilog="shipped specs: " + ", ".join(list_specs()))
-    p.add_argument("spec", help="a shipped spec name or a YAML file")
+    p = sub.add_parser(command, help=help, description=doc.splitlines()[0],
+                       epilog="shipped specs: " + ", ".join(list_specs()))
+    p.add_argument("spec", help=spec_help)
     add_study_arguments(p)
-    p.set_defaults(func=lambda args: run_study(args, "sweep"))
+    p.set_defaults(func=lambda args: run_study(args, kind))
+
+
+def add_parser(sub) -> None:
+    add_study_parser(sub, "sweep", "sweep", "run or resume an Optuna sweep; each trial an MLflow child run", __doc__,
+                     "a shipped spec name or a YAML file")

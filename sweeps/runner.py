@@ -144,7 +144,9 @@ def _die_with_parent() -> None:
 
 
 def worker_command(stores: Stores, study_name: str, threads: int | None) -> list[str]:
-    cmd = [sys.executable, "-m", "service.cli", "worker", "--storage", stores.storage_url, "--study", study_name,
+    level = logging.getLevelName(logging.getLogger().getEffectiveLevel())  # the launcher's --log-level
+    cmd = [sys.executable, "-m", "service.cli", "--log-level", level, "worker", "--storage", stores.storage_url,
+           "--study", study_name,
            "--workdir", str(stores.workdir), "--tracking-uri", stores.tracking_uri, "--experiment", stores.experiment]
     return cmd + (["--threads", str(threads)] if threads else [])
 
