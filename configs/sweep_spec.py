@@ -291,6 +291,9 @@ def parse_spec(raw: Any, kind: str | None = None) -> Spec:
     """Validate a mapping into a sweep or comparison spec (``kind`` from the mapping unless given)."""
     if not isinstance(raw, dict):
         raise ValueError("spec: must be a mapping at the top level")
+    if kind is not None and raw.get("kind") not in (None, kind):
+        command = {"sweep": "sweep", "comparison": "compare"}.get(raw.get("kind"), "sweep or compare")
+        raise ValueError(f"kind: this is a {raw.get('kind')} spec, not a {kind}; run it with nashlab {command}")
     kind = kind or raw.get("kind")
     model = {"sweep": SweepSpec, "comparison": ComparisonSpec}.get(kind)
     if model is None:

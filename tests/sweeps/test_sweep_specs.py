@@ -163,3 +163,8 @@ def test_reaper_fails_a_trial_no_worker_claimed(tmp_path, monkeypatch):
     assert st.reap(study, storage) == []  # young: its worker may be about to claim it
     monkeypatch.setattr(st, "OWNERLESS_S", 0)
     assert st.reap(study, storage) == [orphan.number]
+
+
+def test_a_spec_of_the_other_kind_names_the_right_command():
+    with pytest.raises(ValueError, match=r"^kind: this is a sweep spec, not a comparison; run it with nashlab sweep"):
+        load_spec("table2-activation", "comparison")
