@@ -186,6 +186,10 @@ class SweepSpec(_Spec):
             ranged = [k for k, p in self.search_space.items() if not isinstance(p, Choice)]
             if ranged:
                 raise ValueError(f"sampler.name: grid needs every parameter to be a choice; {ranged[0]} is a range")
+            size = math.prod(len(p.values) for p in self.search_space.values())
+            if self.trials > size:
+                raise ValueError(f"trials: the grid has {size} points; set trials to {size} or fewer (more would "
+                                 f"repeat points)")
             conditional = [k for k, p in self.search_space.items() if p.when]
             if conditional:
                 raise ValueError(f"sampler.name: grid samples every parameter in every trial; drop "

@@ -48,6 +48,7 @@ def _sweep(**changes) -> dict:
     ({"objectives": []}, "objectives"),
     ({"budget": {"steps": 0}}, "budget"),
     ({"pruner": {"name": "threshold"}}, "pruner"),
+    ({"trials": 7}, "trials: the grid has 6 points"),
 ])
 def test_bad_sweep_specs_are_refused_naming_the_field(change, field):
     with pytest.raises(ValueError) as err:
