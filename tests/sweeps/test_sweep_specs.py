@@ -57,7 +57,8 @@ def test_bad_sweep_specs_are_refused_naming_the_field(change, field):
 
 
 def test_a_search_space_the_preset_refuses_is_named_before_any_trial():
-    spec = parse_spec(_sweep(search_space={"network.activaton": {"kind": "choice", "values": ["tanh", "relu"]}}))
+    spec = parse_spec(_sweep(search_space={"network.activaton": {"kind": "choice", "values": ["tanh", "relu"]}},
+                             trials=2))
     with pytest.raises(ValueError, match=r"^search_space\.network\.activaton"):
         check_space(spec)
 
