@@ -28,6 +28,8 @@ log = logging.getLogger(__name__)
 OWNER_HOST, OWNER_BOOT, OWNER_PID, OWNER_START = ("nashlab.owner.host", "nashlab.owner.boot_id", "nashlab.owner.pid",
                                                   "nashlab.owner.start_ticks")
 FAILED_REASON = "nashlab.failed_reason"
+#: tag of a run that tabulates others (a report, a study's parent run): their run ids, a JSON list
+RUNS_TAG = "nashlab.runs"
 PROBE_TIMEOUT_S = 3.0
 #: the MLflow client's http retry settings nashlab uses unless the user set them (its defaults back off for minutes)
 HTTP_DEFAULTS = {"MLFLOW_HTTP_REQUEST_MAX_RETRIES": "2", "MLFLOW_HTTP_REQUEST_TIMEOUT": "10",

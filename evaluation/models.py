@@ -11,7 +11,10 @@
   the dataset summary ``nashlab train`` stores beside it;
 * an **MLflow run id** (or ``runs:/<id>``): the run's artifact ``model/value_model.pt`` (or
   ``value_model.pt`` anywhere in the run) is downloaded; its identity is the run's ``nashlab.*`` tags
-  (:meth:`RunIdentity.from_tags`), else the downloaded file's own.
+  (:meth:`RunIdentity.from_tags`), else the downloaded file's own;
+* a **registered model** ``models:/NAME/VERSION`` or ``models:/NAME@ALIAS`` (``nashlab train`` registers every
+  run's model as ``nashlab-<game>-<types>-<method>``, see :mod:`sweeps.tracking`): the version's source run,
+  loaded as its run id above.
 
 Each form is read in exactly one way; nothing is inferred from names or parameters. Exported models carry the
 attributes ``state_names`` (comma-separated), ``state_dim`` and ``horizon``; :func:`check_state_dimension`
@@ -41,6 +44,7 @@ ARTIFACT = "value_model.pt"
 #: where runs keep it: ``nashlab train`` logs ``model/value_model.pt``; the run root is accepted too
 ARTIFACT_PATHS = ("model/value_model.pt", "value_model.pt")
 _RUN_ID = re.compile(r"^(runs:/)?([0-9a-f]{32})/?$")
+_REGISTERED = re.compile(r"^models:/([^/@]+)(?:/(\d+)|@([\w-]+))/?$")
 
 
 @dataclass
@@ -132,7 +136,7 @@ def _file_key(path: Path) -> str:
 
 
 def load_model(spec: str, tracking_uri: str | None = None, device="cpu", download_dir=None) -> LoadedModel:
-    """Load ``spec`` (file path, checkpoint or MLflow run id); errors name the ``model`` field."""
+    """Load ``spec`` (file path, checkpoint, MLflow run id or ``models:/`` URI); errors name the ``model`` field."""
     from modules.export import load_value_model
 
     spec = str(spec)
@@ -156,10 +160,36 @@ def load_model(spec: str, tracking_uri: str | None = None, device="cpu", downloa
                                  f"({type(exc).__name__}: {str(exc).splitlines()[0][:120]})") from None
         info = ModelInfo(source=spec, kind=kind, identity=identity, key=_file_key(path))
         return LoadedModel(prepare_model(module), info, path)
+    if spec.startswith("models:/"):
+        loaded = _load_from_run(registered_run_id(spec, tracking_uri), tracking_uri, device, download_dir)
+        loaded.info.source = spec
+        return loaded
     match = _RUN_ID.match(spec)
     if not match:
-        raise FileNotFoundError(f"model: {spec} is neither an existing file nor an MLflow run id")
+        raise FileNotFoundError(f"model: {spec} is neither an existing file, an MLflow run id nor a models:/ URI")
     return _load_from_run(match.group(2), tracking_uri, device, download_dir)
+
+
+def registered_run_id(uri: str, tracking_uri: str | None) -> str:
+    """The run a registered model version (``models:/NAME/VERSION`` or ``models:/NAME@ALIAS``) was logged by."""
+    from mlflow.exceptions import MlflowException
+    from mlflow.tracking import MlflowClient
+
+    match = _REGISTERED.match(uri)
+    if not match:
+        raise ValueError(f"model: {uri} is not models:/NAME/VERSION or models:/NAME@ALIAS")
+    name, version, alias = match.group(1), match.group(2), match.group(3)
+    client = MlflowClient(tracking_uri=tracking_uri)
+    try:
+        found = (client.get_model_version(name, version) if version
+                 else client.get_model_version_by_alias(name, alias))
+    except MlflowException:
+        known = ", ".join(sorted(m.name for m in client.search_registered_models(max_results=50))) or "none"
+        raise FileNotFoundError(f"model: no registered model version {uri} in {tracking_uri} (registered: "
+                                f"{known}); check the name, version and --tracking-uri") from None
+    if not found.run_id:
+        raise ValueError(f"model: {uri} was not logged by an MLflow run; give its value_model.pt file")
+    return found.run_id
 
 
 def download_value_model(client, run_id: str, target) -> Path:

@@ -7,6 +7,7 @@ all) and logs them to a report run.
 
 from __future__ import annotations
 
+import json
 import logging
 import tempfile
 from dataclasses import dataclass, field
@@ -14,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from configs.tracking_store import RUNS_TAG, check_tracking_uri, reap_dead_runs
 from evaluation.figures import distance_panels, history_figures, trajectory_panels, value_curve_figure
 from evaluation.models import download_value_model
 from evaluation.records import Record, records_from_runs, search_all_runs
@@ -114,10 +116,12 @@ def build_report(tracking_uri: str, out, settings: ReportSettings | None = None,
                  field: str = "--tracking-uri") -> dict:
     """Write every table and figure that the runs in ``tracking_uri`` support into ``out``.
 
-    Refused before anything is created: a missing sqlite store, an ``out`` that holds anything but an earlier
-    report, no evaluated run (or a ``settings.runs`` id that does not exist or is not evaluated). ``field``
-    names the flag that chose the store in those messages. Returns ``{"tables": {name: Table},
-    "files": [paths], "report_run_id": id | None}``.
+    Refused before anything is created: an unreachable tracking server, a missing sqlite store, an ``out``
+    that holds anything but an earlier report, no evaluated run (or a ``settings.runs`` id that does not exist
+    or is not evaluated). ``field`` names the flag that chose the store in those messages. Returns
+    ``{"tables": {name: Table}, "files": [paths], "report_run_id": id | None}``; the report run's tag
+    ``nashlab.runs`` lists (JSON) the training runs it tabulates.
+    RUNNING runs whose process died are marked FAILED first.
     """
     from mlflow.tracking import MlflowClient
 
@@ -125,8 +129,10 @@ def build_report(tracking_uri: str, out, settings: ReportSettings | None = None,
 
     settings = settings or ReportSettings()
     out = Path(out)
+    check_tracking_uri(tracking_uri)  # an unreachable server fails here, in seconds
     check_store(tracking_uri, field)
     check_report_dir(out)
+    reap_dead_runs(tracking_uri)  # a killed training's run is FAILED before the runs are read
     client = MlflowClient(tracking_uri=tracking_uri)
     runs = search_all_runs(client, settings.experiments)
     runs = [r for r in runs if r.data.tags.get("nashlab.kind") != "report"]
@@ -170,11 +176,16 @@ def build_report(tracking_uri: str, out, settings: ReportSettings | None = None,
     run_id = None
     if settings.log_to_mlflow:
         exp = client.get_experiment_by_name(settings.report_experiment)
-        exp_id = exp.experiment_id if exp else client.create_experiment(
-            settings.report_experiment, artifact_location=settings.artifact_location or (out.resolve() / "mlartifacts")
-            .as_uri())
-        run = client.create_run(exp_id, tags={"nashlab.kind": "report", "mlflow.runName": "report"})
+        # a tracking server keeps the artifacts itself (mlflow-artifacts:), so its UI shows them
+        local = tracking_uri.startswith(("sqlite:", "file:"))
+        location = (settings.artifact_location or (out.resolve() / "mlartifacts").as_uri()) if local else None
+        exp_id = exp.experiment_id if exp else client.create_experiment(settings.report_experiment,
+                                                                        artifact_location=location)
+        tabulated = sorted({r.run_id for r in records})
+        run = client.create_run(exp_id, tags={"nashlab.kind": "report", RUNS_TAG: json.dumps(tabulated),
+                                              "mlflow.note.content": f"report of {len(tabulated)} evaluated runs"})
         run_id = run.info.run_id
+        client.set_tag(run_id, "mlflow.runName", f"report-{run_id[:6]}")
         for p in files:
             client.log_artifact(run_id, str(p))
         client.set_terminated(run_id)

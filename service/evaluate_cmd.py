@@ -65,8 +65,12 @@ def run(args) -> int:
         import torch
 
         torch.set_num_threads(args.threads)
+    from configs.tracking_store import check_tracking_uri, reap_dead_runs
+
     workdir = resolve_workdir(args.workdir)
     tracking_uri = resolve_tracking_uri(args.tracking_uri, workdir)
+    check_tracking_uri(tracking_uri)  # an unreachable server fails here, in seconds
+    reap_dead_runs(tracking_uri)  # a killed training's run is FAILED, not RUNNING (a missing store stays missing)
     models = load_models(args.model, tracking_uri=tracking_uri, device=args.device, game=args.game,
                          types=parse_types(args.types) if args.types else None)
     if args.test:
@@ -91,7 +95,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                    "and control errors on the ground truth. Writes trajectories.csv, summary.json, "
                                    "rollout.npz and a figure; logs them to the model's MLflow run.")
     p.add_argument("--model", required=True, nargs="+",
-                   help="MLflow run id(s), Lightning checkpoint(s) or TorchScript file(s)")
+                   help="MLflow run id(s), registered model(s) (models:/NAME/VERSION or models:/NAME@ALIAS), "
+                        "Lightning checkpoint(s) or TorchScript file(s)")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--test", nargs="+", help="ground-truth test set directory(ies) (from `nashlab generate --dt "
                                                "0.02`); each model is evaluated on those of its game and types")
@@ -102,7 +107,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--game", help="the model's game when it records none (needed with --initial-states)")
     p.add_argument("--types", help="the model's player types when it records none, e.g. a,a")
     p.add_argument("--label", help="name of the test set in metric keys eval/LABEL-HASH/... (default: its domain)")
-    p.add_argument("--tracking-uri", help="MLflow tracking URI (default: sqlite in the work directory)")
+    p.add_argument("--tracking-uri", help="MLflow tracking URI (default: $MLFLOW_TRACKING_URI, else sqlite in the work "
+                                          "directory)")
     p.add_argument("--workdir", help="work directory (default ./nashlab-work or NASHLAB_WORKDIR)")
     p.add_argument("--out", help="output directory (default WORKDIR/evaluations/MODEL-LABEL-HASH; with several "
                                  "evaluations OUT/MODEL-LABEL-HASH); must be new, empty or an earlier evaluation "

@@ -54,7 +54,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description="Tables I-IV (Markdown, LaTeX, CSV) with Wilson intervals and seeds, and the "
                                    "trajectory, distance, value and hardening figures (PNG), from the runs that "
                                    "`nashlab evaluate` logged to; everything is also logged to a report run.")
-    p.add_argument("--tracking-uri", help="MLflow tracking URI (default: sqlite in the work directory)")
+    p.add_argument("--tracking-uri", help="MLflow tracking URI (default: $MLFLOW_TRACKING_URI, else sqlite in the work "
+                                          "directory)")
     p.add_argument("--workdir", help="work directory (default ./nashlab-work or NASHLAB_WORKDIR)")
     p.add_argument("--out", help="output directory (default WORKDIR/report); must be new, empty or an earlier "
                                  "report, which is replaced")

@@ -131,7 +131,7 @@ def fit(config, *, workdir=None, tracking_uri: str | None = None, track: bool = 
                                                     identity=identity)
         if logger is not None:
             finish_tracking(logger, config, result.steps, result.metrics, result.checkpoint, result.value_model,
-                            result.stopped_early)
+                            result.stopped_early, identity=identity)
     except TrainingInterrupted as exc:
         if logger is not None:
             end_tracking(logger, exc)

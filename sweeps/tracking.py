@@ -8,10 +8,18 @@
   ``val/costate_mae``, ``val/hji_residual_{mean,median,max}_abs``;
 * inputs: the ground-truth dataset(s) with their content hash as digest;
 * artifacts: ``checkpoints/final.ckpt``, ``model/value_model.pt`` (the interchange TorchScript model),
-  ``config.yaml`` (the resolved config);
+  ``config.yaml`` (the resolved config); with a tracking server they go through it (``mlflow-artifacts:``);
+* the same interchange model as an MLflow model (``mlflow.pyfunc``, :mod:`modules.mlflow_model`, with a
+  signature), registered as :func:`registered_model_name` (``nashlab-intersection-a_a-hl``): a new version
+  per run, loadable as ``models:/NAME/VERSION``;
 * tags: game, types, method, preset, git commit (``mlflow.source.git.commit``), the owner process
-  (``nashlab.owner.*``, see :mod:`configs.tracking_store`), and ``nashlab.stopped_early``,
-  ``nashlab.interrupted``, ``nashlab.resumed`` when they apply.
+  (``nashlab.owner.*``, see :mod:`configs.tracking_store`), the description shown in the UI
+  (``mlflow.note.content``), and ``nashlab.stopped_early``, ``nashlab.interrupted``, ``nashlab.resumed``
+  when they apply.
+
+Lightning's own hyper-parameter logging is off (``save_hyperparameters(logger=False)``), so every config
+field is a param once, flattened. A run is named ``<preset>-s<seed>-<first 6 hex of its id>`` unless the
+caller names it (sweep trials do).
 
 A run stopped by a signal ends KILLED; ``--resume`` reopens it (same run id).
 """
@@ -19,7 +27,10 @@ A run stopped by a signal ends KILLED; ``--resume`` reopens it (same run id).
 from __future__ import annotations
 
 import json
+import logging
+import os
 import subprocess
+import time
 from pathlib import Path
 
 from pytorch_lightning.loggers import MLFlowLogger  # this module is imported only to train
@@ -27,6 +38,10 @@ from pytorch_lightning.loggers import MLFlowLogger  # this module is imported on
 #: run tags: why a finished run did not reach its schedule's end, what stopped a KILLED run, where a run resumed
 STOPPED_EARLY, INTERRUPTED, RESUMED = "nashlab.stopped_early", "nashlab.interrupted", "nashlab.resumed"
 PRUNED, ERROR = "nashlab.pruned", "nashlab.error"
+#: the run's description in the MLflow UI; the ``models:/NAME/VERSION`` its value model was registered as
+NOTE, REGISTERED = "mlflow.note.content", "nashlab.registered_model"
+
+log = logging.getLogger(__name__)
 
 
 def git_commit() -> str:
@@ -89,9 +104,14 @@ def start_tracking(config, datamodule, workdir: Path, tracking_uri: str | None, 
     open_tracking_store(tracking_uri)
     if reopen:
         return _reopen(resume, tracking_uri)
-    logger = MLFlowLogger(experiment_name=experiment, run_name=run_name or config.name.replace("/", "-"),
+    preset = config.name.replace("/", "-")
+    logger = MLFlowLogger(experiment_name=experiment, run_name=run_name or preset,
                           tracking_uri=tracking_uri, artifact_location=_artifact_location(tracking_uri, workdir),
-                          tags={**_tags(identity), **owner_tags(), **(run_tags or {})})
+                          tags={**_tags(identity), **owner_tags(), **(run_tags or {}),
+                                NOTE: describe_run(config, identity, run_params)})
+    if run_name is None:  # every run of a preset would otherwise share one name; the id is known only now
+        logger.experiment.set_tag(logger.run_id, "mlflow.runName",
+                                  f"{preset}-s{config.trainer.seed}-{logger.run_id[:6]}")
     params = {**flatten(config), **{f"run.{k}": str(v) for k, v in run_params.items()}, **(params or {})}
     summary = datamodule.dataset_summary()
     for role, info in summary.items():
@@ -100,6 +120,60 @@ def start_tracking(config, datamodule, workdir: Path, tracking_uri: str | None, 
     logger.log_hyperparams(params)
     _log_datasets(logger.experiment, logger.run_id, summary)
     return logger
+
+
+def describe_run(config, identity, run_params: dict) -> str:
+    """The run's description in the MLflow UI (Markdown): what was trained, on which data, under which budget."""
+    types = ",".join(identity.types) if identity.types else "-"
+    data = ", ".join(f"{d.role} {d.path} ({d.trajectories} trajectories, {d.content_hash[:12]})"
+                     for d in identity.training_data) or "none (self-supervised)"
+    limits = [f"max_time {run_params['max_time']}" if run_params.get("max_time") else "",
+              f"stop after step {run_params['stop_after_steps']}" if run_params.get("stop_after_steps") else "",
+              f"resumed from {run_params['resume_from']}" if run_params.get("resume_from") else ""]
+    budget = "; ".join(x for x in [f"{config.trainer.max_steps} steps", *limits] if x)
+    return (f"**{identity.method_label}** ({identity.method}) on **{identity.game}** types {types}, preset "
+            f"`{identity.preset}`, seed {identity.seed}, activation {identity.activation}\n\n"
+            f"data: {data}\n\nbudget: {budget}")
+
+
+def registered_model_name(identity) -> str:
+    """The model registry name of a run's value model: game, types and method (``nashlab-intersection-a_a-hl``,
+    ``nashlab-narrow_road-sl``); every run adds a version."""
+    types = f"-{'_'.join(identity.types)}" if identity.types else ""
+    return f"nashlab-{identity.game}{types}-{identity.method_label.lower()}"
+
+
+def log_registered_model(tracking_uri: str, run_id: str, value_model: Path, identity, state_names) -> str:
+    """Log ``value_model`` (the TorchScript file) as an MLflow pyfunc model of run ``run_id``, with a signature
+    from a one-row example, and register it; returns ``models:/NAME/VERSION``. The pip requirements are given
+    (torch and mlflow, pinned as installed) so that MLflow does not spend seconds inferring them."""
+    import importlib.metadata
+
+    import mlflow
+    import pandas as pd
+    from mlflow.models import Model, infer_signature
+    from mlflow.tracking._tracking_service.utils import _use_tracking_uri
+
+    from modules import mlflow_model
+    from modules.mlflow_model import ARTIFACT_KEY
+
+    example = pd.DataFrame([[0.0] * (1 + len(state_names))], columns=["t", *state_names])
+    signature = infer_signature(example, pd.DataFrame({"V1": [0.0], "V2": [0.0]}))
+    requirements = [f"{name}=={importlib.metadata.version(name)}" for name in ("mlflow", "torch", "pandas")]
+    name = registered_model_name(identity)
+    # Model.log finds the store through the global URI only; setting it also rewrites (and on restore removes)
+    # $MLFLOW_TRACKING_URI, which the next run of this process resolves its store from: kept as it was
+    saved = os.environ.get("MLFLOW_TRACKING_URI")
+    try:
+        with _use_tracking_uri(tracking_uri):
+            info = Model.log(artifact_path=None, name="value_model", flavor=mlflow.pyfunc, run_id=run_id,
+                             python_model=mlflow_model.__file__, artifacts={ARTIFACT_KEY: str(value_model)},
+                             signature=signature, input_example=example, pip_requirements=requirements,
+                             registered_model_name=name)
+    finally:
+        if saved is not None:
+            os.environ["MLFLOW_TRACKING_URI"] = saved
+    return f"models:/{name}/{info.registered_model_version}"
 
 
 def _reopen(resume, tracking_uri: str):
@@ -148,9 +222,10 @@ class _ResumedLogger(MLFlowLogger):
 
 
 def finish_tracking(logger, config, step: int, metrics: dict, checkpoint: Path, value_model: Path | None,
-                    stopped_early: str | None = None) -> None:
-    """Final metrics and the artifacts: the resolved config, the checkpoint, the interchange model; a run
-    cut short by its budget is tagged ``nashlab.stopped_early``."""
+                    stopped_early: str | None = None, identity=None) -> None:
+    """Final metrics and the artifacts: the resolved config, the checkpoint, the interchange model (also
+    registered as an MLflow model when ``identity`` is given, its ``models:/`` URI in the tag
+    ``nashlab.registered_model``); a run cut short by its budget is tagged ``nashlab.stopped_early``."""
     import yaml
 
     client, run_id = logger.experiment, logger.run_id
@@ -161,6 +236,12 @@ def finish_tracking(logger, config, step: int, metrics: dict, checkpoint: Path, 
     client.log_artifact(run_id, str(checkpoint), artifact_path="checkpoints")
     if value_model is not None:
         client.log_artifact(run_id, str(value_model), artifact_path="model")
+        if identity is not None:
+            started = time.monotonic()
+            uri = log_registered_model(logger._tracking_uri, run_id, value_model, identity,
+                                       config.game.build().state_names)
+            client.set_tag(run_id, REGISTERED, uri)
+            log.info("registered %s (%.1f s)", uri, time.monotonic() - started)
     if stopped_early:
         client.set_tag(run_id, STOPPED_EARLY, stopped_early)
     client.set_terminated(run_id, "FINISHED")
