@@ -181,11 +181,14 @@ def build_report(tracking_uri: str, out, settings: ReportSettings | None = None,
         location = (settings.artifact_location or (out.resolve() / "mlartifacts").as_uri()) if local else None
         exp_id = exp.experiment_id if exp else client.create_experiment(settings.report_experiment,
                                                                         artifact_location=location)
-        tabulated = sorted({r.run_id for r in records})
-        run = client.create_run(exp_id, tags={"nashlab.kind": "report", RUNS_TAG: json.dumps(tabulated),
-                                              "mlflow.note.content": f"report of {len(tabulated)} evaluated runs"})
+        tabulated = json.dumps(sorted({r.run_id for r in records}))
+        # a tag holds at most 8000 characters (about 230 run ids); the artifact runs.json always holds them all
+        listed = tabulated if len(tabulated) <= 8000 else "too many for a tag: see the artifact runs.json"
+        run = client.create_run(exp_id, tags={"nashlab.kind": "report", RUNS_TAG: listed,
+                                              "mlflow.note.content": f"report of {len(records)} evaluations"})
         run_id = run.info.run_id
         client.set_tag(run_id, "mlflow.runName", f"report-{run_id[:6]}")
+        client.log_text(run_id, tabulated, "runs.json")
         for p in files:
             client.log_artifact(run_id, str(p))
         client.set_terminated(run_id)

@@ -85,6 +85,7 @@ def test_evaluate_runs_then_report_fills_every_cell(two_runs, tracking_uri, real
     report_runs = client.search_runs([report_exp.experiment_id])
     logged = {f.path for f in client.list_artifacts(report_runs[0].info.run_id)}
     assert json.loads(report_runs[0].data.tags["nashlab.runs"]) == sorted(runs.values())  # the runs it tabulates
+    assert "runs.json" in logged
     assert {"table1.md", "table2.tex", "trajectories_a_a_gt.png", "report.md"} <= logged
 
     # --run keeps the named runs only; an unknown id is refused, naming it
