@@ -176,6 +176,22 @@ def log_registered_model(tracking_uri: str, run_id: str, value_model: Path, iden
     return f"models:/{name}/{info.registered_model_version}"
 
 
+def _register(tracking_uri: str, client, run_id: str, value_model: Path, identity, state_names) -> None:
+    """Register the run's model; a store that refuses (no model registry) loses the registry entry only, not the
+    trained run (its ``model/value_model.pt`` is logged already): a warning, and no ``nashlab.registered_model``."""
+    from mlflow.exceptions import MlflowException
+
+    started = time.monotonic()
+    try:
+        uri = log_registered_model(tracking_uri, run_id, value_model, identity, state_names)
+    except MlflowException as exc:
+        log.warning("run %s: the value model was not registered in the model registry (%s); its file is the "
+                    "run's artifact model/value_model.pt", run_id, str(exc).splitlines()[0][:200])
+        return
+    client.set_tag(run_id, REGISTERED, uri)
+    log.info("registered %s (%.1f s)", uri, time.monotonic() - started)
+
+
 def _reopen(resume, tracking_uri: str):
     """The logger of the run ``resume`` belongs to, marked RUNNING again; refused (before anything changes)
     when that run is not in this store or is still running."""
@@ -237,11 +253,7 @@ def finish_tracking(logger, config, step: int, metrics: dict, checkpoint: Path, 
     if value_model is not None:
         client.log_artifact(run_id, str(value_model), artifact_path="model")
         if identity is not None:
-            started = time.monotonic()
-            uri = log_registered_model(logger._tracking_uri, run_id, value_model, identity,
-                                       config.game.build().state_names)
-            client.set_tag(run_id, REGISTERED, uri)
-            log.info("registered %s (%.1f s)", uri, time.monotonic() - started)
+            _register(logger._tracking_uri, client, run_id, value_model, identity, config.game.build().state_names)
     if stopped_early:
         client.set_tag(run_id, STOPPED_EARLY, stopped_early)
     client.set_terminated(run_id, "FINISHED")
