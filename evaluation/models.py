@@ -173,13 +173,12 @@ def load_model(spec: str, tracking_uri: str | None = None, device="cpu", downloa
 def registered_run_id(uri: str, tracking_uri: str | None) -> str:
     """The run a registered model version (``models:/NAME/VERSION`` or ``models:/NAME@ALIAS``) was logged by."""
     from mlflow.exceptions import MlflowException
-    from mlflow.tracking import MlflowClient
 
     match = _REGISTERED.match(uri)
     if not match:
         raise ValueError(f"model: {uri} is not models:/NAME/VERSION or models:/NAME@ALIAS")
     name, version, alias = match.group(1), match.group(2), match.group(3)
-    client = MlflowClient(tracking_uri=tracking_uri)
+    client = _client(uri, tracking_uri)
     try:
         found = (client.get_model_version(name, version) if version
                  else client.get_model_version_by_alias(name, alias))
@@ -217,11 +216,22 @@ def download_value_model(client, run_id: str, target) -> Path:
     raise FileNotFoundError(f"model: MLflow run {run_id} has no artifact {ARTIFACT}")
 
 
-def _load_from_run(run_id: str, tracking_uri: str | None, device, download_dir) -> LoadedModel:
-    from mlflow.exceptions import MlflowException
+def _client(spec: str, tracking_uri: str | None):
+    """The store's client; a sqlite store that does not exist is refused, not created empty."""
     from mlflow.tracking import MlflowClient
 
-    client = MlflowClient(tracking_uri=tracking_uri)
+    if tracking_uri and tracking_uri.startswith("sqlite:///"):
+        db = Path(tracking_uri.removeprefix("sqlite:///"))
+        if not db.is_file():
+            raise FileNotFoundError(f"model: {spec}: no MLflow store at {db} (nothing was trained there); pass the "
+                                    "--workdir or --tracking-uri of the run")
+    return MlflowClient(tracking_uri=tracking_uri)
+
+
+def _load_from_run(run_id: str, tracking_uri: str | None, device, download_dir) -> LoadedModel:
+    from mlflow.exceptions import MlflowException
+
+    client = _client(run_id, tracking_uri)
     try:
         run = client.get_run(run_id)
     except MlflowException:

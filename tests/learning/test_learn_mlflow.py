@@ -165,6 +165,15 @@ def test_with_a_tracking_server_artifacts_go_through_it_and_evaluate_downloads_t
     assert logged and list(artifacts.rglob("summary.json"))  # the evaluation's files are on the server too
 
 
+def _loads(path: Path) -> bool:
+    import torch
+
+    try:
+        return "state_dict" in torch.load(path, map_location="cpu", weights_only=False)
+    except Exception:  # noqa: BLE001 - a file the kill cut short
+        return False
+
+
 @pytest.mark.parametrize("command", ["evaluate", "report"])
 def test_evaluate_and_report_fail_within_seconds_on_an_unreachable_server(command, workdir, starts_csv):
     env = {k: v for k, v in _env().items() if not k.startswith("MLFLOW_HTTP_REQUEST")}  # the client's defaults
@@ -199,7 +208,7 @@ def test_evaluate_and_report_mark_a_killed_trainings_run_failed(intersection_dat
     for store in stores.values():
         (run,) = _runs(f"sqlite:///{store / 'mlflow.db'}")
         assert run.info.status == "RUNNING"
-    checkpoint = next(workdir.glob("checkpoints/*/last.ckpt"))
+    checkpoint = next(p for p in sorted(workdir.glob("checkpoints/*/*.ckpt")) if _loads(p))  # not one cut by the kill
 
     report = _cli("report", "--workdir", str(stores["report"]), "--no-figures")
     assert report.returncode == 2 and "has been evaluated" in report.stderr, report.stderr  # nothing to tabulate
@@ -213,3 +222,6 @@ def test_evaluate_and_report_mark_a_killed_trainings_run_failed(intersection_dat
     assert main(["evaluate", "--model", str(checkpoint), "--initial-states", str(starts_csv), "--workdir", str(fresh),
                  "--no-figure"]) == 0
     assert not (fresh / "mlflow.db").exists()
+    for spec in ("0" * 32, "models:/nashlab-intersection-a_a-sl/1"):  # nor does looking for a run there
+        assert main(["evaluate", "--model", spec, "--initial-states", str(starts_csv), "--workdir", str(fresh)]) == 2
+        assert not (fresh / "mlflow.db").exists()
