@@ -157,6 +157,7 @@ def test_with_a_tracking_server_artifacts_go_through_it_and_evaluate_downloads_t
     run_id = run.info.run_id
     assert run.info.artifact_uri.startswith("mlflow-artifacts:"), run.info.artifact_uri
     assert list(artifacts.rglob("value_model.pt")) and not (workdir / "mlartifacts").exists()
+    assert run.data.tags["nashlab.registered_model"] == "models:/nashlab-intersection-a_a-sl/1"  # the server's registry
     evaluated = _cli("evaluate", "--model", run_id, "--tracking-uri", uri, "--initial-states", str(starts_csv),
                      "--workdir", str(workdir), "--no-figure")
     assert evaluated.returncode == 0, evaluated.stderr
