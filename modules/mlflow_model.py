@@ -8,39 +8,33 @@ units, ``V = -cost``). ``nashlab evaluate --model models:/NAME/VERSION`` does no
 loads the registered version's run and its TorchScript file directly.
 
 It is logged "from code" (MLflow copies this file into the model and runs it on load; ``set_model`` below
-names the model), so nothing is pickled.
+names the model), so nothing is pickled. No ``from __future__ import annotations``: MLflow reads ``predict``'s
+type hints (a DataFrame in and out) when the class is defined, and warns on every train and load without them.
 """
-
-from __future__ import annotations
-
-import warnings
 
 import mlflow.models
 import mlflow.pyfunc
+import pandas as pd
 
 ARTIFACT_KEY = "value_model"
 
 
-# MLflow warns, at class definition, that predict has no type hints: the signature is given when logging
-with warnings.catch_warnings():
-    warnings.simplefilter("ignore", UserWarning)
+class ValueModelPyfunc(mlflow.pyfunc.PythonModel):
+    def load_context(self, context) -> None:
+        from modules.export import load_value_model
 
-    class ValueModelPyfunc(mlflow.pyfunc.PythonModel):
-        def load_context(self, context) -> None:
-            from modules.export import load_value_model
+        self.model = load_value_model(context.artifacts[ARTIFACT_KEY])
+        self.state_names = str(self.model.state_names).split(",")
 
-            self.model = load_value_model(context.artifacts[ARTIFACT_KEY])
-            self.state_names = str(self.model.state_names).split(",")
+    def predict(self, context, model_input: pd.DataFrame, params=None) -> pd.DataFrame:
+        import torch
 
-        def predict(self, context, model_input, params=None):
-            import pandas as pd
-            import torch
+        dtype = next(self.model.parameters()).dtype
+        t = torch.tensor(model_input["t"].to_numpy(), dtype=dtype)
+        x = torch.tensor(model_input[self.state_names].to_numpy(), dtype=dtype)
+        with torch.no_grad():
+            values = self.model(t, x).numpy()
+        return pd.DataFrame({"V1": values[:, 0], "V2": values[:, 1]}, index=model_input.index)
 
-            dtype = next(self.model.parameters()).dtype
-            t = torch.tensor(model_input["t"].to_numpy(), dtype=dtype)
-            x = torch.tensor(model_input[self.state_names].to_numpy(), dtype=dtype)
-            with torch.no_grad():
-                values = self.model(t, x).numpy()
-            return pd.DataFrame({"V1": values[:, 0], "V2": values[:, 1]}, index=model_input.index)
 
 mlflow.models.set_model(ValueModelPyfunc())
