@@ -64,11 +64,13 @@ def starts_csv(tmp_path_factory) -> Path:
 
 
 def test_a_trained_run_logs_params_once_and_registers_a_model_that_evaluate_loads(intersection_data, workdir,
-                                                                                 starts_csv, capsys):
+                                                                                 starts_csv, capsys, monkeypatch):
     import mlflow.pyfunc
 
-    assert main(["train", PRESET, "--data", str(intersection_data), "--workdir", str(workdir), "--set", *QUICK]) == 0
     uri = f"sqlite:///{workdir / 'mlflow.db'}"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)  # registering must leave it as it was, for the next run
+    assert main(["train", PRESET, "--data", str(intersection_data), "--workdir", str(workdir), "--set", *QUICK]) == 0
+    assert os.environ["MLFLOW_TRACKING_URI"] == uri
     (run,) = _runs(uri)
     run_id, params, tags = run.info.run_id, run.data.params, run.data.tags
     assert not [k for k in params if k.startswith("config")], sorted(params)  # Lightning's copy is gone
@@ -84,11 +86,7 @@ def test_a_trained_run_logs_params_once_and_registers_a_model_that_evaluate_load
     client.set_registered_model_alias(name, "champion", "1")
 
     # the MLflow model itself: a signature over t and the state names, V1 and V2 out
-    os.environ["MLFLOW_TRACKING_URI"] = uri  # pyfunc.load_model resolves models:/ through the global store
-    try:
-        model = mlflow.pyfunc.load_model(f"models:/{name}/1")
-    finally:
-        del os.environ["MLFLOW_TRACKING_URI"]
+    model = mlflow.pyfunc.load_model(f"models:/{name}/1")  # through $MLFLOW_TRACKING_URI, as MLflow users do
     assert model.metadata.signature.inputs.input_names() == ["t", "d1", "v1", "d2", "v2"]
     starts = pd.read_csv(starts_csv).assign(t=0.0)
     values = model.predict(starts[["t", "d1", "v1", "d2", "v2"]])
