@@ -31,6 +31,7 @@ import logging
 import os
 import subprocess
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 from pytorch_lightning.loggers import MLFlowLogger  # this module is imported only to train
@@ -109,6 +110,8 @@ def start_tracking(config, datamodule, workdir: Path, tracking_uri: str | None, 
                           tracking_uri=tracking_uri, artifact_location=_artifact_location(tracking_uri, workdir),
                           tags={**_tags(identity), **owner_tags(), **(run_tags or {}),
                                 NOTE: describe_run(config, identity, run_params)})
+    with global_tracking_uri_kept():
+        logger.experiment  # noqa: B018 - creates the run (the one global-URI change Lightning makes)
     if run_name is None:  # every run of a preset would otherwise share one name; the id is known only now
         logger.experiment.set_tag(logger.run_id, "mlflow.runName",
                                   f"{preset}-s{config.trainer.seed}-{logger.run_id[:6]}")
@@ -120,6 +123,26 @@ def start_tracking(config, datamodule, workdir: Path, tracking_uri: str | None, 
     logger.log_hyperparams(params)
     _log_datasets(logger.experiment, logger.run_id, summary)
     return logger
+
+
+@contextmanager
+def global_tracking_uri_kept():
+    """MLflow's global tracking URI and ``$MLFLOW_TRACKING_URI`` as they were before the block. Lightning's
+    ``MLFlowLogger`` (on first use) and ``Model.log`` go through ``mlflow.set_tracking_uri``, which also writes
+    the environment variable: left so, the next run of this process (a sweep's trial, a test) would resolve
+    its store from the previous run's instead of its own ``--workdir``."""
+    import mlflow
+    from mlflow.tracking._tracking_service import utils
+
+    saved_global, saved_env = utils._tracking_uri, os.environ.get("MLFLOW_TRACKING_URI")
+    try:
+        yield
+    finally:
+        mlflow.set_tracking_uri(saved_global)
+        if saved_env is None:
+            os.environ.pop("MLFLOW_TRACKING_URI", None)
+        else:
+            os.environ["MLFLOW_TRACKING_URI"] = saved_env
 
 
 def describe_run(config, identity, run_params: dict) -> str:
@@ -152,7 +175,6 @@ def log_registered_model(tracking_uri: str, run_id: str, value_model: Path, iden
     import mlflow
     import pandas as pd
     from mlflow.models import Model, infer_signature
-    from mlflow.tracking._tracking_service.utils import _use_tracking_uri
 
     from modules import mlflow_model
     from modules.mlflow_model import ARTIFACT_KEY
@@ -161,18 +183,12 @@ def log_registered_model(tracking_uri: str, run_id: str, value_model: Path, iden
     signature = infer_signature(example, pd.DataFrame({"V1": [0.0], "V2": [0.0]}))
     requirements = [f"{name}=={importlib.metadata.version(name)}" for name in ("mlflow", "torch", "pandas")]
     name = registered_model_name(identity)
-    # Model.log finds the store through the global URI only; setting it also rewrites (and on restore removes)
-    # $MLFLOW_TRACKING_URI, which the next run of this process resolves its store from: kept as it was
-    saved = os.environ.get("MLFLOW_TRACKING_URI")
-    try:
-        with _use_tracking_uri(tracking_uri):
-            info = Model.log(artifact_path=None, name="value_model", flavor=mlflow.pyfunc, run_id=run_id,
-                             python_model=mlflow_model.__file__, artifacts={ARTIFACT_KEY: str(value_model)},
-                             signature=signature, input_example=example, pip_requirements=requirements,
-                             registered_model_name=name)
-    finally:
-        if saved is not None:
-            os.environ["MLFLOW_TRACKING_URI"] = saved
+    with global_tracking_uri_kept():
+        mlflow.set_tracking_uri(tracking_uri)  # Model.log finds the store through the global URI only
+        info = Model.log(artifact_path=None, name="value_model", flavor=mlflow.pyfunc, run_id=run_id,
+                         python_model=mlflow_model.__file__, artifacts={ARTIFACT_KEY: str(value_model)},
+                         signature=signature, input_example=example, pip_requirements=requirements,
+                         registered_model_name=name)
     return f"models:/{name}/{info.registered_model_version}"
 
 
@@ -216,7 +232,10 @@ def _reopen(resume, tracking_uri: str):
     for key, value in {**owner_tags(), RESUMED: f"step {resume.step} from {resume.path}{changed}"}.items():
         client.set_tag(resume.run_id, key, value)
     client.update_run(resume.run_id, status="RUNNING")
-    return _ResumedLogger(tracking_uri=tracking_uri, run_id=resume.run_id)
+    logger = _ResumedLogger(tracking_uri=tracking_uri, run_id=resume.run_id)
+    with global_tracking_uri_kept():
+        logger.experiment  # noqa: B018 - first use, see global_tracking_uri_kept
+    return logger
 
 
 def _not_in_store(resume, tracking_uri: str) -> ValueError:

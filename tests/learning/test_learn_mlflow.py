@@ -116,6 +116,15 @@ def test_mlflow_tracking_uri_is_honoured_and_the_flag_wins(workdir, tmp_path):
     assert len(_runs(f"sqlite:///{flag_store}")) == 1 and len(_runs(f"sqlite:///{env_store}")) == 1
 
 
+def test_runs_in_one_process_each_go_to_their_own_work_directory(tmp_path):
+    """Lightning's logger sets MLflow's global URI (and so $MLFLOW_TRACKING_URI): a second run of the same
+    process (a sweep's trial, a script) must still go to its own --workdir, not to the first run's store."""
+    for name in ("first", "second"):
+        assert main(["train", "toy/sl", "--workdir", str(tmp_path / name), "--set", "trainer.max_steps=2"]) == 0
+        assert "MLFLOW_TRACKING_URI" not in os.environ
+    assert [len(_runs(f"sqlite:///{tmp_path / name / 'mlflow.db'}")) for name in ("first", "second")] == [1, 1]
+
+
 @pytest.fixture
 def mlflow_server(tmp_path):
     """A real ``mlflow server --serve-artifacts`` on a free loopback port (job runner off), stopped afterwards."""
