@@ -8,10 +8,18 @@
   ``val/costate_mae``, ``val/hji_residual_{mean,median,max}_abs``;
 * inputs: the ground-truth dataset(s) with their content hash as digest;
 * artifacts: ``checkpoints/final.ckpt``, ``model/value_model.pt`` (the interchange TorchScript model),
-  ``config.yaml`` (the resolved config);
+  ``config.yaml`` (the resolved config); with a tracking server they go through it (``mlflow-artifacts:``);
+* the same interchange model as an MLflow model (``mlflow.pyfunc``, :mod:`modules.mlflow_model`, with a
+  signature), registered as :func:`registered_model_name` (``nashlab-intersection-a_a-hl``): a new version
+  per run, loadable as ``models:/NAME/VERSION``;
 * tags: game, types, method, preset, git commit (``mlflow.source.git.commit``), the owner process
-  (``nashlab.owner.*``, see :mod:`configs.tracking_store`), and ``nashlab.stopped_early``,
-  ``nashlab.interrupted``, ``nashlab.resumed`` when they apply.
+  (``nashlab.owner.*``, see :mod:`configs.tracking_store`), the description shown in the UI
+  (``mlflow.note.content``), and ``nashlab.stopped_early``, ``nashlab.interrupted``, ``nashlab.resumed``
+  when they apply.
+
+Lightning's own hyper-parameter logging is off (``save_hyperparameters(logger=False)``), so every config
+field is a param once, flattened. A run is named ``<preset>-s<seed>-<first 6 hex of its id>`` unless the
+caller names it (sweep trials do).
 
 A run stopped by a signal ends KILLED; ``--resume`` reopens it (same run id).
 """
@@ -19,7 +27,11 @@ A run stopped by a signal ends KILLED; ``--resume`` reopens it (same run id).
 from __future__ import annotations
 
 import json
+import logging
+import os
 import subprocess
+import time
+from contextlib import contextmanager
 from pathlib import Path
 
 from pytorch_lightning.loggers import MLFlowLogger  # this module is imported only to train
@@ -27,6 +39,10 @@ from pytorch_lightning.loggers import MLFlowLogger  # this module is imported on
 #: run tags: why a finished run did not reach its schedule's end, what stopped a KILLED run, where a run resumed
 STOPPED_EARLY, INTERRUPTED, RESUMED = "nashlab.stopped_early", "nashlab.interrupted", "nashlab.resumed"
 PRUNED, ERROR = "nashlab.pruned", "nashlab.error"
+#: the run's description in the MLflow UI; the ``models:/NAME/VERSION`` its value model was registered as
+NOTE, REGISTERED = "mlflow.note.content", "nashlab.registered_model"
+
+log = logging.getLogger(__name__)
 
 
 def git_commit() -> str:
@@ -89,9 +105,16 @@ def start_tracking(config, datamodule, workdir: Path, tracking_uri: str | None, 
     open_tracking_store(tracking_uri)
     if reopen:
         return _reopen(resume, tracking_uri)
-    logger = MLFlowLogger(experiment_name=experiment, run_name=run_name or config.name.replace("/", "-"),
+    preset = config.name.replace("/", "-")
+    logger = MLFlowLogger(experiment_name=experiment, run_name=run_name or preset,
                           tracking_uri=tracking_uri, artifact_location=_artifact_location(tracking_uri, workdir),
-                          tags={**_tags(identity), **owner_tags(), **(run_tags or {})})
+                          tags={**_tags(identity), **owner_tags(), **(run_tags or {}),
+                                NOTE: describe_run(config, identity, run_params)})
+    with global_tracking_uri_kept():
+        logger.experiment  # noqa: B018 - creates the run (the one global-URI change Lightning makes)
+    if run_name is None:  # every run of a preset would otherwise share one name; the id is known only now
+        logger.experiment.set_tag(logger.run_id, "mlflow.runName",
+                                  f"{preset}-s{config.trainer.seed}-{logger.run_id[:6]}")
     params = {**flatten(config), **{f"run.{k}": str(v) for k, v in run_params.items()}, **(params or {})}
     summary = datamodule.dataset_summary()
     for role, info in summary.items():
@@ -100,6 +123,89 @@ def start_tracking(config, datamodule, workdir: Path, tracking_uri: str | None, 
     logger.log_hyperparams(params)
     _log_datasets(logger.experiment, logger.run_id, summary)
     return logger
+
+
+@contextmanager
+def global_tracking_uri_kept():
+    """MLflow's global tracking URI and ``$MLFLOW_TRACKING_URI`` as they were before the block. Lightning's
+    ``MLFlowLogger`` (on first use) and ``Model.log`` go through ``mlflow.set_tracking_uri``, which also writes
+    the environment variable: left so, the next run of this process (a sweep's trial, a test) would resolve
+    its store from the previous run's instead of its own ``--workdir``."""
+    import mlflow
+    from mlflow.tracking._tracking_service import utils
+
+    saved_global, saved_env = utils._tracking_uri, os.environ.get("MLFLOW_TRACKING_URI")
+    try:
+        yield
+    finally:
+        mlflow.set_tracking_uri(saved_global)
+        if saved_env is None:
+            os.environ.pop("MLFLOW_TRACKING_URI", None)
+        else:
+            os.environ["MLFLOW_TRACKING_URI"] = saved_env
+
+
+def describe_run(config, identity, run_params: dict) -> str:
+    """The run's description in the MLflow UI (Markdown): what was trained, on which data, under which budget."""
+    types = ",".join(identity.types) if identity.types else "-"
+    data = ", ".join(f"{d.role} {d.path} ({d.trajectories} trajectories, {d.content_hash[:12]})"
+                     for d in identity.training_data) or "none (self-supervised)"
+    limits = [f"max_time {run_params['max_time']}" if run_params.get("max_time") else "",
+              f"stop after step {run_params['stop_after_steps']}" if run_params.get("stop_after_steps") else "",
+              f"resumed from {run_params['resume_from']}" if run_params.get("resume_from") else ""]
+    budget = "; ".join(x for x in [f"{config.trainer.max_steps} steps", *limits] if x)
+    return (f"**{identity.method_label}** ({identity.method}) on **{identity.game}** types {types}, preset "
+            f"`{identity.preset}`, seed {identity.seed}, activation {identity.activation}\n\n"
+            f"data: {data}\n\nbudget: {budget}")
+
+
+def registered_model_name(identity) -> str:
+    """The model registry name of a run's value model: game, types and method (``nashlab-intersection-a_a-hl``,
+    ``nashlab-narrow_road-sl``); every run adds a version."""
+    types = f"-{'_'.join(identity.types)}" if identity.types else ""
+    return f"nashlab-{identity.game}{types}-{identity.method_label.lower()}"
+
+
+def log_registered_model(tracking_uri: str, run_id: str, value_model: Path, identity, state_names) -> str:
+    """Log ``value_model`` (the TorchScript file) as an MLflow pyfunc model of run ``run_id``, with a signature
+    from a one-row example, and register it; returns ``models:/NAME/VERSION``. The pip requirements are given
+    (torch and mlflow, pinned as installed) so that MLflow does not spend seconds inferring them."""
+    import importlib.metadata
+
+    import mlflow
+    import pandas as pd
+    from mlflow.models import Model, infer_signature
+
+    from modules import mlflow_model
+    from modules.mlflow_model import ARTIFACT_KEY
+
+    example = pd.DataFrame([[0.0] * (1 + len(state_names))], columns=["t", *state_names])
+    signature = infer_signature(example, pd.DataFrame({"V1": [0.0], "V2": [0.0]}))
+    requirements = [f"{name}=={importlib.metadata.version(name)}" for name in ("mlflow", "torch", "pandas")]
+    name = registered_model_name(identity)
+    with global_tracking_uri_kept():
+        mlflow.set_tracking_uri(tracking_uri)  # Model.log finds the store through the global URI only
+        info = Model.log(artifact_path=None, name="value_model", flavor=mlflow.pyfunc, run_id=run_id,
+                         python_model=mlflow_model.__file__, artifacts={ARTIFACT_KEY: str(value_model)},
+                         signature=signature, input_example=example, pip_requirements=requirements,
+                         registered_model_name=name)
+    return f"models:/{name}/{info.registered_model_version}"
+
+
+def _register(tracking_uri: str, client, run_id: str, value_model: Path, identity, state_names) -> None:
+    """Register the run's model; a store that refuses (no model registry) loses the registry entry only, not the
+    trained run (its ``model/value_model.pt`` is logged already): a warning, and no ``nashlab.registered_model``."""
+    from mlflow.exceptions import MlflowException
+
+    started = time.monotonic()
+    try:
+        uri = log_registered_model(tracking_uri, run_id, value_model, identity, state_names)
+    except MlflowException as exc:
+        log.warning("run %s: the value model was not registered in the model registry (%s); its file is the "
+                    "run's artifact model/value_model.pt", run_id, str(exc).splitlines()[0][:200])
+        return
+    client.set_tag(run_id, REGISTERED, uri)
+    log.info("registered %s (%.1f s)", uri, time.monotonic() - started)
 
 
 def _reopen(resume, tracking_uri: str):
@@ -126,7 +232,10 @@ def _reopen(resume, tracking_uri: str):
     for key, value in {**owner_tags(), RESUMED: f"step {resume.step} from {resume.path}{changed}"}.items():
         client.set_tag(resume.run_id, key, value)
     client.update_run(resume.run_id, status="RUNNING")
-    return _ResumedLogger(tracking_uri=tracking_uri, run_id=resume.run_id)
+    logger = _ResumedLogger(tracking_uri=tracking_uri, run_id=resume.run_id)
+    with global_tracking_uri_kept():
+        logger.experiment  # noqa: B018 - first use, see global_tracking_uri_kept
+    return logger
 
 
 def _not_in_store(resume, tracking_uri: str) -> ValueError:
@@ -148,9 +257,10 @@ class _ResumedLogger(MLFlowLogger):
 
 
 def finish_tracking(logger, config, step: int, metrics: dict, checkpoint: Path, value_model: Path | None,
-                    stopped_early: str | None = None) -> None:
-    """Final metrics and the artifacts: the resolved config, the checkpoint, the interchange model; a run
-    cut short by its budget is tagged ``nashlab.stopped_early``."""
+                    stopped_early: str | None = None, identity=None) -> None:
+    """Final metrics and the artifacts: the resolved config, the checkpoint, the interchange model (also
+    registered as an MLflow model when ``identity`` is given, its ``models:/`` URI in the tag
+    ``nashlab.registered_model``); a run cut short by its budget is tagged ``nashlab.stopped_early``."""
     import yaml
 
     client, run_id = logger.experiment, logger.run_id
@@ -161,6 +271,8 @@ def finish_tracking(logger, config, step: int, metrics: dict, checkpoint: Path, 
     client.log_artifact(run_id, str(checkpoint), artifact_path="checkpoints")
     if value_model is not None:
         client.log_artifact(run_id, str(value_model), artifact_path="model")
+        if identity is not None:
+            _register(logger._tracking_uri, client, run_id, value_model, identity, config.game.build().state_names)
     if stopped_early:
         client.set_tag(run_id, STOPPED_EARLY, stopped_early)
     client.set_terminated(run_id, "FINISHED")
