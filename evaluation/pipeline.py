@@ -162,6 +162,21 @@ def _jsonable(obj):
     return obj
 
 
+def check_output_dir(out: Path, field: str, is_ours, what: str) -> list[str]:
+    """Refuse to write into ``out`` unless it is new, empty, or ``what`` (``is_ours(out)`` says so), so that no
+    user's file is ever overwritten; returns the names ``out`` holds."""
+    if not out.exists():
+        return []
+    if not out.is_dir():
+        raise FileExistsError(f"{field}: {out} is a file; give a directory")
+    held = sorted(p.name for p in out.iterdir())
+    if held and not is_ours(out):
+        shown = ", ".join(held[:3]) + (", ..." if len(held) > 3 else "")
+        raise FileExistsError(f"{field}: {out} holds {shown}, not {what}; nothing is overwritten: give a new or "
+                              "empty directory")
+    return held
+
+
 def write_outputs(evaluation: Evaluation, out, game, figure: bool = True) -> list[Path]:
     """Write the files of the module docstring into ``out``; returns their paths."""
     out = Path(out)

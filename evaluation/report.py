@@ -18,6 +18,7 @@ import numpy as np
 from configs.tracking_store import RUNS_TAG, check_tracking_uri, reap_dead_runs
 from evaluation.figures import distance_panels, history_figures, trajectory_panels, value_curve_figure
 from evaluation.models import download_value_model
+from evaluation.pipeline import check_output_dir
 from evaluation.records import Record, records_from_runs, search_all_runs
 from evaluation.tables import (
     PAPER_ORDER,
@@ -87,21 +88,13 @@ REPORT_HEADING = "# nashlab report"
 
 def check_report_dir(out: Path) -> None:
     """``out`` may be written: new, empty, or an earlier nashlab report (its ``report.md`` says so)."""
-    if not out.exists():
-        return
-    if not out.is_dir():
-        raise FileExistsError(f"--out: {out} is a file; give a directory")
-    held = sorted(p.name for p in out.iterdir())
-    if not held:
-        return
-    try:
-        earlier = (out / "report.md").read_text().startswith(REPORT_HEADING)
-    except (OSError, UnicodeDecodeError):
-        earlier = False
-    if not earlier:
-        shown = ", ".join(held[:3]) + (", ..." if len(held) > 3 else "")
-        raise FileExistsError(f"--out: {out} holds {shown}, not an earlier nashlab report; nothing is overwritten: "
-                              "give a new or empty directory")
+    def earlier(path: Path) -> bool:
+        try:
+            return (path / "report.md").read_text().startswith(REPORT_HEADING)
+        except (OSError, UnicodeDecodeError):
+            return False
+
+    check_output_dir(out, "--out", earlier, "an earlier nashlab report")
 
 
 def check_store(tracking_uri: str, field: str = "--tracking-uri") -> None:

@@ -28,7 +28,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from evaluation.models import LoadedModel, check_state_dimension, load_model
-from evaluation.pipeline import OUTPUT_FILES, EvalSettings, Evaluation, evaluate, log_to_mlflow, write_outputs
+from evaluation.pipeline import (
+    OUTPUT_FILES,
+    EvalSettings,
+    Evaluation,
+    check_output_dir,
+    evaluate,
+    log_to_mlflow,
+    write_outputs,
+)
 from evaluation.testset import TestSet, check_compatible, check_disjoint, sanitise_label
 
 log = logging.getLogger(__name__)
@@ -104,21 +112,13 @@ def test_set_key(test: TestSet) -> str:
 
 def _check_target(out: Path, model_key: str, key: str, field: str) -> None:
     """``out`` may be written: new, empty, or an earlier evaluation of the same model on the same test set."""
-    if not out.exists():
-        return
-    if not out.is_dir():
-        raise FileExistsError(f"{field}: {out} is a file; give a directory")
-    held = sorted(p.name for p in out.iterdir())
-    if not held:
-        return
-    try:
-        recorded = json.loads((out / "summary.json").read_text()).get("key")
-    except (OSError, ValueError, AttributeError):
-        recorded = None
-    if recorded != {"model": model_key, "test": key}:
-        shown = ", ".join(held[:3]) + (", ..." if len(held) > 3 else "")
-        raise FileExistsError(f"{field}: {out} holds {shown}, not an earlier evaluation of {model_key} on {key}; "
-                              "nothing is overwritten: give a new or empty directory")
+    def earlier(path: Path) -> bool:
+        try:
+            return json.loads((path / "summary.json").read_text()).get("key") == {"model": model_key, "test": key}
+        except (OSError, ValueError, AttributeError):
+            return False
+
+    held = check_output_dir(out, field, earlier, f"an earlier evaluation of {model_key} on {key}")
     others = sorted(set(held) - set(OUTPUT_FILES))
     if others:
         log.info("%s: keeping %s (not written by nashlab evaluate)", out, ", ".join(others))
