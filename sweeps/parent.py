@@ -84,13 +84,17 @@ def finish_parent_run(tracking_uri: str, run_id: str, study, summary, tabulated:
     """Log the summary table, trial history and plots to the parent run; FINISHED once every trial is done."""
     from mlflow.tracking import MlflowClient
 
+    from configs.tracking_store import RUNS_TAG
+
     client = MlflowClient(tracking_uri=tracking_uri)
     with tempfile.TemporaryDirectory() as scratch:
         out = Path(scratch)
         summary.to_csv(out / "summary.csv", index=False)
         study.trials_dataframe().to_csv(out / "optuna_trials.csv", index=False)
-        for path in [out / "summary.csv", out / "optuna_trials.csv", *_plots(study, out), *extra]:
+        (out / "runs.json").write_text(json.dumps(tabulated))
+        for path in [out / "summary.csv", out / "optuna_trials.csv", out / "runs.json", *_plots(study, out), *extra]:
             client.log_artifact(run_id, str(path))
-    client.set_tag(run_id, "nashlab.runs", json.dumps(tabulated)[:5000])
+    runs = json.dumps(tabulated)  # a tag holds 8000 characters at most: the full list is the runs.json artifact
+    client.set_tag(run_id, RUNS_TAG, runs if len(runs) <= 8000 else "see the runs.json artifact")
     if done:
         client.set_terminated(run_id, "FINISHED")
