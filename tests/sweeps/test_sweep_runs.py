@@ -48,7 +48,7 @@ def test_every_shipped_spec_runs_two_tiny_trials(name, stores):
     client = MlflowClient(tracking_uri=stores.tracking_uri)
     assert client.get_run(parent).info.status == "FINISHED"
     artifacts = {a.path for a in client.list_artifacts(parent)}
-    assert {"spec.json", "summary.csv", "optuna_trials.csv"} <= artifacts
+    assert {"spec.json", "summary.csv", "optuna_trials.csv", "runs.json"} <= artifacts
     for run in children:
         assert run.info.status == "FINISHED"
         assert run.data.tags["nashlab.study"] == spec.name
