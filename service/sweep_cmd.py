@@ -84,12 +84,20 @@ def experiment_link(stores, base: str = "http://127.0.0.1:5000") -> str | None:
 
 
 def run_study(args, kind: str) -> int:
-    from sweeps.runner import launch
-
     spec = load(args, kind)
-    if args.validate_only:
+    if args.validate_only:  # the spec against its presets, without loading Optuna, pandas or torch
+        if kind == "sweep":
+            from sweeps.space import check_space
+
+            check_space(spec)
+        else:
+            from sweeps.compare import check_cells
+
+            check_cells(spec)
         print(f"{spec.kind} {spec.name}: valid")
         return 0
+    from sweeps.runner import launch
+
     if args.workers < 1:
         raise ValueError(f"--workers: {args.workers}; give 1 or more")
     stores = stores_of(args)

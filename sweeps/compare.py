@@ -164,13 +164,14 @@ def plan_cell(spec: ComparisonSpec, cell: dict, datasets: dict[str, str], workdi
     return CellPlan(plan.config, params, plan.max_time)
 
 
-def check_cells(spec: ComparisonSpec, datasets: dict[str, str]) -> None:
+def check_cells(spec: ComparisonSpec, datasets: dict[str, str] | None = None) -> None:
     """Refuse, before any trial starts, a cell whose preset cannot take the budget (steps and points modes;
     a wall-clock budget is converted to steps only inside the trial, where the step rate is measured)."""
-    if spec.budget.seconds is not None:
-        return
+    datasets = datasets or {f"data/{t or '-'}": "not-generated-yet" for t in spec.types or [""]}
     for cell in spec.cells():
-        config = cell_config(spec, cell, datasets)
+        config = cell_config(spec, cell, datasets)  # the preset, its overrides and the game
+        if spec.budget.seconds is not None:
+            continue
         steps = spec.budget.steps or steps_for_points(config, spec.budget.points)
         try:
             scale_to_steps(config, steps, name="budget")

@@ -70,3 +70,13 @@ def test_configs_validate_and_rescale_every_preset_without_torch():
             "    scale_to_steps(config, max(smallest_budget(config), 200))\n"
             "Budget(points=10**6).to_steps(load_config('intersection/hl-fast'))")
     assert _heavy_after(code) == []
+
+
+@pytest.mark.parametrize("argv", [["sweep", "vh-hardening"], ["sweep", "table2-activation"],
+                                  ["compare", "compare-default"]], ids=" ".join)
+def test_spec_validation_answers_without_the_trainer(argv):
+    """``--validate-only`` checks a spec against its presets (search space, budget) in a fresh interpreter
+    without loading torch, MLflow, pandas or Optuna: what the HTTP API will do with every request."""
+    code = (f"from service.cli import main\nassert main({[*argv, '--validate-only']!r}) == 0\n"
+            "assert 'optuna' not in sys.modules")
+    assert _heavy_after(code) == []
