@@ -34,15 +34,17 @@ def _spec(trials: int, steps: int):
     from configs.sweep_spec import parse_spec
     from tests.sweeps.conftest import shrink
 
-    raw = shrink("table2-boundary-norm", trials=trials, steps=steps).model_dump(mode="json")
+    raw = shrink("table2-boundary-norm", trials=2, steps=steps).model_dump(mode="json")
     raw["search_space"]["trainer.seed"]["values"] = list(range(max(3, trials)))
     raw["trials"] = trials
     raw["name"] = "bench-sweeps"
     return parse_spec(raw)
 
 
-def _run(spec, workdir: Path, data: Path, workers: int) -> tuple[float, list[float]]:
-    """Wall seconds of the sweep and each trial's overhead (trial duration minus its training run's)."""
+def _run(spec, workdir: Path, data: Path, workers: int) -> tuple[float, float, list[float]]:
+    """Wall seconds of the whole command, seconds from the first trial's start to the last one's end (the
+    trials' throughput, without the launcher's one-off set-up and summary), and each trial's overhead (its
+    duration minus its training run's)."""
     import optuna
     from mlflow.tracking import MlflowClient
 
@@ -57,14 +59,17 @@ def _run(spec, workdir: Path, data: Path, workers: int) -> tuple[float, list[flo
     wall = time.perf_counter() - t0
     client = MlflowClient(tracking_uri=stores.tracking_uri)
     overheads = []
-    for trial in optuna.load_study(study_name=spec.name, storage=open_storage(stores.storage_url)).get_trials():
+    trials = optuna.load_study(study_name=spec.name, storage=open_storage(stores.storage_url)).get_trials()
+    done = [t for t in trials if t.datetime_complete]
+    span = (max(t.datetime_complete for t in done) - min(t.datetime_start for t in done)).total_seconds()
+    for trial in trials:
         run_id = trial.user_attrs.get("mlflow_run_id")
         if trial.state.name != "COMPLETE" or not run_id:
             continue
         run = client.get_run(run_id).info
         trial_s = (trial.datetime_complete - trial.datetime_start).total_seconds()
         overheads.append(trial_s - (run.end_time - run.start_time) / 1000)
-    return wall, overheads
+    return wall, span, overheads
 
 
 def main(argv=None) -> int:
@@ -81,15 +86,18 @@ def main(argv=None) -> int:
 
     warm = root / "warm"
     prepare_datasets(spec, warm, jobs=2)  # ground truth once, outside the timed runs
-    one, overhead_one = _run(spec, root / "one", warm / "data", workers=1)
-    two, overhead_two = _run(spec, root / "two", warm / "data", workers=2)
+    one, span_one, overhead_one = _run(spec, root / "one", warm / "data", workers=1)
+    two, span_two, overhead_two = _run(spec, root / "two", warm / "data", workers=2)
     overheads = overhead_one + overhead_two
     median = statistics.median(overheads) if overheads else float("nan")
     result = {"trials": args.trials, "steps": args.steps, "one_worker_s": round(one, 1),
-              "two_workers_s": round(two, 1), "speedup": round(one / two, 2),
+              "two_workers_s": round(two, 1), "speedup": round(one / two, 2), "trials_span_one_s": round(span_one, 1),
+              "trials_span_two_s": round(span_two, 1), "trials_speedup": round(span_one / span_two, 2),
               "overhead_per_trial_s": round(median, 2), "overhead_share_of_2min": round(median / 120, 4)}
     print(f"{args.trials} trials x {args.steps} steps: 1 worker {one:.1f} s, 2 workers {two:.1f} s -> speed-up "
           f"{one / two:.2f}x (target >= 1.8)")
+    print(f"trials alone (first start to last end): 1 worker {span_one:.1f} s, 2 workers {span_two:.1f} s -> "
+          f"{span_one / span_two:.2f}x")
     print(f"per-trial overhead beyond training: median {median:.2f} s over {len(overheads)} trials = "
           f"{100 * median / 120:.1f}% of a 2-minute trial (target < 5%)")
     if args.json:
