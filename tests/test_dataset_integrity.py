@@ -196,9 +196,9 @@ def test_evaluate_on_a_damaged_test_set_is_one_line_exit_2(reference, tmp_path):
     model = tmp_path / "model.pt"
     with warnings.catch_warnings():  # TorchScript is deprecated upstream but is the interchange format
         warnings.simplefilter("ignore", DeprecationWarning)
-        torch.jit.save(torch.jit.script(_ZeroValue()), str(model),
-                       _extra_files={"nashlab.json": json.dumps({"game": "intersection", "types": "a,a"})})
-    proc = _cli("evaluate", "--model", model, "--test", out, "--workdir", tmp_path / "work", "--no-figure", "--no-log")
+        torch.jit.save(torch.jit.script(_ZeroValue()), str(model))  # a foreign model: it records no identity
+    proc = _cli("evaluate", "--model", model, "--test", out, "--game", "intersection", "--types", "a,a",
+                "--workdir", tmp_path / "work", "--no-figure", "--no-log")
     assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
     assert proc.stderr.strip().splitlines()[-1].startswith(
         f"nashlab evaluate: error: test: shard {_parquet(out)} is damaged"), proc.stderr
