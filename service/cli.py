@@ -1,4 +1,4 @@
-"""The ``nashlab`` command line: ``nashlab generate|train|evaluate|report ...``.
+"""The ``nashlab`` command line: ``nashlab generate|train|evaluate|report|sweep|compare|worker|serve ...``.
 
 Each subcommand lives in its own module exposing ``add_parser(subparsers)`` (which sets
 ``func`` on its parser) so that commands stay independent. Input errors (``ValueError``,
@@ -15,7 +15,7 @@ import sys
 
 #: subcommand modules, in the order ``nashlab --help`` lists them
 COMMANDS = ("service.generate_cmd", "service.train_cmd", "service.evaluate_cmd", "service.report_cmd",
-            "service.sweep_cmd", "service.compare_cmd", "service.worker_cmd")
+            "service.sweep_cmd", "service.compare_cmd", "service.worker_cmd", "service.serve_cmd")
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:

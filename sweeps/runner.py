@@ -32,6 +32,8 @@ from sweeps import study as st
 log = logging.getLogger(__name__)
 
 DATASETS_ATTR = "datasets"
+#: a study user attribute (set by ``POST .../cancel``): workers take no further trial of a study that has it
+CANCELLED_ATTR = "cancelled"
 
 
 @dataclass(frozen=True)
@@ -113,6 +115,9 @@ def work(stores: Stores, study_name: str, *, threads: int | None = None, device:
     ctx = TrialContext(stores.workdir, stores.tracking_uri, stores.experiment, datasets, parent, device)
     ran = 0
     while remaining(study, spec) and (max_trials is None or ran < max_trials):
+        if study.user_attrs.get(CANCELLED_ATTR):  # read from the storage before every trial
+            log.warning("study %s: cancelled; taking no further trial", study.study_name)
+            break
         if isinstance(spec, ComparisonSpec) and not st.counts(study)["waiting"]:
             break  # the rest is running elsewhere
         if isinstance(spec, SweepSpec) and _too_many_failures(study, spec):

@@ -1,0 +1,242 @@
+"""What the HTTP API does with a study, without HTTP: admit a spec, create its study, describe it, cancel it.
+
+Everything is read from and written to the stores (the Optuna storage and MLflow), never kept in the API
+process, so a restarted API answers exactly as the one before. Nothing here imports torch: specs are
+validated by :mod:`configs.sweep_spec` and :mod:`sweeps.space`, the same code the CLI runs.
+
+A study submitted here goes through these states (``state`` of :func:`describe`):
+``preparing`` (its ground truth is being generated or found, see :mod:`service.api_jobs`), ``queued``
+(ready; waiting for workers), ``running``, ``finishing`` (every trial done; its table and parent run are
+being written), ``done``, ``cancelled`` (no new trial starts; running ones finish) or ``failed`` (the
+preparation was refused: ``message`` says why).
+"""
+
+from __future__ import annotations
+
+import datetime
+import logging
+import math
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import optuna
+
+from configs.sweep_spec import PRESET_KEY, ComparisonSpec, SweepSpec
+from sweeps import study as st
+from sweeps.parent import PARENT_ATTR
+from sweeps.runner import CANCELLED_ATTR, DATASETS_ATTR, Stores, remaining, trials_summary
+
+log = logging.getLogger(__name__)
+
+#: study user attributes the API writes (besides the spec, the datasets, the parent run and ``cancelled``)
+SUBMITTED_ATTR, EXPERIMENT_ID_ATTR, ERROR_ATTR, FINISHED_ATTR = ("submitted_at", "mlflow_experiment_id",
+                                                                 "error", "finished_at")
+#: config fields that hold file paths: a spec given to the API may not set them (datasets are described by
+#: how they are generated and live in the work directory)
+PATH_FIELDS = ("data.dataset", "data.validation_dataset")
+
+
+class NotFound(LookupError):
+    """No such study (HTTP 404)."""
+
+
+class Conflict(ValueError):
+    """A study of that name exists with another spec (HTTP 409)."""
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What one submitted spec may ask for."""
+
+    max_trials: int = 500  # a sweep's trials, a comparison's cells
+    max_starts: int = 20_000  # ground-truth starts of any one dataset of the spec
+
+
+def _now() -> str:
+    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+
+
+# ------------------------------------------------------------------------------------ admission
+def _presets(spec) -> dict[str, str]:
+    """``{field: preset name}`` of every base preset the spec names."""
+    if isinstance(spec, ComparisonSpec):
+        return {f"methods[{i}].preset": m.preset for i, m in enumerate(spec.methods)}
+    out = {"base": spec.base}
+    choice = spec.search_space.get(PRESET_KEY)
+    if choice is not None:
+        out.update({f"search_space.{PRESET_KEY}.values[{i}]": v for i, v in enumerate(choice.values)})
+    out.update({f"preset_overrides.{k}": k for k in spec.preset_overrides})
+    return out
+
+
+def _override_keys(spec) -> dict[str, str]:
+    """``{field: config path}`` of every config path the spec sets or searches."""
+    if isinstance(spec, ComparisonSpec):
+        return {f"methods[{i}].overrides.{k}": k for i, m in enumerate(spec.methods) for k in m.overrides}
+    out = {f"overrides.{k}": k for k in spec.overrides}
+    out.update({f"preset_overrides.{p}.{k}": k for p, o in spec.preset_overrides.items() for k in o})
+    out.update({f"search_space.{k}": k for k in spec.search_space})
+    return out
+
+
+def admit(spec, limits: Limits) -> None:
+    """Refuse what the API does not run: presets that are not shipped (a preset name may be a YAML file's
+    path on the CLI), file paths, and more trials or starts than ``limits`` allow. Then the checks the CLI
+    makes before any trial (a sweep's search space against its base preset)."""
+    from configs.loader import list_presets
+
+    shipped = set(list_presets())
+    for field, name in _presets(spec).items():
+        if name not in shipped:
+            raise ValueError(f"{field}: {name!r} is not a shipped preset; the API takes only shipped presets "
+                             f"(files are not read), e.g. {sorted(shipped)[0]}")
+    for field, key in _override_keys(spec).items():
+        if key in PATH_FIELDS:
+            raise ValueError(f"{field}: sets a file path, which the API does not take; describe the data with the "
+                             f"spec's data/validation/tests sections (generated in the work directory)")
+    total = len(spec.cells()) if isinstance(spec, ComparisonSpec) else spec.trials
+    if total > limits.max_trials:
+        what = "cells (methods x types x seeds)" if isinstance(spec, ComparisonSpec) else "trials"
+        raise ValueError(f"{'seeds' if isinstance(spec, ComparisonSpec) else 'trials'}: {total} {what} exceed this "
+                         f"API's limit of {limits.max_trials}; split the spec")
+    sets = {"data": spec.data, "validation": spec.validation}
+    if isinstance(spec, ComparisonSpec):
+        sets.update({f"tests[{i}]": t for i, t in enumerate(spec.tests)})
+    for field, dataset in sets.items():
+        if dataset is not None and dataset.n > limits.max_starts:
+            raise ValueError(f"{field}.n: {dataset.n} starts exceed this API's limit of {limits.max_starts}")
+    if isinstance(spec, SweepSpec):
+        from sweeps.space import check_space
+
+        check_space(spec)
+
+
+# ------------------------------------------------------------------------------------ the stores
+class Studies:
+    """The studies of one Optuna storage and MLflow tracking store, as the API sees them."""
+
+    def __init__(self, stores: Stores, limits: Limits = Limits()):
+        self.stores, self.limits = stores, limits
+        self.storage = st.open_storage(stores.storage_url)
+        #: one enqueuer at a time in this process (enqueue_cells must not run twice at once on a study)
+        self.lock = threading.Lock()
+
+    # -------------------------------------------------------------------------------- reading
+    def names(self, kind: str | None = None) -> list[str]:
+        return [s.study_name for s in self.storage.get_all_studies()
+                if s.user_attrs.get("spec") is not None and kind in (None, s.user_attrs.get("kind"))]
+
+    def load(self, name: str, kind: str | None = None) -> tuple[optuna.Study, SweepSpec | ComparisonSpec]:
+        if name not in self.names(kind):
+            raise NotFound(f"name: no {kind or 'study'} named {name!r}")
+        return st.load_study(name, self.storage)
+
+    def state(self, study: optuna.Study, spec) -> tuple[str, str | None]:
+        attrs = study.user_attrs
+        if attrs.get(ERROR_ATTR):
+            return "failed", attrs[ERROR_ATTR]
+        if DATASETS_ATTR not in attrs:
+            return ("cancelled" if attrs.get(CANCELLED_ATTR) else "preparing"), None
+        if not remaining(study, spec):
+            return ("done" if attrs.get(FINISHED_ATTR) else "finishing"), None
+        if attrs.get(CANCELLED_ATTR):
+            return "cancelled", None
+        counts = st.counts(study)
+        if isinstance(spec, SweepSpec) and counts["failed"] >= max(3, spec.trials) and not counts["running"]:
+            return "failed", f"{counts['failed']} trials failed (see the failed MLflow runs' nashlab.error tags)"
+        return ("running" if counts["running"] else "queued"), None
+
+    def report_dir(self, name: str) -> Path:
+        return self.stores.workdir / "studies" / name / "report"
+
+    def describe(self, name: str, kind: str | None = None, *, full: bool = True) -> dict:
+        study, spec = self.load(name, kind)
+        attrs = study.user_attrs
+        state, message = self.state(study, spec)
+        counts = st.counts(study)
+        out = {"name": name, "kind": spec.kind, "state": state, "message": message,
+               "total": len(spec.cells()) if isinstance(spec, ComparisonSpec) else spec.trials, "trials": counts,
+               "submitted_at": attrs.get(SUBMITTED_ATTR), "cancelled_at": attrs.get(CANCELLED_ATTR)}
+        if not full:
+            return out
+        best = {"best_value": None, "best_trial": None, "pareto_trials": None}
+        if isinstance(spec, SweepSpec) and counts["complete"]:
+            if len(study.directions) == 1:
+                best.update(best_value=study.best_value, best_trial=study.best_trial.number)
+            else:
+                best["pareto_trials"] = len(study.best_trials)
+        report = self.report_dir(name)
+        table = report / "table1.md"
+        out.update(best, mlflow=self._mlflow(attrs), spec=attrs["spec"],
+                   table=table.read_text() if table.is_file() else None,
+                   report_files=sorted(str(p.relative_to(report)) for p in report.rglob("*") if p.is_file())
+                   if report.is_dir() else [])
+        return out
+
+    def _mlflow(self, attrs: dict) -> dict:
+        run, experiment = attrs.get(PARENT_ATTR), attrs.get(EXPERIMENT_ID_ATTR)
+        uri = self.stores.tracking_uri
+        url = None
+        if run and experiment and uri.startswith(("http://", "https://")):
+            url = st.mask(f"{uri.rstrip('/')}/#/experiments/{experiment}/runs/{run}")
+        return {"experiment": self.stores.experiment, "experiment_id": experiment, "parent_run_id": run, "url": url}
+
+    def trials(self, name: str, kind: str | None = None) -> list[dict]:
+        study, _ = self.load(name, kind)
+        summary = trials_summary(study)
+        rows = summary.astype(object).where(summary.notna(), None).to_dict("records")
+        return [{k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in row.items()}
+                for row in rows]
+
+    # -------------------------------------------------------------------------------- writing
+    def submit(self, spec, kind: str) -> tuple[dict, bool]:
+        """Create the spec's study (with its spec, MLflow parent run and, for a comparison, its cells) or find
+        the same one; ``(detail, created)``. Refused before anything is written when the spec is refused."""
+        if spec.kind != kind:
+            raise ValueError(f"kind: a {spec.kind} spec was sent to /{kind}s; send it to /{spec.kind}s")
+        admit(spec, self.limits)
+        with self.lock:
+            existing = spec.name in [s.study_name for s in self.storage.get_all_studies()]
+            if existing:
+                recorded = optuna.load_study(study_name=spec.name, storage=self.storage).user_attrs.get("spec")
+                if recorded != st.spec_record(spec):
+                    raise Conflict(f"name: a study named {spec.name!r} already exists with another spec; rename "
+                                   f"the spec to start a new study")
+            study = st.open_study(spec, self.storage)
+            if not existing:
+                study.set_user_attr(SUBMITTED_ATTR, _now())
+            if not study.user_attrs.get(FINISHED_ATTR):  # a finished study's parent run stays closed
+                self._parent_run(study, spec)
+            if isinstance(spec, ComparisonSpec):
+                st.enqueue_cells(study, spec.cells())
+        log.info("%s %s: %s", spec.kind, spec.name, "found" if existing else "created")
+        return self.describe(spec.name, kind), not existing
+
+    def _parent_run(self, study: optuna.Study, spec) -> None:
+        from mlflow.tracking import MlflowClient
+
+        from configs.tracking_store import OWNER_BOOT, OWNER_HOST, OWNER_PID, OWNER_START
+        from sweeps.parent import ensure_parent_run
+
+        run = ensure_parent_run(self.stores.tracking_uri, self.stores.experiment, study, spec)
+        client = MlflowClient(tracking_uri=self.stores.tracking_uri)
+        # the API does not own the study's work: without an owner the parent run is not failed when the API
+        # stops (the study goes on with its workers); the finishing job closes it
+        for key in (OWNER_HOST, OWNER_BOOT, OWNER_PID, OWNER_START):
+            client.delete_tag(run, key)
+        if EXPERIMENT_ID_ATTR not in study.user_attrs:
+            study.set_user_attr(EXPERIMENT_ID_ATTR, client.get_run(run).info.experiment_id)
+
+    def cancel(self, name: str, kind: str) -> dict:
+        study, _ = self.load(name, kind)
+        if not study.user_attrs.get(CANCELLED_ATTR):
+            study.set_user_attr(CANCELLED_ATTR, _now())
+            log.info("%s %s: cancelled", kind, name)
+        return self.describe(name, kind)
+
+
+def record_error(study: optuna.Study, exc: BaseException) -> None:
+    """Record why a study cannot go on (its ``failed`` state shows the message; never a traceback)."""
+    study.set_user_attr(ERROR_ATTR, st.mask(str(exc))[:2000])
+

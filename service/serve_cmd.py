@@ -1,0 +1,103 @@
+"""``nashlab serve``: the HTTP API (submit and follow sweeps and comparisons; docs at /docs).
+
+It listens on 127.0.0.1 unless told otherwise; any other address needs a bearer token (``--token-file`` or
+``$NASHLAB_API_TOKEN``), which every request but ``/health`` and the docs must then carry. All state lives in
+the stores (``--storage``, ``--tracking-uri``): a restarted API loses nothing.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import logging
+import os
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+TOKEN_ENV = "NASHLAB_API_TOKEN"
+#: a token shorter than this is refused (a guessable token is no protection)
+MIN_TOKEN = 16
+
+
+def loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def read_token(token_file: str | None) -> str | None:
+    """The bearer token: ``--token-file`` (its first line), else ``$NASHLAB_API_TOKEN``, else None."""
+    if token_file:
+        try:
+            token = Path(token_file).read_text().strip()
+        except OSError as exc:
+            raise ValueError(f"--token-file: cannot read {token_file} ({exc.strerror or exc})") from None
+        where = "--token-file"
+    else:
+        token = os.environ.get(TOKEN_ENV, "").strip()
+        where = f"${TOKEN_ENV}"
+        if not token:
+            return None
+    if len(token) < MIN_TOKEN or any(c.isspace() for c in token):
+        raise ValueError(f"{where}: the token must be at least {MIN_TOKEN} characters without spaces; make one with "
+                         f"python -c 'import secrets; print(secrets.token_urlsafe(32))'")
+    return token
+
+
+def settings_of(args):
+    from configs.workdir import resolve_tracking_uri, resolve_workdir
+    from service.api import Settings
+    from service.api_views import Limits
+    from sweeps.runner import Stores
+    from sweeps.study import default_storage
+
+    token = read_token(args.token_file)
+    if token is None and not loopback(args.host):
+        raise ValueError(f"--host: {args.host} is reachable from other machines; give a bearer token with "
+                         f"--token-file FILE or ${TOKEN_ENV} (or listen on 127.0.0.1)")
+    if not 0 < args.port < 65536:
+        raise ValueError(f"--port: {args.port}; give 1 to 65535")
+    workdir = resolve_workdir(args.workdir)
+    stores = Stores(workdir, args.storage or default_storage(workdir), resolve_tracking_uri(args.tracking_uri, workdir),
+                    args.experiment)
+    return Settings(stores=stores, token=token, limits=Limits(max_trials=args.max_trials),
+                    monitor_seconds=args.monitor_seconds, jobs=args.jobs)
+
+
+def run(args) -> int:
+    import uvicorn
+
+    from service.api import create_app
+    from sweeps.study import mask
+
+    settings = settings_of(args)
+    app = create_app(settings)  # opens the storage now: a wrong --storage is refused before listening
+    log.info("nashlab API on http://%s:%d (storage %s, tracking %s, token %s)", args.host, args.port,
+             mask(settings.stores.storage_url), mask(settings.stores.tracking_uri),
+             "required" if settings.token else "not required")
+    uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level.lower(), access_log=True)
+    return 0
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("serve", help="the HTTP API: submit and follow sweeps and comparisons",
+                       description=__doc__.splitlines()[0])
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1; any other needs a "
+                                                       "token)")
+    p.add_argument("--port", type=int, default=8000, help="port (default 8000)")
+    p.add_argument("--storage", help="Optuna storage: journal:PATH (default WORKDIR/optuna/journal.log) or "
+                                     "postgresql+psycopg://USER@HOST/DB")
+    p.add_argument("--tracking-uri", help="MLflow tracking URI (default $MLFLOW_TRACKING_URI, else sqlite in the work "
+                                          "directory)")
+    p.add_argument("--workdir", help="work directory (default ./nashlab-work or $NASHLAB_WORKDIR)")
+    p.add_argument("--experiment", default="nashlab", help="MLflow experiment (default nashlab)")
+    p.add_argument("--token-file", help=f"file holding the bearer token (default ${TOKEN_ENV})")
+    p.add_argument("--max-trials", type=int, default=500, help="most trials (cells) one spec may ask for")
+    p.add_argument("--monitor-seconds", type=float, default=5.0,
+                   help="seconds between preparing/finishing/reaping rounds (0: off, e.g. when nashlab "
+                        "sweep/compare launch the studies)")
+    p.add_argument("--jobs", type=int, default=1, help="ground-truth processes when preparing a study")
+    p.set_defaults(func=run)

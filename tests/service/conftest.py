@@ -1,0 +1,151 @@
+"""The HTTP API as users run it: ``nashlab serve`` in its own process on a free loopback port, real HTTP.
+
+:class:`Server` starts the command, waits for ``/health`` and stops it (``kill()`` is a ``kill -9``);
+:func:`call` sends one request with urllib and returns the status and the decoded JSON answer.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def call(base: str, method: str, path: str, body=None, *, content_type: str = "application/json",
+         token: str | None = None, timeout: float = 60.0) -> tuple[int, object]:
+    """``(status, json)`` of one request; ``body`` a dict (sent as JSON), str or bytes (sent as is)."""
+    data = None
+    if body is not None:
+        data = json.dumps(body).encode() if isinstance(body, dict | list) else \
+            (body.encode() if isinstance(body, str) else body)
+    request = urllib.request.Request(base + path, data=data, method=method)
+    if data is not None:
+        request.add_header("Content-Type", content_type)
+    if token is not None:
+        request.add_header("Authorization", f"Bearer {token}")
+    try:
+        with urllib.request.urlopen(request, timeout=timeout) as answer:
+            return answer.status, json.loads(answer.read() or b"null")
+    except urllib.error.HTTPError as error:
+        raw = error.read()
+        assert error.headers.get_content_type() == "application/json", raw[:500]
+        return error.code, json.loads(raw)
+
+
+class Server:
+    """``nashlab serve`` on a free loopback port (monitor off unless given ``--monitor-seconds``)."""
+
+    def __init__(self, workdir: Path, *extra: str, env: dict | None = None, host: str = "127.0.0.1"):
+        self.workdir, self.extra, self.host = Path(workdir), list(extra), host
+        self.env = {**os.environ, "PYTHONPATH": str(ROOT), "MLFLOW_DISABLE_TELEMETRY": "true", **(env or {})}
+        self.proc = None
+        self.log = self.workdir.parent / f"serve-{time.time_ns()}.log"
+
+    def command(self) -> list[str]:
+        extra = self.extra if "--monitor-seconds" in self.extra else [*self.extra, "--monitor-seconds", "0"]
+        return [sys.executable, "-m", "service.cli", "serve", "--host", self.host, "--port", str(self.port),
+                "--workdir", str(self.workdir), *extra]
+
+    def start(self, wait: bool = True) -> Server:
+        self.port = free_port()
+        self.base = f"http://127.0.0.1:{self.port}"
+        self.proc = subprocess.Popen(self.command(), cwd=ROOT, env=self.env, stdout=open(self.log, "w"),
+                                     stderr=subprocess.STDOUT)
+        if wait:
+            self.wait_ready()
+        return self
+
+    def wait_ready(self, timeout: float = 90.0) -> None:
+        deadline = time.time() + timeout
+        while time.time() < deadline:
+            assert self.proc.poll() is None, f"the API exited ({self.proc.returncode}): {self.output()[-3000:]}"
+            try:
+                with urllib.request.urlopen(self.base + "/health", timeout=2) as answer:
+                    if answer.status == 200:
+                        return
+            except OSError:
+                time.sleep(0.3)
+        raise AssertionError(f"the API did not answer in {timeout} s: {self.output()[-3000:]}")
+
+    def output(self) -> str:
+        return self.log.read_text() if self.log.exists() else ""
+
+    def call(self, method: str, path: str, body=None, **kwargs):
+        return call(self.base, method, path, body, **kwargs)
+
+    def kill(self) -> None:
+        self.proc.send_signal(signal.SIGKILL)
+        self.proc.wait(timeout=30)
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                self.kill()
+
+
+@pytest.fixture
+def serve(tmp_path):
+    """``serve(*args, env=...)`` starts an API on a fresh work directory (or the given one); all are stopped after."""
+    started: list[Server] = []
+
+    def start(*extra: str, workdir: Path | None = None, env: dict | None = None, host: str = "127.0.0.1",
+              wait: bool = True) -> Server:
+        server = Server(workdir or tmp_path / "work", *extra, env=env, host=host).start(wait=wait)
+        started.append(server)
+        return server
+
+    yield start
+    for server in started:
+        server.stop()
+
+
+def study_names(workdir: Path) -> list[str]:
+    """The studies in a work directory's default journal store, read directly (not through the API)."""
+    import optuna
+
+    from sweeps.study import default_storage, open_storage
+
+    journal = Path(workdir) / "optuna" / "journal.log"
+    if not journal.exists():
+        return []
+    return sorted(optuna.get_all_study_names(open_storage(default_storage(workdir))))
+
+
+def tiny_comparison(name: str = "cmp-tiny", **changes) -> dict:
+    """A small valid comparison spec (validation and creation only: nothing of it is trained here)."""
+    spec = {"name": name, "kind": "comparison", "game": "intersection",
+            "methods": [{"label": "SSL", "preset": "intersection/ssl-fast"},
+                        {"label": "VH", "preset": "intersection/vh-fast"}],
+            "types": ["a,a"], "seeds": [0, 1], "budget": {"steps": 200},
+            "data": {"n": 6}, "tests": [{"n": 4, "seed": 1000}]}
+    spec.update(changes)
+    return spec
+
+
+def tiny_sweep(name: str = "sweep-tiny", **changes) -> dict:
+    spec = {"name": name, "kind": "sweep", "base": "intersection/hl-fast", "types": "a,a",
+            "data": {"n": 6}, "validation": {"n": 4, "seed": 500},
+            "search_space": {"network.activation": {"kind": "choice", "values": ["tanh", "relu"]}},
+            "objectives": [{"metric": "value_mae"}], "trials": 3, "budget": {"steps": 200}}
+    spec.update(changes)
+    return spec
