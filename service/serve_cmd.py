@@ -67,6 +67,22 @@ def settings_of(args):
                     monitor_seconds=args.monitor_seconds, jobs=args.jobs)
 
 
+def monitor_only(settings) -> int:
+    """The monitor in the foreground, without HTTP (a container with torch beside a slim API container)."""
+    from service.api_jobs import Monitor
+    from service.api_views import Studies
+
+    if settings.monitor_seconds <= 0:
+        raise ValueError("--monitor-seconds: --monitor-only needs a positive interval")
+    log.info("nashlab monitor: preparing, finishing and reaping studies every %g s", settings.monitor_seconds)
+    monitor = Monitor(Studies(settings.stores, settings.limits), settings.monitor_seconds, settings.jobs)
+    try:
+        monitor.run()
+    except KeyboardInterrupt:
+        monitor.stop()
+    return 0
+
+
 def run(args) -> int:
     import uvicorn
 
@@ -74,6 +90,8 @@ def run(args) -> int:
     from sweeps.study import mask
 
     settings = settings_of(args)
+    if args.monitor_only:
+        return monitor_only(settings)
     app = create_app(settings)  # opens the storage now: a wrong --storage is refused before listening
     log.info("nashlab API on http://%s:%d (storage %s, tracking %s, token %s)", args.host, args.port,
              mask(settings.stores.storage_url), mask(settings.stores.tracking_uri),
@@ -99,5 +117,8 @@ def add_parser(sub) -> None:
     p.add_argument("--monitor-seconds", type=float, default=5.0,
                    help="seconds between preparing/finishing/reaping rounds (0: off, e.g. when nashlab "
                         "sweep/compare launch the studies)")
+    p.add_argument("--monitor-only", action="store_true",
+                   help="run only the monitor (no HTTP): where the API runs from an image without torch, the "
+                        "monitor's finishing job (Table I) needs one with it")
     p.add_argument("--jobs", type=int, default=1, help="ground-truth processes when preparing a study")
     p.set_defaults(func=run)
