@@ -1,0 +1,116 @@
+"""The README's scale-out recipe end to end, shrunk: fresh PostgreSQL databases (Optuna, MLflow), ``mlflow
+server`` with served artifacts on a free loopback port, ``nashlab serve``, a comparison submitted over HTTP,
+two ``nashlab worker`` processes, the API killed (``kill -9``) and restarted while they run, then the
+comparison done with Table I in the answer and its artifacts served by the MLflow server.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+import urllib.request
+import uuid
+
+import psycopg
+import pytest
+
+from tests.service.conftest import ROOT, free_port
+from tests.sweeps.conftest import shrink
+
+ADMIN = "postgresql://postgres@127.0.0.1:5432/postgres"
+
+
+@pytest.fixture
+def databases():
+    names = [f"nashlab_e2e_{role}_{uuid.uuid4().hex[:8]}" for role in ("optuna", "mlflow")]
+    with psycopg.connect(ADMIN, autocommit=True) as conn:
+        for name in names:
+            conn.execute(f"CREATE DATABASE {name}")
+    yield [f"postgresql+psycopg://postgres@127.0.0.1:5432/{name}" for name in names]
+    with psycopg.connect(ADMIN, autocommit=True) as conn:
+        for name in names:
+            conn.execute(f"DROP DATABASE IF EXISTS {name} WITH (FORCE)")
+
+
+@pytest.fixture
+def mlflow_server(databases, tmp_path):
+    port = free_port()
+    env = {**os.environ, "MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"}
+    proc = subprocess.Popen(["mlflow", "server", "--backend-store-uri", databases[1], "--serve-artifacts",
+                             "--artifacts-destination", str(tmp_path / "mlartifacts"), "--host", "127.0.0.1",
+                             "--port", str(port), "--workers", "1"], env=env, stdout=open(tmp_path / "mlflow.log", "w"),
+                            stderr=subprocess.STDOUT, start_new_session=True)
+    uri = f"http://127.0.0.1:{port}"
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        assert proc.poll() is None, (tmp_path / "mlflow.log").read_text()[-3000:]
+        try:
+            with urllib.request.urlopen(uri + "/health", timeout=2):
+                break
+        except OSError:
+            time.sleep(0.5)
+    yield uri
+    os.killpg(proc.pid, 15)  # the server and its gunicorn/uvicorn workers (its own session)
+    proc.wait(timeout=30)
+
+
+def _wait(server, name, states, timeout):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        status, detail = server.call("GET", f"/comparisons/{name}")
+        assert status == 200, detail
+        if detail["state"] in states:
+            return detail
+        assert detail["state"] not in ("failed", "cancelled"), detail
+        time.sleep(1)
+    raise AssertionError(f"{name} still {detail['state']} after {timeout} s: {server.output()[-3000:]}")
+
+
+def test_the_scale_out_recipe_runs_a_comparison_submitted_over_http(serve, databases, mlflow_server, tmp_path):
+    from mlflow.tracking import MlflowClient
+
+    raw = shrink("compare-default", seeds=[0, 1]).model_dump(mode="json")
+    raw["methods"] = [m for m in raw["methods"] if m["label"] in ("SL", "SSL")]
+    raw["name"] = "e2e"
+    workdir = tmp_path / "work"
+    args = ("--storage", databases[0], "--tracking-uri", mlflow_server, "--monitor-seconds", "1")
+    api = serve(*args, workdir=workdir)
+    status, detail = api.call("POST", "/comparisons", raw)
+    assert status == 201 and detail["total"] == 4, detail
+    assert detail["mlflow"]["url"].startswith(f"{mlflow_server}/#/experiments/")
+    _wait(api, "e2e", ("queued",), timeout=300)  # the monitor prepared the ground truth
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "MLFLOW_DISABLE_TELEMETRY": "true"}
+    worker = [sys.executable, "-m", "service.cli", "worker", "--storage", databases[0], "--study", "e2e",
+              "--tracking-uri", mlflow_server, "--workdir", str(workdir), "--threads", "1"]
+    workers = [subprocess.Popen(worker, cwd=ROOT, env=env, stdout=open(tmp_path / f"worker{i}.log", "w"),
+                                stderr=subprocess.STDOUT) for i in range(2)]
+    try:
+        _wait(api, "e2e", ("running", "finishing", "done"), timeout=300)
+        api.kill()  # kill -9 of the API while the workers train: they do not need it
+        api = serve(*args, workdir=workdir)
+        for proc in workers:
+            assert proc.wait(timeout=600) == 0, (tmp_path / "worker0.log").read_text()[-3000:]
+    finally:
+        for proc in workers:
+            if proc.poll() is None:
+                proc.kill()
+    done = _wait(api, "e2e", ("done",), timeout=300)
+    assert done["trials"] == {"waiting": 0, "running": 0, "complete": 4, "pruned": 0, "failed": 0}
+    assert done["table"] and "| X_GT | (a,a) |" in done["table"] and "table1.md" in done["report_files"]
+    status, rows = api.call("GET", "/comparisons/e2e/trials")
+    assert status == 200 and sorted(r["cell"] for r in rows) == sorted(c["slot"] for c in
+                                                                       shrink("compare-default",
+                                                                              seeds=[0, 1]).cells()
+                                                                       if c["method"] in ("SL", "SSL"))
+    client = MlflowClient(tracking_uri=mlflow_server)
+    parent = client.get_run(done["mlflow"]["parent_run_id"])
+    assert parent.info.status == "FINISHED"
+    assert {"summary.csv", "table1.md"} <= {a.path for a in client.list_artifacts(parent.info.run_id)}
+    assert parent.info.artifact_uri.startswith("mlflow-artifacts:")  # served through the server
+    children = client.search_runs([parent.info.experiment_id],
+                                  f"tags.mlflow.parentRunId = '{parent.info.run_id}'")
+    assert sorted(r.info.status for r in children) == ["FINISHED"] * 4
+    assert api.call("GET", "/comparisons/e2e") == (200, done)  # nothing of it lived in the API process
