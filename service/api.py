@@ -37,7 +37,7 @@ from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException
 
 from configs.sweep_spec import load_spec_text, parse_spec
-from service.api_views import Conflict, Limits, NotFound, Studies
+from service.api_views import Conflict, Limits, NotFound, Studies, Unavailable
 from sweeps.runner import Stores
 
 log = logging.getLogger(__name__)
@@ -204,6 +204,10 @@ def create_app(settings: Settings) -> FastAPI:
     async def conflict(request: Request, exc: Conflict):
         return JSONResponse({"detail": str(exc)}, status_code=409)
 
+    @app.exception_handler(Unavailable)
+    async def unavailable(request: Request, exc: Unavailable):
+        return JSONResponse({"detail": str(exc)}, status_code=503)
+
     @app.exception_handler(ValueError)
     async def refused(request: Request, exc: ValueError):
         return JSONResponse({"detail": str(exc)}, status_code=422)
@@ -216,7 +220,11 @@ def create_app(settings: Settings) -> FastAPI:
 
     @app.get("/health", response_model=Health)
     def health() -> dict:
-        studies.storage.get_all_studies()  # the storage answers
+        try:
+            studies.storage.get_all_studies()  # the storage answers
+        except Exception as exc:
+            log.error("health: the storage does not answer: %s", type(exc).__name__)
+            raise Unavailable("storage: the Optuna storage does not answer") from None
         return {"status": "ok", "storage": _scheme(settings.stores.storage_url),
                 "tracking": _scheme(settings.stores.tracking_uri)}
 

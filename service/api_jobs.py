@@ -26,7 +26,7 @@ import sys
 import threading
 from pathlib import Path
 
-from service.api_views import ERROR_ATTR, FINISHED_ATTR, Studies, _now, record_error
+from service.api_views import ERROR_ATTR, FINISHED_ATTR, Studies, record_error, utc_now
 from sweeps import study as st
 from sweeps.runner import CANCELLED_ATTR, DATASETS_ATTR, Stores, remaining
 
@@ -45,9 +45,8 @@ def due(studies: Studies, name: str) -> str | None:
         return None
     if DATASETS_ATTR not in attrs:
         return None if attrs.get(CANCELLED_ATTR) else "prepare"
-    if not remaining(study, spec):
-        return "finish"
-    if attrs.get(CANCELLED_ATTR) and not st.counts(study)["running"]:
+    state, _ = studies.state(study, spec)
+    if state == "finishing" or (state in ("cancelled", "failed") and not st.counts(study)["running"]):
         return "finish"
     return None
 
@@ -77,7 +76,7 @@ class Monitor(threading.Thread):
                 proc.terminate()
 
     def tick(self) -> None:
-        for name in self.studies.names():
+        for name in self.studies.names(submitted=True):
             study, spec = self.studies.load(name)
             if DATASETS_ATTR in study.user_attrs:
                 with self.studies.lock:
@@ -139,9 +138,10 @@ def finish(studies: Studies, name: str) -> None:
     done = not remaining(study, spec)
     parent = study.user_attrs[PARENT_ATTR]
     finish_parent_run(stores.tracking_uri, parent, study, summary, runs, done, extra=files)
-    if not done:  # cancelled
-        MlflowClient(tracking_uri=stores.tracking_uri).set_terminated(parent, "KILLED")
-    study.set_user_attr(FINISHED_ATTR, _now())
+    if not done:  # cancelled, or a sweep whose trials kept failing
+        status = "KILLED" if study.user_attrs.get(CANCELLED_ATTR) else "FAILED"
+        MlflowClient(tracking_uri=stores.tracking_uri).set_terminated(parent, status)
+    study.set_user_attr(FINISHED_ATTR, utc_now())
 
 
 def main(argv: list[str]) -> int:

@@ -45,6 +45,10 @@ class Conflict(ValueError):
     """A study of that name exists with another spec (HTTP 409)."""
 
 
+class Unavailable(RuntimeError):
+    """A store the API needs does not answer (HTTP 503)."""
+
+
 @dataclass(frozen=True)
 class Limits:
     """What one submitted spec may ask for."""
@@ -53,7 +57,7 @@ class Limits:
     max_starts: int = 20_000  # ground-truth starts of any one dataset of the spec
 
 
-def _now() -> str:
+def utc_now() -> str:
     return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
 
 
@@ -123,9 +127,12 @@ class Studies:
         self.lock = threading.Lock()
 
     # -------------------------------------------------------------------------------- reading
-    def names(self, kind: str | None = None) -> list[str]:
+    def names(self, kind: str | None = None, *, submitted: bool = False) -> list[str]:
+        """nashlab's studies (of ``kind``); with ``submitted``, only those submitted over HTTP (the monitor's:
+        a study launched by ``nashlab sweep``/``compare`` is prepared and finished by its launcher)."""
         return [s.study_name for s in self.storage.get_all_studies()
-                if s.user_attrs.get("spec") is not None and kind in (None, s.user_attrs.get("kind"))]
+                if s.user_attrs.get("spec") is not None and kind in (None, s.user_attrs.get("kind"))
+                and (not submitted or SUBMITTED_ATTR in s.user_attrs)]
 
     def load(self, name: str, kind: str | None = None) -> tuple[optuna.Study, SweepSpec | ComparisonSpec]:
         if name not in self.names(kind):
@@ -196,6 +203,7 @@ class Studies:
         if spec.kind != kind:
             raise ValueError(f"kind: a {spec.kind} spec was sent to /{kind}s; send it to /{spec.kind}s")
         admit(spec, self.limits)
+        self._tracking_answers()
         with self.lock:
             existing = spec.name in [s.study_name for s in self.storage.get_all_studies()]
             if existing:
@@ -205,13 +213,24 @@ class Studies:
                                    f"the spec to start a new study")
             study = st.open_study(spec, self.storage)
             if not existing:
-                study.set_user_attr(SUBMITTED_ATTR, _now())
+                study.set_user_attr(SUBMITTED_ATTR, utc_now())
             if not study.user_attrs.get(FINISHED_ATTR):  # a finished study's parent run stays closed
                 self._parent_run(study, spec)
             if isinstance(spec, ComparisonSpec):
                 st.enqueue_cells(study, spec.cells())
         log.info("%s %s: %s", spec.kind, spec.name, "found" if existing else "created")
         return self.describe(spec.name, kind), not existing
+
+    def _tracking_answers(self) -> None:
+        """Refuse (503) before creating a study whose parent run could not be created."""
+        from configs.tracking_store import open_tracking_store
+
+        try:
+            open_tracking_store(self.stores.tracking_uri)
+        except ValueError as exc:
+            log.error("tracking store: %s", st.mask(str(exc)))
+            raise Unavailable("tracking: the MLflow tracking store does not answer; nothing was created, try "
+                              "again later (the API's log has the reason)") from None
 
     def _parent_run(self, study: optuna.Study, spec) -> None:
         from mlflow.tracking import MlflowClient
@@ -231,7 +250,7 @@ class Studies:
     def cancel(self, name: str, kind: str) -> dict:
         study, _ = self.load(name, kind)
         if not study.user_attrs.get(CANCELLED_ATTR):
-            study.set_user_attr(CANCELLED_ATTR, _now())
+            study.set_user_attr(CANCELLED_ATTR, utc_now())
             log.info("%s %s: cancelled", kind, name)
         return self.describe(name, kind)
 

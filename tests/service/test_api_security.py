@@ -91,6 +91,11 @@ def test_an_oversized_body_is_refused_announced_or_chunked(serve):
     assert study_names(server.workdir) == []
 
 
+def test_an_unreachable_tracking_store_is_503_and_creates_no_study(serve):
+    server = serve("--tracking-uri", "http://127.0.0.1:1")
+    _refused(server, "/comparisons", tiny_comparison(), 503, "tracking: the MLflow tracking store does not answer")
+
+
 def test_a_token_is_required_when_configured_and_compared_exactly(serve, tmp_path):
     token_file = tmp_path / "token"
     token_file.write_text(TOKEN + "\n")
