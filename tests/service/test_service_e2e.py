@@ -68,6 +68,20 @@ def _wait(server, name, states, timeout):
     raise AssertionError(f"{name} still {detail['state']} after {timeout} s: {server.output()[-3000:]}")
 
 
+def _status_latencies(api, name, clients: int = 8, each: int = 25) -> list[float]:
+    """Seconds of ``clients x each`` detail requests from concurrent clients, sorted; every one answered 200."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    def one(_):
+        started = time.perf_counter()
+        status, _detail = api.call("GET", f"/comparisons/{name}")
+        assert status == 200
+        return time.perf_counter() - started
+
+    with ThreadPoolExecutor(clients) as pool:
+        return sorted(pool.map(one, range(clients * each)))
+
+
 def test_the_scale_out_recipe_runs_a_comparison_submitted_over_http(serve, databases, mlflow_server, tmp_path):
     from mlflow.tracking import MlflowClient
 
@@ -91,6 +105,9 @@ def test_the_scale_out_recipe_runs_a_comparison_submitted_over_http(serve, datab
         _wait(api, "e2e", ("running", "finishing", "done"), timeout=300)
         api.kill()  # kill -9 of the API while the workers train: they do not need it
         api = serve(*args, workdir=workdir)
+        latencies = _status_latencies(api, "e2e")
+        print(f"API status requests while two workers train: {len(latencies)} answered, p95 "
+              f"{1e3 * latencies[int(0.95 * len(latencies)) - 1]:.1f} ms")
         for proc in workers:
             assert proc.wait(timeout=600) == 0, (tmp_path / "worker0.log").read_text()[-3000:]
     finally:
