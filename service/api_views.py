@@ -84,10 +84,11 @@ def _override_keys(spec) -> dict[str, str]:
     return out
 
 
-def admit(spec, limits: Limits) -> None:
+def admit(spec, limits: Limits, workdir: Path) -> None:
     """Refuse what the API does not run: presets that are not shipped (a preset name may be a YAML file's
     path on the CLI), file paths, and more trials or starts than ``limits`` allow. Then the checks the CLI
-    makes before any trial (a sweep's search space against its base preset)."""
+    makes before any trial: a sweep's search space against its base preset, a comparison's budget against
+    every cell's preset."""
     from configs.loader import list_presets
 
     shipped = set(list_presets())
@@ -114,6 +115,25 @@ def admit(spec, limits: Limits) -> None:
         from sweeps.space import check_space
 
         check_space(spec)
+    else:
+        from sweeps.compare import check_cells
+
+        check_cells(spec, _planned_datasets(spec, workdir))
+
+
+def _planned_datasets(spec: ComparisonSpec, workdir: Path) -> dict[str, str]:
+    """Where the comparison's training and validation sets will be (the keys of
+    :func:`sweeps.runner.prepare_datasets`): enough for :func:`sweeps.compare.check_cells`, which reads no file,
+    to refuse a budget a cell's preset cannot take before the study exists and its ground truth is generated."""
+    from sweeps.data import dataset_dir
+
+    out = {}
+    for types in spec.types or [""]:
+        key = types or "-"
+        out[f"data/{key}"] = str(dataset_dir(workdir, spec.game, types or None, spec.data))
+        if spec.validation is not None:
+            out[f"validation/{key}"] = str(dataset_dir(workdir, spec.game, types or None, spec.validation))
+    return out
 
 
 # ------------------------------------------------------------------------------------ the stores
@@ -202,7 +222,7 @@ class Studies:
         the same one; ``(detail, created)``. Refused before anything is written when the spec is refused."""
         if spec.kind != kind:
             raise ValueError(f"kind: a {spec.kind} spec was sent to /{kind}s; send it to /{spec.kind}s")
-        admit(spec, self.limits)
+        admit(spec, self.limits, self.stores.workdir)
         self._tracking_answers()
         with self.lock:
             existing = spec.name in [s.study_name for s in self.storage.get_all_studies()]

@@ -36,6 +36,8 @@ def test_bad_specs_are_refused_naming_the_field_and_create_nothing(serve, tmp_pa
     _refused(server, "/comparisons", tiny_comparison(seeds=["zero"]), 422, "seeds.0:")
     _refused(server, "/comparisons", tiny_comparison(budget={"steps": "many"}), 422, "budget.steps:")
     _refused(server, "/sweeps", tiny_sweep(trials=1.5), 422, "trials:")
+    _refused(server, "/comparisons", tiny_comparison(budget={"steps": 3}), 422,
+             "budget: 3 is too few steps for intersection/vh-fast")
     _refused(server, "/sweeps", "name: [unclosed", 422, "spec: not valid YAML", content_type="text/yaml")
     _refused(server, "/sweeps", "{not json", 422, "body: not valid JSON")
     _refused(server, "/sweeps", "name: x", 415, "content-type: 'text/plain'", content_type="text/plain")
