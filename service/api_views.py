@@ -227,8 +227,13 @@ class Studies:
         with self.lock:
             existing = spec.name in [s.study_name for s in self.storage.get_all_studies()]
             if existing:
-                recorded = optuna.load_study(study_name=spec.name, storage=self.storage).user_attrs.get("spec")
-                if recorded != st.spec_record(spec):
+                attrs = optuna.load_study(study_name=spec.name, storage=self.storage).user_attrs
+                if attrs.get("spec") is not None and SUBMITTED_ATTR not in attrs:
+                    # its launcher enqueues its cells and owns its parent run; two enqueuers could duplicate cells
+                    raise Conflict(f"name: {spec.name!r} was launched by nashlab "
+                                   f"{'compare' if spec.kind == 'comparison' else 'sweep'}, not submitted here; "
+                                   f"follow it with GET /{spec.kind}s/{spec.name}, or rename the spec")
+                if attrs.get("spec") != st.spec_record(spec):
                     raise Conflict(f"name: a study named {spec.name!r} already exists with another spec; rename "
                                    f"the spec to start a new study")
             study = st.open_study(spec, self.storage)

@@ -59,6 +59,19 @@ def test_a_sweep_is_checked_against_its_base_preset_and_created(serve):
     assert status == 422 and error["detail"].startswith("kind:"), error
 
 
+def test_a_study_launched_by_the_cli_is_shown_but_not_taken_over(serve):
+    """``nashlab compare`` opens its study first (as here); its launcher enqueues the cells, not the API."""
+    from configs.sweep_spec import parse_spec
+    from sweeps.study import default_storage, open_storage, open_study
+
+    server = serve()
+    open_study(parse_spec(tiny_comparison("by-cli")), open_storage(default_storage(server.workdir)))
+    status, error = server.call("POST", "/comparisons", tiny_comparison("by-cli"))
+    assert status == 409 and error["detail"].startswith("name: 'by-cli' was launched by nashlab compare"), error
+    status, detail = server.call("GET", "/comparisons/by-cli")
+    assert status == 200 and detail["state"] == "preparing" and detail["trials"]["waiting"] == 0
+
+
 def test_cancel_is_recorded_in_the_study_and_survives_a_restart(serve, tmp_path):
     server = serve()
     assert server.call("POST", "/comparisons", tiny_comparison())[0] == 201
