@@ -26,7 +26,7 @@ import sys
 import threading
 from pathlib import Path
 
-from service.api_views import ERROR_ATTR, FINISHED_ATTR, Studies, record_error, utc_now
+from service.api_views import ERROR_ATTR, FINISHED_ATTR, NotFound, Studies, record_error, utc_now
 from sweeps import study as st
 from sweeps.runner import CANCELLED_ATTR, DATASETS_ATTR, Stores, remaining
 
@@ -77,22 +77,28 @@ class Monitor(threading.Thread):
 
     def tick(self) -> None:
         for name in self.studies.names(submitted=True):
-            study, spec = self.studies.load(name)
-            if DATASETS_ATTR in study.user_attrs:
-                with self.studies.lock:
-                    if st.reap(study, self.studies.storage) and spec.kind == "comparison":
-                        st.enqueue_cells(study, spec.cells(), max_attempts=1 + st.MAX_RETRY)
-            proc = self.running.get(name)
-            if proc is not None and proc.poll() is None:
+            try:
+                self.look_after(name)
+            except NotFound:  # deleted meanwhile
                 continue
-            job = due(self.studies, name)
-            if job is None:
-                continue
-            key = (name, job)
-            if self.starts.get(key, 0) >= MAX_STARTS:
-                continue
-            self.starts[key] = self.starts.get(key, 0) + 1
-            self.running[name] = self.start(job, name)
+            except Exception as exc:  # one study's trouble must not stop the others being looked after
+                log.error("monitor: study %s: %s: %s", name, type(exc).__name__, st.mask(str(exc)).splitlines()[0])
+
+    def look_after(self, name: str) -> None:
+        study, spec = self.studies.load(name)
+        if DATASETS_ATTR in study.user_attrs:
+            with self.studies.lock:
+                if st.reap(study, self.studies.storage) and spec.kind == "comparison":
+                    st.enqueue_cells(study, spec.cells(), max_attempts=1 + st.MAX_RETRY)
+        proc = self.running.get(name)
+        if proc is not None and proc.poll() is None:
+            return
+        job = due(self.studies, name)
+        key = (name, job)
+        if job is None or self.starts.get(key, 0) >= MAX_STARTS:
+            return
+        self.starts[key] = self.starts.get(key, 0) + 1
+        self.running[name] = self.start(job, name)
 
     def start(self, job: str, name: str) -> subprocess.Popen:
         from sweeps.runner import _die_with_parent
