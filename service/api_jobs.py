@@ -51,6 +51,11 @@ def due(studies: Studies, name: str) -> str | None:
     return None
 
 
+def _first_line(exc: BaseException) -> str:
+    """``Type: first line of the message``, passwords masked (the log never holds a database password)."""
+    return f"{type(exc).__name__}: {(st.mask(str(exc)).splitlines() or [''])[0]}"
+
+
 class Monitor(threading.Thread):
     """Every ``interval`` seconds: reap dead workers' trials, start the jobs the studies need."""
 
@@ -66,7 +71,7 @@ class Monitor(threading.Thread):
             try:
                 self.tick()
             except Exception as exc:  # a storage hiccup must not end the monitor; the next tick retries
-                log.error("monitor: %s: %s", type(exc).__name__, st.mask(str(exc)).splitlines()[0])
+                log.error("monitor: %s", _first_line(exc))
             self.stopping.wait(self.interval)
 
     def stop(self) -> None:
@@ -82,7 +87,7 @@ class Monitor(threading.Thread):
             except NotFound:  # deleted meanwhile
                 continue
             except Exception as exc:  # one study's trouble must not stop the others being looked after
-                log.error("monitor: study %s: %s: %s", name, type(exc).__name__, st.mask(str(exc)).splitlines()[0])
+                log.error("monitor: study %s: %s", name, _first_line(exc))
 
     def look_after(self, name: str) -> None:
         study, spec = self.studies.load(name)
