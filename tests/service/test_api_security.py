@@ -129,6 +129,8 @@ def test_listening_beyond_loopback_needs_a_token(tmp_path, monkeypatch):
         "nashlab serve: error: $NASHLAB_API_TOKEN: the token must be at least 16 characters")
     assert _serve_fails(tmp_path, "--token-file", str(tmp_path / "none")).startswith(
         "nashlab serve: error: --token-file: cannot read")
+    assert _serve_fails(tmp_path, "--monitor-only", "--monitor-seconds", "0").startswith(
+        "nashlab serve: error: --monitor-seconds: --monitor-only needs a positive interval")
 
 
 @pytest.fixture
