@@ -103,9 +103,9 @@ class Monitor(threading.Thread):
         if job is None or self.starts.get(key, 0) >= MAX_STARTS:
             return
         self.starts[key] = self.starts.get(key, 0) + 1
-        self.running[name] = self.start(job, name)
+        self.running[name] = self.spawn(job, name)
 
-    def start(self, job: str, name: str) -> subprocess.Popen:
+    def spawn(self, job: str, name: str) -> subprocess.Popen:
         from sweeps.runner import _die_with_parent
 
         stores = self.studies.stores
