@@ -106,14 +106,14 @@ class Monitor(threading.Thread):
         self.running[name] = self.spawn(job, name)
 
     def spawn(self, job: str, name: str) -> subprocess.Popen:
-        from sweeps.runner import _die_with_parent
+        from sweeps.runner import die_with_parent
 
         stores = self.studies.stores
         env = {**os.environ, ENV_STORAGE: stores.storage_url, "MLFLOW_TRACKING_URI": stores.tracking_uri,
                ENV_WORKDIR: str(stores.workdir), ENV_EXPERIMENT: stores.experiment, "PYTHONUNBUFFERED": "1"}
         log.info("study %s: starting the %s job", name, job)
         return subprocess.Popen([sys.executable, "-m", "service.api_jobs", job, name, str(self.jobs)], env=env,
-                                preexec_fn=_die_with_parent)
+                                preexec_fn=die_with_parent)
 
 
 # ------------------------------------------------------------------------------------ the jobs (child process)

@@ -111,7 +111,7 @@ def work(stores: Stores, study_name: str, *, threads: int | None = None, device:
     parent = study.user_attrs.get("mlflow_parent_run_id")
     if datasets is None or parent is None:
         raise ValueError(f"--study: {study_name} has not been launched (no data, no parent run); start it with "
-                         f"nashlab {spec.kind} first")
+                         f"nashlab {'sweep' if spec.kind == 'sweep' else 'compare'} first")
     ctx = TrialContext(stores.workdir, stores.tracking_uri, stores.experiment, datasets, parent, device)
     ran = 0
     while remaining(study, spec) and (max_trials is None or ran < max_trials):
@@ -143,7 +143,8 @@ def _retry(study: optuna.Study, trial) -> None:
     study.enqueue_trial({}, user_attrs={"slot": cell["slot"], "cell": cell, "attempt": attempt + 1})
 
 
-def _die_with_parent() -> None:
+def die_with_parent() -> None:
+    """``preexec_fn`` of a child process that must not outlive this one (Linux: PR_SET_PDEATHSIG)."""
     libc = ctypes.CDLL("libc.so.6", use_errno=True)
     libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
 
@@ -218,7 +219,7 @@ def _requeue(study: optuna.Study, storage, spec) -> None:
 
 
 def _run_workers(spec, stores: Stores, study, storage, workers: int, threads, report, started, poll_seconds) -> None:
-    procs = [subprocess.Popen(worker_command(stores, spec.name, threads), preexec_fn=_die_with_parent,
+    procs = [subprocess.Popen(worker_command(stores, spec.name, threads), preexec_fn=die_with_parent,
                               env={**os.environ, "PYTHONUNBUFFERED": "1"}) for _ in range(workers)]
     try:
         while any(p.poll() is None for p in procs):

@@ -58,10 +58,11 @@ def _journal(path: Path):
 
 
 def _rdb(url: str):
-    from optuna.storages import RDBStorage, RetryFailedTrialCallback
+    from optuna.storages import RDBStorage, RetryHeartbeatStaleTrialCallback
 
     kwargs = dict(engine_kwargs={"pool_pre_ping": True}, heartbeat_interval=HEARTBEAT_INTERVAL,
-                  grace_period=GRACE_PERIOD, failed_trial_callback=RetryFailedTrialCallback(max_retry=MAX_RETRY))
+                  grace_period=GRACE_PERIOD,
+                  heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=MAX_RETRY))
     if not url.startswith("postgresql"):
         return RDBStorage(url, **kwargs)
     import psycopg
