@@ -45,6 +45,7 @@ class StopOnSignal(pl.Callback):
         self.signum: int | None = None
         self.in_loop = False
         self.step: int | None = None
+        self._saved: Path | None = None  # the checkpoint written at the step boundary after a signal
         self._previous: dict = {}
 
     def install(self) -> None:
@@ -78,14 +79,23 @@ class StopOnSignal(pl.Callback):
 
     def on_train_batch_end(self, trainer, module, outputs, batch, batch_idx) -> None:
         self.step = trainer.global_step
-        if self.signum is not None:
-            path = Path(self.checkpoint_dir) / "last.ckpt"
-            trainer.save_checkpoint(path)
-            self.in_loop = False
-            raise TrainingInterrupted(self.signum, path, trainer.global_step)
+        if self.signum is not None and self._saved is None:
+            self._saved = Path(self.checkpoint_dir) / "last.ckpt"
+            trainer.save_checkpoint(self._saved)
+        # the stop itself waits for the next hook: Lightning logs this step's metrics after this hook returns,
+        # and a run resumed from the checkpoint starts at the next step, so every step is logged exactly once
+
+    def on_train_batch_start(self, trainer, module, batch, batch_idx) -> None:
+        self._stop()
 
     def on_train_end(self, trainer, module) -> None:
+        self._stop()
         self.in_loop = False
+
+    def _stop(self) -> None:
+        if self._saved is not None:
+            self.in_loop = False
+            raise TrainingInterrupted(self.signum, self._saved, self.step)
 
     def on_exception(self, trainer, module, exception) -> None:
         self.in_loop = False
