@@ -6,9 +6,30 @@ The `gpu` marker really gates: a test marked `gpu` runs only when selected with 
 
 from __future__ import annotations
 
+import contextlib
 import os
+import uuid
 
 import pytest
+
+#: this machine's PostgreSQL server (trust auth), as tests reach it
+POSTGRES = "postgresql://postgres@127.0.0.1:5432"
+
+
+@contextlib.contextmanager
+def fresh_postgres_database(prefix: str = "nashlab_test"):
+    """A new, empty database on this machine's PostgreSQL server, dropped (connections and all) afterwards;
+    yields its name. The machine's own databases are never touched."""
+    import psycopg
+
+    name = f"{prefix}_{uuid.uuid4().hex[:10]}"
+    with psycopg.connect(f"{POSTGRES}/postgres", autocommit=True) as conn:
+        conn.execute(f'CREATE DATABASE "{name}"')
+    try:
+        yield name
+    finally:
+        with psycopg.connect(f"{POSTGRES}/postgres", autocommit=True) as conn:
+            conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
 
 # set before any test module imports mlflow; the default retries hang minutes against a dead server
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")

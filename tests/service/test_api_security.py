@@ -11,11 +11,11 @@ import http.client
 import json
 import subprocess
 import sys
-import uuid
 
 import pytest
 import yaml
 
+from tests.conftest import fresh_postgres_database
 from tests.service.conftest import ROOT, study_names, tiny_comparison, tiny_sweep
 
 TOKEN = "t0k3n-for-the-tests-" + "x" * 16
@@ -137,14 +137,8 @@ def test_listening_beyond_loopback_needs_a_token(tmp_path, monkeypatch):
 def pg_url():
     """A fresh PostgreSQL database on this machine's server, as a URL carrying a password (trust auth ignores
     it, so it can be checked for leaks)."""
-    import psycopg
-
-    name = f"nashlab_api_{uuid.uuid4().hex[:10]}"
-    with psycopg.connect("postgresql://postgres@127.0.0.1:5432/postgres", autocommit=True) as conn:
-        conn.execute(f"CREATE DATABASE {name}")
-    yield f"postgresql+psycopg://postgres:hunter2secret@127.0.0.1:5432/{name}"
-    with psycopg.connect("postgresql://postgres@127.0.0.1:5432/postgres", autocommit=True) as conn:
-        conn.execute(f"DROP DATABASE IF EXISTS {name} WITH (FORCE)")
+    with fresh_postgres_database("nashlab_api") as name:
+        yield f"postgresql+psycopg://postgres:hunter2secret@127.0.0.1:5432/{name}"
 
 
 def test_database_passwords_are_never_returned_or_logged(serve, tmp_path, pg_url):

@@ -11,27 +11,20 @@ import subprocess
 import sys
 import time
 import urllib.request
-import uuid
 
-import psycopg
 import pytest
 
+from tests.conftest import fresh_postgres_database
 from tests.service.conftest import ROOT, free_port
 from tests.sweeps.conftest import shrink
-
-ADMIN = "postgresql://postgres@127.0.0.1:5432/postgres"
 
 
 @pytest.fixture
 def databases():
-    names = [f"nashlab_e2e_{role}_{uuid.uuid4().hex[:8]}" for role in ("optuna", "mlflow")]
-    with psycopg.connect(ADMIN, autocommit=True) as conn:
-        for name in names:
-            conn.execute(f"CREATE DATABASE {name}")
-    yield [f"postgresql+psycopg://postgres@127.0.0.1:5432/{name}" for name in names]
-    with psycopg.connect(ADMIN, autocommit=True) as conn:
-        for name in names:
-            conn.execute(f"DROP DATABASE IF EXISTS {name} WITH (FORCE)")
+    """Two fresh databases, one for the Optuna study and one for the MLflow backend store."""
+    with fresh_postgres_database("nashlab_e2e_optuna") as optuna_db, \
+            fresh_postgres_database("nashlab_e2e_mlflow") as mlflow_db:
+        yield [f"postgresql+psycopg://postgres@127.0.0.1:5432/{name}" for name in (optuna_db, mlflow_db)]
 
 
 @pytest.fixture

@@ -8,7 +8,6 @@ import signal
 import subprocess
 import sys
 import time
-import uuid
 
 import optuna
 import pytest
@@ -18,6 +17,7 @@ from configs.sweep_spec import list_specs, parse_spec
 from service.compare_cmd import table_files
 from sweeps import study as st
 from sweeps.runner import Stores, launch
+from tests.conftest import POSTGRES, fresh_postgres_database
 from tests.sweeps.conftest import shrink
 
 SHIPPED = list_specs()
@@ -141,14 +141,8 @@ def test_a_comparison_killed_mid_run_resumes_to_the_same_cells(stores, tmp_path)
 @pytest.fixture
 def postgres_url():
     """A fresh PostgreSQL database on the machine's server, dropped afterwards."""
-    import psycopg
-
-    name = f"nashlab_test_{uuid.uuid4().hex[:10]}"
-    with psycopg.connect("postgresql://postgres@127.0.0.1:5432/postgres", autocommit=True) as conn:
-        conn.execute(f'CREATE DATABASE "{name}"')
-    yield f"postgresql+psycopg://postgres@127.0.0.1:5432/{name}"
-    with psycopg.connect("postgresql://postgres@127.0.0.1:5432/postgres", autocommit=True) as conn:
-        conn.execute(f'DROP DATABASE "{name}" WITH (FORCE)')
+    with fresh_postgres_database() as name:
+        yield f"{POSTGRES.replace('postgresql://', 'postgresql+psycopg://')}/{name}"
 
 
 def test_the_same_comparison_on_postgresql_gives_the_same_cells(stores, postgres_url):
