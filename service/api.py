@@ -196,21 +196,14 @@ def create_app(settings: Settings) -> FastAPI:
         where = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors())
         return JSONResponse({"detail": where}, status_code=422)
 
-    @app.exception_handler(NotFound)
-    async def not_found(request: Request, exc: NotFound):
-        return JSONResponse({"detail": str(exc)}, status_code=404)
+    def answer(status: int):
+        async def handler(request: Request, exc: Exception):
+            return JSONResponse({"detail": str(exc)}, status_code=status)
+        return handler
 
-    @app.exception_handler(Conflict)
-    async def conflict(request: Request, exc: Conflict):
-        return JSONResponse({"detail": str(exc)}, status_code=409)
-
-    @app.exception_handler(Unavailable)
-    async def unavailable(request: Request, exc: Unavailable):
-        return JSONResponse({"detail": str(exc)}, status_code=503)
-
-    @app.exception_handler(ValueError)
-    async def refused(request: Request, exc: ValueError):
-        return JSONResponse({"detail": str(exc)}, status_code=422)
+    # a refused spec or value is the client's to fix (422); the rest say what the stores answered
+    for error, status in ((NotFound, 404), (Conflict, 409), (Unavailable, 503), (ValueError, 422)):
+        app.add_exception_handler(error, answer(status))
 
     @app.exception_handler(Exception)
     async def crashed(request: Request, exc: Exception):

@@ -101,17 +101,14 @@ def run(args) -> int:
 
 
 def add_parser(sub) -> None:
+    from service.sweep_cmd import add_store_arguments
+
     p = sub.add_parser("serve", help="the HTTP API: submit and follow sweeps and comparisons",
                        description=__doc__.splitlines()[0])
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1; any other needs a "
                                                        "token)")
     p.add_argument("--port", type=int, default=8000, help="port (default 8000)")
-    p.add_argument("--storage", help="Optuna storage: journal:PATH (default WORKDIR/optuna/journal.log) or "
-                                     "postgresql+psycopg://USER@HOST/DB")
-    p.add_argument("--tracking-uri", help="MLflow tracking URI (default $MLFLOW_TRACKING_URI, else sqlite in the work "
-                                          "directory)")
-    p.add_argument("--workdir", help="work directory (default ./nashlab-work or $NASHLAB_WORKDIR)")
-    p.add_argument("--experiment", default="nashlab", help="MLflow experiment (default nashlab)")
+    add_store_arguments(p)
     p.add_argument("--token-file", help=f"file holding the bearer token (default ${TOKEN_ENV})")
     p.add_argument("--max-trials", type=int, default=500, help="most trials (cells) one spec may ask for")
     p.add_argument("--monitor-seconds", type=float, default=5.0,

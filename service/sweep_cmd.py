@@ -127,16 +127,24 @@ def run_study(args, kind: str) -> int:
     return 0 if done else 1
 
 
-def add_study_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
-    parser.add_argument("--storage", help="Optuna storage: journal:PATH (default WORKDIR/optuna/journal.log) or "
-                                          "postgresql+psycopg://USER@HOST/DB")
+def add_store_arguments(parser: argparse.ArgumentParser, storage_required: bool = False) -> None:
+    """``--storage``, ``--tracking-uri``, ``--workdir``, ``--experiment``: the same in every command that uses
+    the stores (sweep, compare, worker, serve)."""
+    parser.add_argument("--storage", required=storage_required,
+                        help="Optuna storage: journal:PATH" + ("" if storage_required else
+                                                              " (default WORKDIR/optuna/journal.log)")
+                        + " or postgresql+psycopg://USER@HOST/DB")
     parser.add_argument("--tracking-uri", help="MLflow tracking URI (default $MLFLOW_TRACKING_URI, else sqlite in "
                                                "the work directory)")
     parser.add_argument("--workdir", help="work directory (default ./nashlab-work or $NASHLAB_WORKDIR)")
+    parser.add_argument("--experiment", default="nashlab", help="MLflow experiment (default nashlab)")
+
+
+def add_study_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
+    add_store_arguments(parser)
     parser.add_argument("--budget", help="replace the spec's budget: 600s, 10m, 2000steps, points=5000000")
     parser.add_argument("--threads", type=int, help="torch threads per worker (1 on a shared machine)")
-    parser.add_argument("--experiment", default="nashlab", help="MLflow experiment (default nashlab)")
     parser.add_argument("--progress-seconds", type=float, default=30.0, help="seconds between progress lines")
     parser.add_argument("--validate-only", action="store_true", help="check the spec and stop")
 

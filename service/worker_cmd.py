@@ -18,14 +18,12 @@ def run(args) -> int:
 
 
 def add_parser(sub) -> None:
+    from service.sweep_cmd import add_store_arguments
+
     p = sub.add_parser("worker", help="pull and run trials of a launched sweep or comparison",
                        description=__doc__.splitlines()[0])
-    p.add_argument("--storage", required=True, help="Optuna storage URL (journal:PATH or postgresql+psycopg://...)")
+    add_store_arguments(p, storage_required=True)
     p.add_argument("--study", required=True, help="the study (spec) name")
-    p.add_argument("--tracking-uri", help="MLflow tracking URI (default $MLFLOW_TRACKING_URI, else sqlite in the "
-                                          "work directory)")
-    p.add_argument("--workdir", help="work directory (default ./nashlab-work or $NASHLAB_WORKDIR)")
-    p.add_argument("--experiment", default="nashlab", help="MLflow experiment (default nashlab)")
     p.add_argument("--threads", type=int, help="torch threads (1 on a shared machine)")
     p.add_argument("--device", default="cpu", help="torch device for evaluation (cpu, cuda)")
     p.set_defaults(func=run)
