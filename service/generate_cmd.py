@@ -7,12 +7,15 @@ import dataclasses
 import json
 import logging
 import sys
+import warnings
 
 from games.pmp.choices import STRATEGIES
 from games.registry import GAMES, make_game
 
 log = logging.getLogger(__name__)
 
+
+LOKY_TRACKER = "joblib.externals.loky.backend.resource_tracker"
 
 def _parse_value(text: str):
     try:
@@ -67,6 +70,11 @@ def run(args) -> int:
     config = GenerationConfig(game=args.game, game_params=params, n=len(starts) if starts else args.n,
                               domain=args.domain, box=_box(args.box), seed=args.seed, initial_states=starts,
                               dt=args.dt, shard_size=args.shard_size, solver=solver)
+    # Ctrl-C reaches loky's resource tracker (a child process) too, which then warns about semaphores it cannot
+    # clean up; finished shards are whole regardless, so the interrupted command keeps to its one line. Child
+    # interpreters inherit sys.warnoptions.
+    sys.warnoptions.append(f"ignore::UserWarning:{LOKY_TRACKER}")
+    warnings.filterwarnings("ignore", category=UserWarning, module=LOKY_TRACKER)
     try:
         manifest = generate(config, args.out, jobs=args.jobs, backend=args.backend, scheduler=args.scheduler,
                             progress=not args.no_progress)

@@ -200,6 +200,13 @@ def _ours_tmp(path: Path) -> bool:
     return any(path.name.startswith(f"{name}{ds.TMP_MARK}") for name in ("config.json", ds.MANIFEST))
 
 
+def ignore_sigint() -> None:
+    """A local worker process's initializer: SIGINT is the parent's to handle."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def generate(config: GenerationConfig, out: str | os.PathLike, jobs: int = 1, backend: str = "loky",
              scheduler: str | None = None, progress: bool = True) -> dict:
     """Generate (or finish) the dataset of ``config`` in ``out``; returns the manifest."""
@@ -232,7 +239,9 @@ def generate(config: GenerationConfig, out: str | os.PathLike, jobs: int = 1, ba
         client = Client(scheduler)
         backend = "dask"
     try:
-        with parallel_config(backend=backend, n_jobs=jobs), warnings.catch_warnings(), \
+        # loky workers leave Ctrl-C to this process, which stops them (else each one prints a traceback)
+        pool = {"initializer": ignore_sigint} if backend == "loky" else {}
+        with parallel_config(backend=backend, n_jobs=jobs, **pool), warnings.catch_warnings(), \
                 tqdm(total=len(starts), initial=done_starts, unit="traj", disable=not progress,
                      desc=f"{config.game} ground truth") as bar:
             tasks = (delayed(solve_shard)(config, i, starts[i * size:(i + 1) * size], i * size) for i in todo)
