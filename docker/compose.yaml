@@ -8,7 +8,7 @@
 # Ports are published on 127.0.0.1 only. Submit with the token from docker/.env:
 #   curl -H "Authorization: Bearer $NASHLAB_API_TOKEN" -H 'content-type: application/yaml' \
 #        --data-binary @sweeps/specs/compare-default.yaml http://127.0.0.1:8000/comparisons
-# then run the workers on that study: NASHLAB_STUDY=compare-default in docker/.env (see the README).
+# the workers (--all --wait) take it up as soon as the monitor has prepared its ground truth.
 
 name: nashlab
 
@@ -74,9 +74,9 @@ services:
   worker:
     <<: *trainer
     command: ["worker", "--storage", "postgresql+psycopg://${POSTGRES_USER}:${POSTGRES_PASSWORD}@postgres:5432/optuna",
-              "--study", "${NASHLAB_STUDY}", "--tracking-uri", "http://mlflow:5000", "--workdir", "/work",
-              "--threads", "1"]
-    # a worker exits when its study has nothing left (or is not prepared yet); restarting polls again
+              "--all", "--wait", "--tracking-uri", "http://mlflow:5000", "--workdir", "/work", "--threads", "1"]
+    # every submitted study, as it is prepared; it waits for new ones, rides out a PostgreSQL restart and
+    # gives up only after --patience seconds (600) without the database: then compose restarts it
     restart: unless-stopped
 
 volumes:

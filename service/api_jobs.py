@@ -9,7 +9,7 @@ is left to do from the stores every few seconds (a restarted API carries on wher
 * **finish** a study whose trials are all done (or that was cancelled and has nothing running): the summary,
   Optuna's history and plots and, for a comparison, Table I under ``WORKDIR/studies/NAME/report/``, logged
   to the MLflow parent run, which is closed (FINISHED; KILLED when cancelled).
-* **reap**: fail RUNNING trials whose worker process on this host died and put the comparison's cells back.
+* **reap**: fail RUNNING trials whose worker died (on this host, or silent past the grace period) and retry them.
 
 Both jobs run as ``python -m service.api_jobs JOB NAME`` child processes, not threads: ground-truth
 generation is CPU-bound and the report loads torch, and the API process must stay light and quick. The
@@ -93,8 +93,7 @@ class Monitor(threading.Thread):
         study, spec = self.studies.load(name)
         if DATASETS_ATTR in study.user_attrs:
             with self.studies.lock:
-                if st.reap(study, self.studies.storage) and spec.kind == "comparison":
-                    st.enqueue_cells(study, spec.cells(), max_attempts=1 + st.MAX_RETRY)
+                st.reap(study, self.studies.storage, self.studies.stores.tracking_uri)
         proc = self.running.get(name)
         if proc is not None and proc.poll() is None:
             return

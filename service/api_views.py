@@ -142,7 +142,7 @@ class Studies:
 
     def __init__(self, stores: Stores, limits: Limits = Limits()):
         self.stores, self.limits = stores, limits
-        self.storage = st.open_storage(stores.storage_url)
+        self.storage = st.open_storage(stores.storage_url, stores.grace_period)
         #: one enqueuer at a time in this process (enqueue_cells must not run twice at once on a study)
         self.lock = threading.Lock()
 

@@ -62,7 +62,7 @@ def settings_of(args):
         raise ValueError(f"--port: {args.port}; give 1 to 65535")
     workdir = resolve_workdir(args.workdir)
     stores = Stores(workdir, args.storage or default_storage(workdir), resolve_tracking_uri(args.tracking_uri, workdir),
-                    args.experiment)
+                    args.experiment, args.grace_period)
     return Settings(stores=stores, token=token, limits=Limits(max_trials=args.max_trials),
                     monitor_seconds=args.monitor_seconds, jobs=args.jobs)
 

@@ -60,7 +60,7 @@ def stores_of(args):
 
     workdir = resolve_workdir(args.workdir)
     tracking_uri = resolve_tracking_uri(args.tracking_uri, workdir)
-    return Stores(workdir, args.storage or default_storage(workdir), tracking_uri, args.experiment)
+    return Stores(workdir, args.storage or default_storage(workdir), tracking_uri, args.experiment, args.grace_period)
 
 
 def browse_command(stores) -> str:
@@ -98,8 +98,8 @@ def run_study(args, kind: str) -> int:
         return 0
     from sweeps.runner import launch
 
-    if args.workers < 1:
-        raise ValueError(f"--workers: {args.workers}; give 1 or more")
+    if args.workers < 0:
+        raise ValueError(f"--workers: {args.workers}; give 0 (launch only, for workers elsewhere) or more")
     stores = stores_of(args)
 
     def report(line: str) -> None:
@@ -114,6 +114,8 @@ def run_study(args, kind: str) -> int:
 
     summary, done, files = launch(spec, stores, workers=args.workers, threads=args.threads, report=report,
                                   poll_seconds=args.progress_seconds, tabulate=tabulate)
+    if args.workers == 0 and not done:
+        return 0  # launched for workers elsewhere
     if not summary.empty:
         print(summary.to_string(index=False))
     table = next((f for f in files if f.name == "table1.md"), None)
@@ -128,8 +130,8 @@ def run_study(args, kind: str) -> int:
 
 
 def add_store_arguments(parser: argparse.ArgumentParser, storage_required: bool = False) -> None:
-    """``--storage``, ``--tracking-uri``, ``--workdir``, ``--experiment``: the same in every command that uses
-    the stores (sweep, compare, worker, serve)."""
+    """``--storage``, ``--tracking-uri``, ``--workdir``, ``--experiment``, ``--grace-period``: the same in every
+    command that uses the stores (sweep, compare, worker, serve)."""
     parser.add_argument("--storage", required=storage_required,
                         help="Optuna storage: journal:PATH" + ("" if storage_required else
                                                               " (default WORKDIR/optuna/journal.log)")
@@ -138,10 +140,15 @@ def add_store_arguments(parser: argparse.ArgumentParser, storage_required: bool 
                                                "the work directory)")
     parser.add_argument("--workdir", help="work directory (default ./nashlab-work or $NASHLAB_WORKDIR)")
     parser.add_argument("--experiment", default="nashlab", help="MLflow experiment (default nashlab)")
+    parser.add_argument("--grace-period", type=int, default=90,
+                        help="seconds without a heartbeat before a PostgreSQL-stored trial counts as dead and is "
+                             "retried (default 90)")
 
 
 def add_study_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="local worker processes (default 1; 0 launches the study for nashlab worker processes "
+                             "elsewhere)")
     add_store_arguments(parser)
     parser.add_argument("--budget", help="replace the spec's budget: 600s, 10m, 2000steps, points=5000000")
     parser.add_argument("--threads", type=int, help="torch threads per worker (1 on a shared machine)")

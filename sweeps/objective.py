@@ -34,11 +34,18 @@ class TrialContext:
     datasets: dict[str, str]
     parent_run_id: str
     device: str = "cpu"
+    patience: float = 600.0  # seconds a trial's storage writes wait out a storage outage
+
+
+def _record(trial, key: str, value, ctx: TrialContext) -> None:
+    """A trial attribute written through a storage outage (the training goes on; see sweeps.study.durable)."""
+    from sweeps.study import durable
+
+    durable(lambda: trial.set_user_attr(key, value), f"recording {key} of trial {trial.number}", ctx.patience)
 
 
 def _surplus(trial, why: str):
     trial.set_user_attr("surplus", True)
-    trial.study.stop()
     return optuna.TrialPruned(why)
 
 
@@ -93,7 +100,7 @@ def run_trial(trial: optuna.Trial, spec: SweepSpec | ComparisonSpec, ctx: TrialC
     from sweeps.evaluate import evaluate_run
     from sweeps.fit import fit
 
-    trial.set_user_attr("owner", owner_tags())
+    _record(trial, "owner", owner_tags(), ctx)
     cell = trial.user_attrs.get("cell")
     tags = {"mlflow.parentRunId": ctx.parent_run_id, "nashlab.study": spec.name, "nashlab.trial": str(trial.number)}
     callbacks = []
@@ -123,14 +130,14 @@ def run_trial(trial: optuna.Trial, spec: SweepSpec | ComparisonSpec, ctx: TrialC
             callbacks.append(OptunaPruning(trial, spec.pruner.metric, spec.pruner.warmup_reports))
     result = fit(config, workdir=ctx.workdir, tracking_uri=ctx.tracking_uri, experiment=ctx.experiment,
                  max_time=max_time, progress=False, callbacks=callbacks, run_name=run_name, run_tags=tags,
-                 run_params=params, on_run=lambda run_id: trial.set_user_attr("mlflow_run_id", run_id))
+                 run_params=params, on_run=lambda run_id: _record(trial, "mlflow_run_id", run_id, ctx))
     results = {}
     for label, path, test in _tests_of(spec, cell, ctx.datasets):
         results[label] = evaluate_run(result.run_id, Path(path), label=label, tracking_uri=ctx.tracking_uri,
                                       workdir=ctx.workdir, device=ctx.device, collision_free=test.collision_free,
                                       limit=test.limit)
     _log_plain_metrics(ctx.tracking_uri, result.run_id, results)
-    trial.set_user_attr("results", results)
-    trial.set_user_attr("steps", result.steps)
+    _record(trial, "results", results, ctx)
+    _record(trial, "steps", result.steps, ctx)
     values = _objectives(spec, results)
     return values[0] if len(values) == 1 else tuple(values)

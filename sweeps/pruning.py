@@ -30,9 +30,11 @@ class OptunaPruning(pl.Callback):
         value = float(value)
         if not math.isfinite(value):
             raise optuna.TrialPruned(f"{self.metric} is {value} at step {trainer.global_step}")
-        self.trial.report(value, step=trainer.global_step)
+        from sweeps.study import durable
+
+        durable(lambda: self.trial.report(value, step=trainer.global_step), "reporting to the pruner")
         self.reports += 1
-        if self.reports > self.warmup_reports and self.trial.should_prune():
+        if self.reports > self.warmup_reports and durable(self.trial.should_prune, "asking the pruner"):
             raise optuna.TrialPruned(f"pruned at step {trainer.global_step}: {self.metric} = {value:.4g}")
 
 

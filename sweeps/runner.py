@@ -2,9 +2,9 @@
 
 :func:`launch` is what the commands do in one process: open (or resume) the study, fail trials whose
 worker died, generate or find the ground truth, create the MLflow parent run, enqueue the comparison's
-missing cells, start ``workers`` local worker processes and report progress until they are done, then
-write the summary. :func:`work` is one worker: it pulls trials until none is left. Workers on other
-machines run :func:`work` through ``nashlab worker`` against the same storage and tracking server.
+missing cells, start ``workers`` local worker processes (:mod:`sweeps.worker`) and report progress until
+they are done, then write the summary. Workers on other machines run the same loop through
+``nashlab worker`` against the same storage and tracking server.
 
 Local workers die with the launcher (``PR_SET_PDEATHSIG``), so ``kill -9`` of the command leaves no
 orphans; rerunning it resumes the same study: finished trials never rerun, the dead ones' cells run again.
@@ -42,6 +42,7 @@ class Stores:
     storage_url: str
     tracking_uri: str
     experiment: str = "nashlab"
+    grace_period: int = st.GRACE_PERIOD  # seconds without a heartbeat before a trial is stale (RDB stores)
 
 
 # ------------------------------------------------------------------------------------ data
@@ -96,53 +97,6 @@ def remaining(study: optuna.Study, spec) -> int:
 
 
 # ------------------------------------------------------------------------------------ workers
-def work(stores: Stores, study_name: str, *, threads: int | None = None, device: str = "cpu",
-         max_trials: int | None = None) -> int:
-    """Pull and run trials of ``study_name`` until none is left; returns how many this worker ran."""
-    from sweeps.objective import TrialContext, run_trial
-
-    if threads:
-        import torch
-
-        torch.set_num_threads(threads)
-    storage = st.open_storage(stores.storage_url)
-    study, spec = st.load_study(study_name, storage)
-    datasets = study.user_attrs.get(DATASETS_ATTR)
-    parent = study.user_attrs.get("mlflow_parent_run_id")
-    if datasets is None or parent is None:
-        raise ValueError(f"--study: {study_name} has not been launched (no data, no parent run); start it with "
-                         f"nashlab {'sweep' if spec.kind == 'sweep' else 'compare'} first")
-    ctx = TrialContext(stores.workdir, stores.tracking_uri, stores.experiment, datasets, parent, device)
-    ran = 0
-    while remaining(study, spec) and (max_trials is None or ran < max_trials):
-        if study.user_attrs.get(CANCELLED_ATTR):  # read from the storage before every trial
-            log.warning("study %s: cancelled; taking no further trial", study.study_name)
-            break
-        if isinstance(spec, ComparisonSpec) and not st.counts(study)["waiting"]:
-            break  # the rest is running elsewhere
-        if isinstance(spec, SweepSpec) and _too_many_failures(study, spec):
-            log.error("study %s: %d trials failed; stopping (see the failed MLflow runs' nashlab.error tags)",
-                      study.study_name, st.counts(study)["failed"])
-            break
-        study.optimize(lambda trial: run_trial(trial, spec, ctx), n_trials=1, catch=(Exception,),
-                       gc_after_trial=True)
-        ran += 1
-        last = study.get_trials(deepcopy=False)[-1] if isinstance(spec, ComparisonSpec) else None
-        if last is not None and last.state == TrialState.FAIL:
-            _retry(study, last)
-    return ran
-
-
-def _retry(study: optuna.Study, trial) -> None:
-    """Enqueue a failed cell again with the same settings, at most ``MAX_RETRY`` times."""
-    attempt = int(trial.user_attrs.get("attempt", 1))
-    cell = trial.user_attrs.get("cell")
-    if cell is None or attempt > st.MAX_RETRY:
-        return
-    log.warning("cell %s failed (attempt %d); retrying", cell["slot"], attempt)
-    study.enqueue_trial({}, user_attrs={"slot": cell["slot"], "cell": cell, "attempt": attempt + 1})
-
-
 def die_with_parent() -> None:
     """``preexec_fn`` of a child process that must not outlive this one (Linux: PR_SET_PDEATHSIG)."""
     libc = ctypes.CDLL("libc.so.6", use_errno=True)
@@ -152,8 +106,8 @@ def die_with_parent() -> None:
 def worker_command(stores: Stores, study_name: str, threads: int | None) -> list[str]:
     level = logging.getLevelName(logging.getLogger().getEffectiveLevel())  # the launcher's --log-level
     cmd = [sys.executable, "-m", "service.cli", "--log-level", level, "worker", "--storage", stores.storage_url,
-           "--study", study_name,
-           "--workdir", str(stores.workdir), "--tracking-uri", stores.tracking_uri, "--experiment", stores.experiment]
+           "--study", study_name, "--workdir", str(stores.workdir), "--tracking-uri", stores.tracking_uri,
+           "--experiment", stores.experiment, "--grace-period", str(stores.grace_period)]
     return cmd + (["--threads", str(threads)] if threads else [])
 
 
@@ -161,13 +115,15 @@ def worker_command(stores: Stores, study_name: str, threads: int | None) -> list
 def launch(spec, stores: Stores, *, workers: int = 1, threads: int | None = None, report=None,
            poll_seconds: float = 10.0, tabulate=None) -> tuple[pd.DataFrame, bool, list[Path]]:
     """Run (or resume) ``spec`` to the end with ``workers`` local processes; ``(summary, done, files)``, the
-    files being what ``tabulate(summary)`` wrote (logged to the parent run with the summary)."""
+    files being what ``tabulate(summary)`` wrote (logged to the parent run with the summary). ``workers=0``
+    launches it only (data, parent run, cells), for ``nashlab worker`` processes elsewhere; run again with
+    0 once they are done, it writes the summary and the table."""
     from sweeps.parent import ensure_parent_run, finish_parent_run
 
     report = report or log.info
-    storage = st.open_storage(stores.storage_url)
+    storage = st.open_storage(stores.storage_url, stores.grace_period)
     study = st.open_study(spec, storage)
-    st.reap(study, storage)
+    st.reap(study, storage, stores.tracking_uri)
     if isinstance(spec, SweepSpec):
         from sweeps.space import check_space
 
@@ -177,17 +133,27 @@ def launch(spec, stores: Stores, *, workers: int = 1, threads: int | None = None
     if recorded is not None and recorded != datasets:
         raise ValueError(f"--workdir: study {spec.name} was launched on other datasets ({recorded}); use that work "
                          f"directory, or rename the spec")
-    study.set_user_attr(DATASETS_ATTR, datasets)
-    parent = ensure_parent_run(stores.tracking_uri, stores.experiment, study, spec)
     if isinstance(spec, ComparisonSpec):
         from sweeps.compare import check_cells
 
         check_cells(spec, datasets)
         added = st.enqueue_cells(study, spec.cells())
         report(f"{spec.name}: {added} cells enqueued, {len(spec.cells()) - added} already done or under way")
+    # the cells first, then the datasets and the parent run: a worker takes the study up only when both are
+    # recorded (sweeps.worker), so it never finds a launched comparison with no cells and leaves
+    study.set_user_attr(DATASETS_ATTR, datasets)
+    parent = ensure_parent_run(stores.tracking_uri, stores.experiment, study, spec)
     started = time.time()
     if not remaining(study, spec):
         report(f"{spec.name}: nothing left to run")
+    elif workers == 0:  # launched only: workers elsewhere pull it; rerunning this afterwards writes the summary
+        from mlflow.tracking import MlflowClient
+
+        MlflowClient(tracking_uri=stores.tracking_uri).update_run(parent, status="SCHEDULED")  # no owner to reap
+        report(f"{spec.name}: launched, {remaining(study, spec)} trials to run; start workers with: nashlab worker "
+               f"--storage {st.mask(stores.storage_url)} --study {spec.name} --tracking-uri {stores.tracking_uri} "
+               f"--workdir {stores.workdir}; rerun this command once they are done for the summary")
+        return trials_summary(study), False, []
     for _ in range(1 + st.MAX_RETRY):  # a round more when a dead worker's cells were put back
         if not _has_work(study, spec):
             break
@@ -204,18 +170,17 @@ def launch(spec, stores: Stores, *, workers: int = 1, threads: int | None = None
 def _has_work(study: optuna.Study, spec) -> bool:
     if isinstance(spec, ComparisonSpec):
         return st.counts(study)["waiting"] > 0
-    return remaining(study, spec) > 0 and not _too_many_failures(study, spec)
+    return remaining(study, spec) > 0 and not too_many_failures(study, spec)
 
 
-def _too_many_failures(study: optuna.Study, spec: SweepSpec) -> bool:
+def too_many_failures(study: optuna.Study, spec: SweepSpec) -> bool:
     """A sweep whose trials keep failing stops instead of trying forever (each failure is in MLflow)."""
     return st.counts(study)["failed"] >= max(3, spec.trials)
 
 
-def _requeue(study: optuna.Study, storage, spec) -> None:
-    """Fail the trials of dead workers and put their cells back (comparisons)."""
-    if st.reap(study, storage) and isinstance(spec, ComparisonSpec):
-        st.enqueue_cells(study, spec.cells(), max_attempts=1 + st.MAX_RETRY)
+def _requeue(study: optuna.Study, storage, stores: Stores) -> None:
+    """Fail the trials of dead workers; each is retried by :func:`sweeps.study.reap`."""
+    st.reap(study, storage, stores.tracking_uri)
 
 
 def _run_workers(spec, stores: Stores, study, storage, workers: int, threads, report, started, poll_seconds) -> None:
@@ -224,13 +189,13 @@ def _run_workers(spec, stores: Stores, study, storage, workers: int, threads, re
     try:
         while any(p.poll() is None for p in procs):
             report(progress(study, spec, started))
-            _requeue(study, storage, spec)
+            _requeue(study, storage, stores)
             time.sleep(poll_seconds)
     except KeyboardInterrupt:
         for p in procs:
             p.terminate()
         raise
-    _requeue(study, storage, spec)
+    _requeue(study, storage, stores)
     failed = [p.returncode for p in procs if p.returncode != 0]
     if failed:
         log.warning("%d worker(s) exited with %s", len(failed), failed)

@@ -8,9 +8,13 @@ Storage (``--storage``):
   (a trial whose worker stops beating is failed after the grace period) and failed-trial retry. Its schema
   is created once, under a PostgreSQL advisory lock, so workers starting together do not race.
 
-A journal store has no heartbeats: a trial records its owner (host, boot, pid, process start time, as an
-MLflow run does), and :func:`reap` fails the RUNNING trials whose owner is gone (on this host), so their
-cells run again.
+Every trial records its owner (host, boot, pid, process start time, as an MLflow run does). :func:`reap`
+fails the RUNNING trials whose owner on this host is gone, and (RDB stores) those whose heartbeat stopped
+for the grace period, whatever host they ran on; each failed trial is retried once by whoever failed it
+(:func:`retry`: same cell or same params, at most ``MAX_RETRY`` times), so the launcher, every worker and
+the API's monitor can all reap without duplicating a retry: only the process whose state change wins
+retries. A storage outage (PostgreSQL restarting) is :func:`storage_error`; :func:`durable` retries a
+write until the storage is back, so a finished trial's result is never lost to one.
 """
 
 from __future__ import annotations
@@ -19,19 +23,20 @@ import datetime
 import json
 import logging
 import re
+import time
 from pathlib import Path
 
 import optuna
 from optuna.trial import TrialState
 
 from configs.sweep_spec import ComparisonSpec, SweepSpec
-from configs.tracking_store import owner_dead
+from configs.tracking_store import OWNER_HOST, OWNER_PID, owner_dead
 
 log = logging.getLogger(__name__)
 
 JOURNAL_PREFIX = "journal:"
-#: seconds between heartbeats and before a silent trial counts as stale (RDB stores)
-HEARTBEAT_INTERVAL, GRACE_PERIOD = 20, 90
+#: seconds before a trial whose heartbeat stopped counts as stale (RDB stores); heartbeats come 4x as often
+GRACE_PERIOD = 90
 #: a failed trial is retried with the same params at most this often
 MAX_RETRY = 2
 #: a trial records its owner within milliseconds of starting; one still without an owner this long is orphaned
@@ -57,12 +62,20 @@ def _journal(path: Path):
     return JournalStorage(JournalFileBackend(str(path), lock_obj=JournalFileOpenLock(str(path))))
 
 
-def _rdb(url: str):
-    from optuna.storages import RDBStorage, RetryHeartbeatStaleTrialCallback
+class StorageUnreachable(ValueError):
+    """The storage server does not accept connections (a wrong ``--storage``, or a server down)."""
 
-    kwargs = dict(engine_kwargs={"pool_pre_ping": True}, heartbeat_interval=HEARTBEAT_INTERVAL,
-                  grace_period=GRACE_PERIOD,
-                  heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=MAX_RETRY))
+
+def heartbeat_interval(grace_period: int) -> int:
+    return max(1, int(grace_period) // 4)
+
+
+def _rdb(url: str, grace_period: int):
+    from optuna.storages import RDBStorage
+
+    # stale trials are failed and retried by reap(), not by Optuna's callback: one retry rule for every store
+    kwargs = dict(engine_kwargs={"pool_pre_ping": True}, heartbeat_interval=heartbeat_interval(grace_period),
+                  grace_period=int(grace_period))
     if not url.startswith("postgresql"):
         return RDBStorage(url, **kwargs)
     import psycopg
@@ -76,19 +89,22 @@ def _rdb(url: str):
             finally:
                 conn.execute("SELECT pg_advisory_unlock(%s)", (_ADVISORY_LOCK,))
     except psycopg.OperationalError as exc:
-        raise ValueError(f"--storage: cannot reach {mask(url)} ({str(exc).strip().splitlines()[0]})") from None
+        raise StorageUnreachable(f"--storage: cannot reach {mask(url)} ({str(exc).strip().splitlines()[0]})") from None
 
 
-def open_storage(url: str):
-    """The Optuna storage behind ``url`` (see the module docstring)."""
+def open_storage(url: str, grace_period: int = GRACE_PERIOD):
+    """The Optuna storage behind ``url`` (see the module docstring); ``grace_period``: seconds without a
+    heartbeat before a RUNNING trial is stale (RDB stores; ``--grace-period``)."""
     url = str(url)
+    if not isinstance(grace_period, int) or grace_period < 2:
+        raise ValueError(f"--grace-period: {grace_period!r} is not a whole number of seconds >= 2")
     if url.startswith(JOURNAL_PREFIX):
         return _journal(Path(url.removeprefix(JOURNAL_PREFIX)))
     if url.startswith("sqlite"):
         raise ValueError("--storage: SQLite breaks with several worker processes; use the default journal file "
                          "(leave --storage out) or postgresql+psycopg://USER@HOST/DB")
     if re.match(r"^(postgresql|mysql)(\+\w+)?://", url):
-        return _rdb(url)
+        return _rdb(url, grace_period)
     raise ValueError(f"--storage: {mask(url)} is not a storage URL; use journal:PATH or postgresql+psycopg://USER@HOST/DB")
 
 
@@ -154,24 +170,129 @@ def load_study(name: str, storage) -> tuple[optuna.Study, SweepSpec | Comparison
 # in the trial's user attribute ``owner``, and judged by the same check.
 
 
-def reap(study: optuna.Study, storage) -> list[int]:
-    """Fail RUNNING trials whose owner process on this host is gone; the trial numbers failed."""
-    study_id = storage.get_study_id_from_name(study.study_name)
-    failed = []
-    now = datetime.datetime.now()
-    for trial in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-        owner = trial.user_attrs.get("owner")
-        dead = owner_dead(owner) if owner else None
-        if owner is None and trial.datetime_start and (now - trial.datetime_start).total_seconds() > OWNERLESS_S:
-            dead = f"no worker claimed it within {OWNERLESS_S} s of its start (its worker died at once)"
+def _stale_ids(study: optuna.Study, storage) -> set[int]:
+    """Trial ids whose heartbeat stopped for the grace period (RDB stores with heartbeats; else empty)."""
+    from optuna.storages._heartbeat import is_heartbeat_enabled
+
+    if not is_heartbeat_enabled(storage):
+        return set()
+    # Optuna's own fail_stale_trials() would also run its retry callback; nashlab retries in one place (retry())
+    return set(storage._get_stale_trial_ids(study._study_id))
+
+
+def _why_dead(trial, stale: set[int], now: datetime.datetime, grace: int | None) -> str | None:
+    owner = trial.user_attrs.get("owner")
+    if owner:
+        dead = owner_dead(owner)
         if dead:
-            trial_id = storage.get_trial_id_from_study_id_trial_number(study_id, trial.number)
-            storage.set_trial_user_attr(trial_id, "failure", dead)
-            storage.set_trial_state_values(trial_id, TrialState.FAIL)
-            failed.append(trial.number)
-    if failed:
-        log.warning("study %s: failed trials %s whose worker process died", study.study_name, failed)
+            return dead
+    elif trial.datetime_start and (now - trial.datetime_start).total_seconds() > OWNERLESS_S:
+        return f"no worker claimed it within {OWNERLESS_S} s of its start (its worker died at once)"
+    if trial._trial_id in stale:
+        where = f"pid {owner.get(OWNER_PID)} on {owner.get(OWNER_HOST)}" if owner else "its worker"
+        return f"no heartbeat from {where} for {grace} s (the worker was killed, hung or lost the storage)"
+    return None
+
+
+def reap(study: optuna.Study, storage, tracking_uri: str | None = None) -> list[int]:
+    """Fail the RUNNING trials whose worker is gone and retry each (:func:`retry`); the trial numbers failed.
+
+    Gone: its owner process on this host died, or (RDB) its heartbeat stopped for the grace period. With
+    ``tracking_uri``, the dead attempt's MLflow run is marked FAILED with the reason, so the UI agrees."""
+    from optuna.exceptions import UpdateFinishedTrialError
+
+    stale = _stale_ids(study, storage)
+    grace = getattr(storage, "grace_period", None)
+    now = datetime.datetime.now()
+    failed = []
+    for trial in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        why = _why_dead(trial, stale, now, grace)
+        if why is None:
+            continue
+        try:
+            storage.set_trial_user_attr(trial._trial_id, "failure", why)
+            if not storage.set_trial_state_values(trial._trial_id, TrialState.FAIL):
+                continue
+        except UpdateFinishedTrialError:  # another reaper (or the worker itself) finished it first
+            continue
+        failed.append(trial.number)
+        log.warning("study %s: trial %d failed: %s", study.study_name, trial.number, why)
+        retry(study, trial)
+        run_id = trial.user_attrs.get("mlflow_run_id")
+        if tracking_uri and run_id:
+            _fail_run(tracking_uri, run_id, why)
     return failed
+
+
+def _fail_run(tracking_uri: str, run_id: str, why: str) -> None:
+    from mlflow.tracking import MlflowClient
+
+    from configs.tracking_store import FAILED_REASON
+
+    try:
+        client = MlflowClient(tracking_uri=tracking_uri)
+        if client.get_run(run_id).info.status == "RUNNING":
+            client.set_tag(run_id, FAILED_REASON, why)
+            client.set_terminated(run_id, "FAILED")
+    except Exception as exc:  # the trial is failed and retried either way; the run is reaped by its owner check
+        log.warning("MLflow run %s of a dead trial not marked FAILED: %s", run_id, str(exc).splitlines()[0])
+
+
+def retry(study: optuna.Study, trial) -> bool:
+    """Enqueue a failed trial again with the same settings (a comparison's cell, a sweep trial's params), at
+    most ``MAX_RETRY`` times; True when enqueued. Call it only from the process that failed the trial."""
+    attempt = int(trial.user_attrs.get("attempt", 1))
+    if attempt > MAX_RETRY or trial.user_attrs.get("surplus"):
+        return False
+    cell = trial.user_attrs.get("cell")
+    attrs = {"attempt": attempt + 1, "retry_of": trial.number}
+    if cell is not None:
+        study.enqueue_trial({}, user_attrs={"slot": cell["slot"], "cell": cell, **attrs})
+    elif trial.params:
+        study.enqueue_trial(dict(trial.params), user_attrs=attrs)
+    else:
+        return False
+    log.warning("study %s: trial %d (attempt %d) retried with the same settings", study.study_name, trial.number,
+                attempt)
+    return True
+
+
+# ------------------------------------------------------------------------------------ outages
+def storage_error(exc: BaseException) -> bool:
+    """True for a failure of the storage itself (a lost connection, a restarting server), not of a trial."""
+    from optuna.exceptions import StorageInternalError
+
+    try:
+        from sqlalchemy.exc import SQLAlchemyError
+    except ImportError:  # pragma: no cover - optuna depends on sqlalchemy
+        SQLAlchemyError = StorageInternalError
+    return isinstance(exc, (StorageInternalError, SQLAlchemyError, StorageUnreachable))
+
+
+def durable(write, what: str, patience: float = 600.0, first_delay: float = 1.0):
+    """``write()``, retried while the storage is unreachable (backoff up to 30 s) for at most ``patience``
+    seconds; the storage's own error is logged once per outage and raised when patience runs out."""
+    delay, began = first_delay, time.monotonic()
+    while True:
+        try:
+            return write()
+        except Exception as exc:
+            if not storage_error(exc) or time.monotonic() - began > patience:
+                raise
+            if delay == first_delay:
+                log.error("storage unreachable while %s: %s; retrying for up to %.0f s", what, first_line(exc),
+                          patience)
+            time.sleep(delay)
+            delay = min(2 * delay, 30.0)
+
+
+def first_line(exc: BaseException) -> str:
+    """``Type: first line`` of an exception and of its cause (the driver's own message), passwords masked."""
+    text = f"{type(exc).__name__}: {(str(exc).splitlines() or [''])[0]}"
+    cause = exc.__cause__ or exc.__context__
+    if cause is not None and str(cause).strip():
+        text += f" ({type(cause).__name__}: {str(cause).strip().splitlines()[0]})"
+    return mask(text)
 
 
 # ------------------------------------------------------------------------------------ cells

@@ -149,3 +149,113 @@ def tiny_sweep(name: str = "sweep-tiny", **changes) -> dict:
             "objectives": [{"metric": "value_mae"}], "trials": 3, "budget": {"steps": 200}}
     spec.update(changes)
     return spec
+
+
+@pytest.fixture
+def databases():
+    """Two fresh databases, one for the Optuna study and one for the MLflow backend store."""
+    from tests.conftest import fresh_postgres_database
+
+    with fresh_postgres_database("nashlab_e2e_optuna") as optuna_db, \
+            fresh_postgres_database("nashlab_e2e_mlflow") as mlflow_db:
+        yield [f"postgresql+psycopg://postgres@127.0.0.1:5432/{name}" for name in (optuna_db, mlflow_db)]
+
+
+class MlflowServer:
+    """``mlflow server`` with served artifacts on a loopback port (its own session, so ``kill()`` stops all of it)."""
+
+    def __init__(self, backend: str, root: Path):
+        self.backend, self.root, self.port = backend, Path(root), free_port()
+        self.uri = f"http://127.0.0.1:{self.port}"
+        self.proc = None
+
+    def start(self) -> MlflowServer:
+        env = {**os.environ, "MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"}
+        log = open(self.root / "mlflow.log", "a")
+        self.proc = subprocess.Popen(["mlflow", "server", "--backend-store-uri", self.backend, "--serve-artifacts",
+                                      "--artifacts-destination", str(self.root / "mlartifacts"), "--host", "127.0.0.1",
+                                      "--port", str(self.port), "--workers", "1"], env=env, stdout=log,
+                                     stderr=subprocess.STDOUT, start_new_session=True)
+        deadline = time.time() + 120
+        while time.time() < deadline:
+            assert self.proc.poll() is None, (self.root / "mlflow.log").read_text()[-3000:]
+            try:
+                with urllib.request.urlopen(self.uri + "/health", timeout=2):
+                    return self
+            except OSError:
+                time.sleep(0.5)
+        raise AssertionError(f"mlflow server did not answer in 120 s: {(self.root / 'mlflow.log').read_text()[-3000:]}")
+
+    def kill(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGKILL)  # the server and its uvicorn workers
+            self.proc.wait(timeout=30)
+
+
+@pytest.fixture
+def mlflow_stack(databases, tmp_path):
+    """A started :class:`MlflowServer` on a fresh backend database; stopped after."""
+    server = MlflowServer(databases[1], tmp_path).start()
+    yield server
+    server.kill()
+
+
+@pytest.fixture
+def mlflow_server(mlflow_stack):
+    yield mlflow_stack.uri
+
+
+class ThrowawayPostgres:
+    """A PostgreSQL cluster of its own (initdb in a temporary directory, a free loopback port), so a test can
+    stop and restart it without touching the machine's server. Run as the ``postgres`` user when we are root
+    (initdb refuses root)."""
+
+    BIN = Path("/usr/lib/postgresql/15/bin")
+
+    def __init__(self):
+        import shutil
+        import tempfile
+
+        self.bin = self.BIN if (self.BIN / "initdb").exists() else Path(shutil.which("initdb")).resolve().parent
+        self.dir = Path(tempfile.mkdtemp(prefix="nashlab-pg-"))
+        self.port = free_port()
+        self.as_user = ["runuser", "-u", "postgres", "--"] if os.geteuid() == 0 else []
+        if self.as_user:
+            shutil.chown(self.dir, "postgres")
+        self.url = f"postgresql+psycopg://postgres@127.0.0.1:{self.port}/optuna"
+
+    def _run(self, *args: str) -> None:
+        subprocess.run([*self.as_user, *args], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+
+    def _ctl(self, *args: str) -> None:
+        self._run(str(self.bin / "pg_ctl"), "-D", str(self.dir / "data"), "-l", str(self.dir / "server.log"), "-w",
+                  *args)
+
+    def create(self) -> ThrowawayPostgres:
+        self._run(str(self.bin / "initdb"), "-D", str(self.dir / "data"), "-A", "trust", "-U", "postgres",
+                  "--no-sync", "-E", "UTF8")
+        self.start()
+        self._run(str(self.bin / "createdb"), "-h", "127.0.0.1", "-p", str(self.port), "-U", "postgres", "optuna")
+        return self
+
+    def start(self) -> None:
+        self._ctl("-o", f"-p {self.port} -k {self.dir} -c listen_addresses=127.0.0.1 -c fsync=off", "start")
+
+    def stop(self, mode: str = "fast") -> None:
+        self._ctl("-m", mode, "stop")
+
+    def destroy(self) -> None:
+        import shutil
+
+        try:
+            self.stop("immediate")
+        except subprocess.CalledProcessError:
+            pass  # already stopped
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
+@pytest.fixture
+def throwaway_postgres():
+    cluster = ThrowawayPostgres().create()
+    yield cluster
+    cluster.destroy()

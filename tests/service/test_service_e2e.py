@@ -10,43 +10,9 @@ import os
 import subprocess
 import sys
 import time
-import urllib.request
 
-import pytest
-
-from tests.conftest import fresh_postgres_database
-from tests.service.conftest import ROOT, free_port
+from tests.service.conftest import ROOT
 from tests.sweeps.conftest import shrink
-
-
-@pytest.fixture
-def databases():
-    """Two fresh databases, one for the Optuna study and one for the MLflow backend store."""
-    with fresh_postgres_database("nashlab_e2e_optuna") as optuna_db, \
-            fresh_postgres_database("nashlab_e2e_mlflow") as mlflow_db:
-        yield [f"postgresql+psycopg://postgres@127.0.0.1:5432/{name}" for name in (optuna_db, mlflow_db)]
-
-
-@pytest.fixture
-def mlflow_server(databases, tmp_path):
-    port = free_port()
-    env = {**os.environ, "MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"}
-    proc = subprocess.Popen(["mlflow", "server", "--backend-store-uri", databases[1], "--serve-artifacts",
-                             "--artifacts-destination", str(tmp_path / "mlartifacts"), "--host", "127.0.0.1",
-                             "--port", str(port), "--workers", "1"], env=env, stdout=open(tmp_path / "mlflow.log", "w"),
-                            stderr=subprocess.STDOUT, start_new_session=True)
-    uri = f"http://127.0.0.1:{port}"
-    deadline = time.time() + 120
-    while time.time() < deadline:
-        assert proc.poll() is None, (tmp_path / "mlflow.log").read_text()[-3000:]
-        try:
-            with urllib.request.urlopen(uri + "/health", timeout=2):
-                break
-        except OSError:
-            time.sleep(0.5)
-    yield uri
-    os.killpg(proc.pid, 15)  # the server and its gunicorn/uvicorn workers (its own session)
-    proc.wait(timeout=30)
 
 
 def _wait(server, name, states, timeout):
