@@ -185,3 +185,27 @@ def test_a_worker_fails_fast_when_the_mlflow_server_is_gone(databases, tmp_path)
         _one_complete_per_cell(study, spec)
     finally:
         server.kill()
+
+
+def test_a_silent_worker_is_failed_by_its_heartbeat_and_its_trial_retried(databases, mlflow_server, tmp_path):
+    """A worker that stops beating (``SIGSTOP``: alive, so no owner check can tell, as on another machine) has
+    its trial failed after the grace period and retried by the other; woken, it drops its stale result."""
+    stores = Stores(tmp_path / "work", databases[0], mlflow_server, grace_period=10)
+    spec = _spec("silent", steps=400)
+    study = _launch(spec, stores)
+    logs = [tmp_path / "a.log", tmp_path / "b.log"]
+    a = _worker(stores, spec.name, logs[0])
+    victim = _wait_for(lambda: _training(study, a.pid), timeout=300)
+    a.send_signal(signal.SIGSTOP)
+    try:
+        b = _worker(stores, spec.name, logs[1])
+        failed = _wait_for(lambda: [t for t in study.get_trials(states=(TrialState.FAIL,))], timeout=120, every=1)
+        assert [t.number for t in failed] == [victim.number]
+        assert "no heartbeat" in failed[0].user_attrs["failure"] and str(a.pid) in failed[0].user_attrs["failure"]
+    finally:
+        a.send_signal(signal.SIGCONT)
+    _finish([a, b], logs)
+
+    complete = _one_complete_per_cell(study, spec)
+    assert complete[victim.user_attrs["slot"]].user_attrs["retry_of"] == victim.number
+    assert f"trial {victim.number} was failed meanwhile" in logs[0].read_text()
