@@ -193,6 +193,8 @@ class _Loop:
             except optuna.TrialPruned as exc:
                 state = TrialState.PRUNED
                 log.info("study %s: trial %d pruned: %s", study.study_name, trial.number, exc)
+            except optuna.exceptions.UpdateFinishedTrialError:
+                pass  # a reaper failed it while this worker was silent: _tell() says so and drops the result
             except Exception as exc:
                 if st.storage_error(exc):
                     raise  # the supervisor reconnects, then _settle() fails and retries this trial
