@@ -1,10 +1,14 @@
 """The paper's figures (PNG) from closed-loop arrays, value models and MLflow metric histories.
 
-Figures (PNG): ``trajectories_<types>_<label>.png`` (Figures 3-4: ``(d1, d2)`` projections coloured by
-player 1's actual value, ground truth first, trajectories whose ground truth collides removed, the
-type-a box solid grey, non-aggressive players' boxes hollow (magenta player 1, blue player 2), the start
-domain dashed red, red dots at starts with avoidable collisions); ``distance_<label>.png`` (Figure 6:
-centre distance over time with the threshold ``eta`` dashed red); ``value_curves_<game>_<types>.png``
+Figures (PNG), for games with a ``projection``: ``trajectories_<prefix><types>_<label>.png`` (Figures 3-4:
+projections on the game's two state components (Case 1: ``(d1, d2)``) coloured by player 1's actual value,
+ground truth first, trajectories whose ground truth collides removed, the game's ``collision_boxes`` (Case 1:
+the collision box solid grey, non-aggressive players' windows hollow, magenta player 1, blue player 2), the
+start domain dashed red, red dots at starts with avoidable collisions); for the others
+``distance_<prefix><types>_<label>.png`` (Figure 6: the game's ``clearance`` over time, Case 2's centre
+distance, with its threshold dashed red); ``<prefix>`` is the game's ``figure_prefix`` (empty for the
+paper's games, ``<name>_`` by default) and ``<types>_`` is left out for games without types;
+``value_curves_<game>_<types>.png``
 (each method's ``V_1(0, x)`` along the first state component, the others at the centre of ``X_GT``);
 ``training_value_mae.png`` and ``hardening.png`` (validation value error over steps for every run, and
 for value-hardening runs the penalty shape ``gamma`` with the validation error over steps).
@@ -29,20 +33,21 @@ def _figure(ncols: int, nrows: int = 1, width: float = 3.2, height: float = 3.0)
     return fig, axes
 
 
+_BOX_STYLES = {"collision": {"color": "0.6", "alpha": 0.8, "zorder": 1},
+               "player1": {"fill": False, "edgecolor": "magenta", "lw": 1.2, "zorder": 3},
+               "player2": {"fill": False, "edgecolor": "blue", "lw": 1.2, "zorder": 3}}
+
+
 def _draw_boxes(ax, game) -> None:
     from matplotlib.patches import Rectangle
 
-    from games.intersection import THETA
+    for (lo_a, hi_a), (lo_b, hi_b), role in game.collision_boxes():
+        ax.add_patch(Rectangle((lo_a, lo_b), hi_a - lo_a, hi_b - lo_b, **_BOX_STYLES[role]))
 
-    lo, hi = game.window(1.0)
-    ax.add_patch(Rectangle((lo, lo), hi - lo, hi - lo, color="0.6", alpha=0.8, zorder=1))
-    t1, t2 = (THETA[t] for t in game.types)
-    if t1 != 1.0:
-        l1, h1 = game.window(t1)
-        ax.add_patch(Rectangle((l1, lo), h1 - l1, hi - lo, fill=False, edgecolor="magenta", lw=1.2, zorder=3))
-    if t2 != 1.0:
-        l2, h2 = game.window(t2)
-        ax.add_patch(Rectangle((lo, l2), hi - lo, h2 - l2, fill=False, edgecolor="blue", lw=1.2, zorder=3))
+
+def _projection_limits(game, k: int) -> tuple[float, float]:
+    """The range of state component ``k`` over every domain of the game (the figure's axis)."""
+    return min(b.lower[k] for b in game.domains.values()), max(b.upper[k] for b in game.domains.values())
 
 
 def trajectory_panels(game, panels: list[tuple[str, dict]], path: Path, domain=None) -> Path:
@@ -52,6 +57,9 @@ def trajectory_panels(game, panels: list[tuple[str, dict]], path: Path, domain=N
     from matplotlib.colors import Normalize
     from matplotlib.patches import Rectangle
 
+    if game.projection is None:
+        raise ValueError(f"game: {game.name} has no projection for a trajectory figure; use distance_panels")
+    i, j = game.projection
     keep = [None] * len(panels)
     values = []
     for k, (_, a) in enumerate(panels):
@@ -66,22 +74,22 @@ def trajectory_panels(game, panels: list[tuple[str, dict]], path: Path, domain=N
         x, v = np.asarray(a["x"])[mask], np.asarray(a["value"])[mask][..., 0]
         _draw_boxes(ax, game)
         if domain is not None:
-            ax.add_patch(Rectangle((domain.lower[0], domain.lower[2]), domain.upper[0] - domain.lower[0],
-                                   domain.upper[2] - domain.lower[2], fill=False, edgecolor="red", ls="--", lw=1))
+            ax.add_patch(Rectangle((domain.lower[i], domain.lower[j]), domain.upper[i] - domain.lower[i],
+                                   domain.upper[j] - domain.lower[j], fill=False, edgecolor="red", ls="--", lw=1))
         if len(x):
-            seg = np.stack([x[:, :-1][..., [0, 2]], x[:, 1:][..., [0, 2]]], axis=2).reshape(-1, 2, 2)
+            seg = np.stack([x[:, :-1][..., [i, j]], x[:, 1:][..., [i, j]]], axis=2).reshape(-1, 2, 2)
             lc = LineCollection(seg, cmap="viridis", norm=norm, linewidths=0.6, zorder=2)
             lc.set_array(v[:, :-1].ravel())
             mappable = ax.add_collection(lc)
         avoid = np.asarray(a.get("avoidable", np.zeros(len(a["x"]))), dtype=float)[mask]
         hits = np.nan_to_num(avoid) > 0
         if hits.any():
-            ax.scatter(x[hits, 0, 0], x[hits, 0, 2], s=10, c="red", zorder=4)
-        ax.set_xlim(15, 105)
-        ax.set_ylim(15, 105)
+            ax.scatter(x[hits, 0, i], x[hits, 0, j], s=10, c="red", zorder=4)
+        ax.set_xlim(*_projection_limits(game, i))
+        ax.set_ylim(*_projection_limits(game, j))
         ax.set_aspect("equal")
-        ax.set_xlabel("d1 [m]")
-        ax.set_ylabel("d2 [m]")
+        ax.set_xlabel(game.state_names[i])
+        ax.set_ylabel(game.state_names[j])
         ax.set_title(title, fontsize=9)
     if mappable is not None:
         fig.colorbar(mappable, ax=axes[0].tolist(), label="V1 (actual)", shrink=0.8)
@@ -90,15 +98,16 @@ def trajectory_panels(game, panels: list[tuple[str, dict]], path: Path, domain=N
 
 
 def distance_panels(game, panels: list[tuple[str, dict]], path: Path) -> Path:
-    """Figure 6: centre distance over time per panel, the collision threshold dashed red."""
+    """Figure 6: the game's clearance over time per panel (``game.clearance``: the narrow road's centre
+    distance, by default the separation), the collision threshold dashed red."""
     fig, axes = _figure(len(panels))
     for ax, (title, a) in zip(axes[0], panels):
         t = np.asarray(a.get("t", np.arange(np.asarray(a["x"]).shape[1])))
-        dist = np.asarray(game.distance(np.asarray(a["x"], dtype=float)))
-        ax.plot(t, dist.T, lw=0.5, alpha=0.4, color="tab:blue")
-        ax.axhline(game.eta, color="red", ls="--", lw=1)
+        values, threshold, label = game.clearance(np.asarray(a["x"], dtype=float))
+        ax.plot(t, np.asarray(values).T, lw=0.5, alpha=0.4, color="tab:blue")
+        ax.axhline(threshold, color="red", ls="--", lw=1)
         ax.set_xlabel("t [s]")
-        ax.set_ylabel("distance [m]")
+        ax.set_ylabel(label)
         ax.set_title(title, fontsize=9)
     fig.savefig(path, dpi=120)
     return path
@@ -106,9 +115,6 @@ def distance_panels(game, panels: list[tuple[str, dict]], path: Path) -> Path:
 
 def single_model_figure(game, arrays: dict, title: str, out: Path, domain=None) -> Path | None:
     """The one-model figure ``nashlab evaluate`` writes (ground truth first when present)."""
-    from games.intersection import Intersection
-    from games.narrow_road import NarrowRoad
-
     panels = []
     if "gt_x" in arrays:
         panels.append(("ground truth", {"x": arrays["gt_x"], "value": arrays["gt_value"], "t": arrays["gt_t"],
@@ -117,11 +123,9 @@ def single_model_figure(game, arrays: dict, title: str, out: Path, domain=None) 
     if "gt_collided" in arrays:
         model["gt_collided"] = arrays["gt_collided"]
     panels.append((title, model))
-    if isinstance(game, Intersection):
+    if game.projection is not None:
         return trajectory_panels(game, panels, Path(out) / "trajectories.png", domain)
-    if isinstance(game, NarrowRoad):
-        return distance_panels(game, panels, Path(out) / "distance.png")
-    return None
+    return distance_panels(game, panels, Path(out) / "distance.png")
 
 
 def value_curve_figure(game, models: dict, path: Path, points: int = 200) -> Path:

@@ -6,14 +6,14 @@ Shapes: ``N`` trajectories, ``T`` samples per trajectory, ``n`` state components
   (Case 1: ``(d1, d2)`` in the closed box ``[34.25, 38.75]^2`` by default, the reference's rule for every
   type configuration; Case 2: centre distance ``<= eta = 1.5 m``).
 * **Collision (continuous)**: also counts a collision that happens *between* two samples, on the straight
-  segment joining them (exact for the semi-implicit Euler rollout of Case 1, where positions move linearly
-  within a step; Case 2 tests the segment of the relative position against the disc of radius ``eta``;
-  other games fall back to ``substeps`` linearly interpolated states). Reported separately.
+  segment joining them: ``game.segment_collides`` (exact for Case 1, whose positions move linearly within a
+  semi-implicit Euler step, and for Case 2, the segment of the relative position against the disc of radius
+  ``eta``; by default ``substeps`` interpolated states). Reported separately.
 * **Avoidable collision**: a closed-loop collision from a start whose ground-truth trajectory does not
   collide. Rates are over the *full* number of starts (the paper's denominators 600 / 500).
-* **Separation**: signed clearance to the collision set, ``<= 0`` exactly when ``game.collides``:
-  Case 1 ``max(lo1 - d1, d1 - hi1, lo2 - d2, d2 - hi2)`` (the L-infinity distance outside the box,
-  minus the penetration depth inside), Case 2 ``delta - eta``.
+* **Separation**: ``game.separation``, the signed clearance to the collision set, ``<= 0`` exactly when
+  ``game.collides``: Case 1 ``max(lo1 - d1, d1 - hi1, lo2 - d2, d2 - hi2)`` (the L-infinity distance outside
+  the box, minus the penetration depth inside), Case 2 ``delta - eta``.
 * **Value errors** ``|V_GT - V_hat|`` over both players and every sample of every ground-truth
   trajectory (mean = the paper's MAE; median alongside, the errors are heavy-tailed).
 * **Control errors** ``|u_GT - u_hat|`` at the same states, ``u_hat`` = the Hamiltonian maximiser at the
@@ -28,9 +28,6 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
-
-from games.intersection import THETA, Intersection
-from games.narrow_road import NarrowRoad
 
 Z95 = 1.959963984540054
 
@@ -80,22 +77,9 @@ class Rate:
 
 
 # --------------------------------------------------------------------------- collision geometry
-def _box(game: Intersection) -> tuple[tuple[float, float], tuple[float, float]]:
-    """The collision box ``((lo1, hi1), (lo2, hi2))`` on ``(d1, d2)`` that ``game.collides`` uses."""
-    thetas = (1.0, 1.0) if game.collision_box == "reference" else tuple(THETA[t] for t in game.types)
-    return game.window(thetas[0]), game.window(thetas[1])
-
-
 def separation(game, x) -> np.ndarray:
-    """Signed clearance ``[...]`` of states ``x[..., n]`` (``<= 0`` iff colliding; NaN for other games)."""
-    x = np.asarray(x, dtype=float)
-    if isinstance(game, Intersection):
-        (lo1, hi1), (lo2, hi2) = _box(game)
-        d1, d2 = x[..., 0], x[..., 2]
-        return np.max(np.stack([lo1 - d1, d1 - hi1, lo2 - d2, d2 - hi2]), axis=0)
-    if isinstance(game, NarrowRoad):
-        return game.distance(x) - game.eta
-    return np.full(x.shape[:-1], np.nan)
+    """Signed clearance ``[...]`` of states ``x[..., n]``, ``<= 0`` iff colliding: ``game.separation``."""
+    return np.asarray(game.separation(np.asarray(x, dtype=float)), dtype=float)
 
 
 def collided_sampled(game, x) -> np.ndarray:
@@ -103,50 +87,14 @@ def collided_sampled(game, x) -> np.ndarray:
     return np.asarray(game.collides(np.asarray(x, dtype=float))).any(axis=-1)
 
 
-def _segment_hits_box(p0, p1, lo, hi) -> np.ndarray:
-    """Closed segments ``p0 -> p1`` (``[..., 2]``) meeting the closed box ``lo <= p <= hi`` (slab test)."""
-    delta = p1 - p0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        a = (lo - p0) / delta
-        b = (hi - p0) / delta
-    enter, leave = np.minimum(a, b), np.maximum(a, b)
-    flat = delta == 0  # a segment parallel to a slab is inside it for all s, or for none
-    inside = (p0 >= lo) & (p0 <= hi)
-    enter = np.where(flat, np.where(inside, -np.inf, np.inf), enter)
-    leave = np.where(flat, np.where(inside, np.inf, -np.inf), leave)
-    s_in = np.maximum(enter.max(axis=-1), 0.0)
-    s_out = np.minimum(leave.min(axis=-1), 1.0)
-    return s_in <= s_out
-
-
-def _segment_min_norm(r0, r1) -> np.ndarray:
-    """Smallest Euclidean norm on the segments ``r0 -> r1`` (``[..., 2]``)."""
-    d = r1 - r0
-    dd = (d * d).sum(-1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s = np.clip(np.where(dd > 0, -(r0 * d).sum(-1) / dd, 0.0), 0.0, 1.0)
-    return np.linalg.norm(r0 + s[..., None] * d, axis=-1)
-
-
 def collided_continuous(game, x, substeps: int = 32) -> np.ndarray:
-    """``[N]``: some point of the piecewise-linear path through the samples of ``x[N, T, n]`` collides."""
+    """``[N]``: some point of the piecewise-linear path through the samples of ``x[N, T, n]`` collides (the
+    game's segment test, ``game.segment_collides``, between consecutive samples)."""
     x = np.asarray(x, dtype=float)
     hit = collided_sampled(game, x)
     if x.shape[1] < 2:
         return hit
-    a, b = x[:, :-1], x[:, 1:]
-    if isinstance(game, Intersection):
-        (lo1, hi1), (lo2, hi2) = _box(game)
-        seg = _segment_hits_box(a[..., [0, 2]], b[..., [0, 2]], np.array([lo1, lo2]), np.array([hi1, hi2]))
-    elif isinstance(game, NarrowRoad):
-        def rel(y):
-            return np.stack([game.R - y[..., 4] - y[..., 0], y[..., 5] - y[..., 1]], axis=-1)
-
-        seg = _segment_min_norm(rel(a), rel(b)) <= game.eta
-    else:
-        s = np.linspace(0.0, 1.0, substeps + 1)[1:-1]
-        pts = a[:, :, None, :] + s[None, None, :, None] * (b - a)[:, :, None, :]
-        seg = np.asarray(game.collides(pts)).any(axis=-1)
+    seg = np.asarray(game.segment_collides(x[:, :-1], x[:, 1:], substeps=substeps), dtype=bool)
     return hit | seg.any(axis=-1)
 
 

@@ -9,7 +9,8 @@ Used by ``nashlab evaluate`` and by the report. Outputs of :func:`write_outputs`
 * ``summary.json``: model, test set, settings, rates with Wilson intervals, error statistics, timings;
 * ``rollout.npz``: closed-loop ``t, x, value`` (actual), flags, and the ground truth's ``gt_t, gt_x,
   gt_value`` (float32), which the report's figures read back;
-* ``trajectories.png`` (Case 1) or ``distance.png`` (Case 2), the single-model figure.
+* ``trajectories.png`` (games with a ``projection``, Case 1) or ``distance.png`` (the others: the game's
+  ``clearance`` over time, Case 2's centre distance), the single-model figure.
 
 Logged to a run (:func:`log_to_mlflow`) under the test set's key ``KEY`` (``LABEL-HASH``, see
 :func:`evaluation.run.test_set_key`): metrics ``eval/KEY/<name>`` (the flat ``summary["metrics"]``), tags

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from configs.identity import RunIdentity
 from evaluation.metrics import Rate, count_key
 from evaluation.models import parse_types
+from games.registry import GAMES
 
 _EVAL_KEY = re.compile(r"^eval/([^/]+)/(.+)$")
 
@@ -44,6 +45,16 @@ class Record:
     @property
     def types_key(self) -> str:
         return ",".join(self.types) if self.types else "-"
+
+    @property
+    def game_class(self):
+        """The registered game class of the run's game (``None``: a game this installation does not know)."""
+        return GAMES.get(self.game) if self.game else None
+
+    @property
+    def paper_tables(self) -> tuple[str, ...]:
+        """The paper's tables the run's game fills (its ``paper_tables``; none for unknown games)."""
+        return tuple(getattr(self.game_class, "paper_tables", ()))
 
     def rate(self, name: str) -> Rate | None:
         count, n = self.metrics.get(count_key(name)), self.metrics.get("n_starts")

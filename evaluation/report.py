@@ -23,6 +23,7 @@ from evaluation.records import Record, records_from_runs, search_all_runs
 from evaluation.tables import (
     PAPER_ORDER,
     Table,
+    game_tables,
     method_key,
     method_label,
     pretty_method,
@@ -146,7 +147,8 @@ def build_report(tracking_uri: str, out, settings: ReportSettings | None = None,
         raise ValueError(f"{field}: no run in {tracking_uri} has been evaluated (no eval/... metrics); run "
                          "`nashlab evaluate --model RUN_ID --test DIR` first")
     out.mkdir(parents=True, exist_ok=True)
-    tables = {t.name: t for t in (table1(records), table2(records), None, table4(records)) if t is not None}
+    tables = {t.name: t for t in (table1(records), table2(records), table4(records), *game_tables(records))
+              if t is not None}
     files: list[Path] = []
     scratch = Path(tempfile.mkdtemp(prefix="nashlab-report-"))
 
@@ -194,7 +196,12 @@ def _belief_table(client, records, settings: ReportSettings, scratch: Path) -> T
     from games.registry import make_game
 
     pairs = [("a", "a"), ("a", "na"), ("na", "a"), ("na", "na")]
-    case1 = [r for r in records if r.game == "intersection" and r.types and r.activation in (None, "tanh")]
+    names = sorted({r.game for r in records if "table3" in r.paper_tables})
+    if not names:
+        return None
+    if len(names) > 1:
+        log.warning("table3: games %s all claim Table III; it shows %s only", ", ".join(names), names[0])
+    case1 = [r for r in records if r.game == names[0] and r.types and r.activation in (None, "tanh")]
     present = {r.method for r in case1 if r.method}
     methods = [m for m in (settings.belief_methods or PAPER_ORDER) if m in present]
     oracles_by_method = {}
@@ -216,22 +223,31 @@ def _belief_table(client, records, settings: ReportSettings, scratch: Path) -> T
     if not oracles_by_method:
         log.info("table3: no method has value models for all four type pairs; Table III skipped")
         return None
-    game = make_game("intersection")
+    game = make_game(names[0])
     starts = settings.belief_starts
     if starts is None:
         starts = game.sample("gt", settings.belief_n, np.random.default_rng(settings.belief_seed))
     return table3_from_long(table3(game, oracles_by_method, starts, BeliefSettings()))
 
 
+def _game(make_game, name: str, types: str):
+    return make_game(name, **({"types": tuple(types.split(","))} if types != "-" else {}))
+
+
+def figure_name(game, kind: str, types: str, label: str) -> str:
+    """``<kind>_<prefix><types>_<label>.png``; ``<types>_`` left out for a game without types."""
+    prefix = f"{game.name}_" if game.figure_prefix is None else game.figure_prefix
+    return f"{kind}_{prefix}{'' if types == '-' else types.replace(',', '_') + '_'}{label}.png"
+
+
 def _figures(client, runs, records, out: Path, scratch: Path, make_game) -> list[Path]:
     files: list[Path] = []
     cells: dict[tuple, dict[str, list[Record]]] = {}
     for r in records:
-        if r.game in ("intersection", "narrow_road"):
+        if r.game_class is not None:
             cells.setdefault((r.game, r.types_key, r.label), {}).setdefault(method_label(r), []).append(r)
     for (game_name, types, label), by_method in sorted(cells.items()):
-        params = {"types": tuple(types.split(","))} if game_name == "intersection" and types != "-" else {}
-        game = make_game(game_name, **params)
+        game = _game(make_game, game_name, types)
         panels, gt_panel = [], None
         for method in sorted(by_method, key=method_key):
             rec = _pick(by_method[method])
@@ -247,20 +263,18 @@ def _figures(client, runs, records, out: Path, scratch: Path, make_game) -> list
         if not panels:
             continue
         panels = ([gt_panel] if gt_panel else []) + panels
-        if game_name == "intersection":
-            domain = game.domains.get(label)
-            files.append(trajectory_panels(game, panels, out / f"trajectories_{types.replace(',', '_')}_{label}.png",
-                                           domain))
+        if game.projection is not None:
+            files.append(trajectory_panels(game, panels, out / figure_name(game, "trajectories", types, label),
+                                           game.domains.get(label)))
         else:
-            files.append(distance_panels(game, panels, out / f"distance_{label}.png"))
+            files.append(distance_panels(game, panels, out / figure_name(game, "distance", types, label)))
     # value curves: one figure per (game, types) over the representative model of each method
     by_gt: dict[tuple, dict[str, list[Record]]] = {}
     for r in records:
-        if r.game in ("intersection", "narrow_road"):
+        if r.game_class is not None:
             by_gt.setdefault((r.game, r.types_key), {}).setdefault(method_label(r), []).append(r)
     for (game_name, types), by_method in sorted(by_gt.items()):
-        params = {"types": tuple(types.split(","))} if game_name == "intersection" and types != "-" else {}
-        game = make_game(game_name, **params)
+        game = _game(make_game, game_name, types)
         models = {}
         for method in sorted(by_method, key=method_key):
             rec = _pick(by_method[method])

@@ -17,6 +17,10 @@ the Markdown/LaTeX the formatted cells):
   value models of all four type pairs (:func:`evaluation.belief.table3`); empathetic columns as in the paper,
   non-empathetic ones marked ``(NE)``.
 * **Table IV** (Case 2, ``X_GT``): collisions per method (avoidable = all, the test set is collision-free).
+* **table_<game>**: a game that fills none of the paper's tables (its ``paper_tables`` is empty) gets its own,
+  in Table I's layout where its test sets have ground truth, else in Table IV's (:func:`game_tables`).
+
+Which records a paper table reads is the games' business (``DifferentialGame.paper_tables``), never a name here.
 """
 
 from __future__ import annotations
@@ -129,6 +133,15 @@ class Table:
 
 
 # --------------------------------------------------------------------------- tables
+def _of(r: Record, table: str, game: str | None = None) -> bool:
+    """``r`` belongs in ``table``: its game fills that paper table, or (``game`` given) it is ``game``'s."""
+    return r.game == game if game else table in r.paper_tables
+
+
+def _named(game: str | None, table: str, caption: str, generic: str) -> tuple[str, str]:
+    return (table, caption) if game is None else (f"table_{game}", f"{generic} on the {game} game, tanh")
+
+
 def _types_group(types_key: str) -> str:
     return "a,na" if types_key in ("a,na", "na,a") else types_key
 
@@ -180,8 +193,9 @@ def _rate_columns(prefix: str, rate: Rate | None) -> dict:
             f"{prefix}_lo": rate.lo, f"{prefix}_hi": rate.hi}
 
 
-def table1(records: list[Record]) -> Table | None:
-    rows = [r for r in records if r.game == "intersection" and r.activation in (None, "tanh")
+def table1(records: list[Record], game: str | None = None) -> Table | None:
+    """Table I of the games that fill it; with ``game``, that game's own table ``table_<game>``, same layout."""
+    rows = [r for r in records if _of(r, "table1", game) and r.activation in (None, "tanh")
             and "avoidable_collisions" in r.metrics]  # test sets with ground truth only
     if not rows:
         return None
@@ -209,12 +223,12 @@ def table1(records: list[Record]) -> Table | None:
                         **_rate_columns("avoidable_continuous", c["avoidable_continuous"]),
                         **_rate_columns("collision", c["collision"]), "avoidable_min": c["avoidable_min"],
                         "avoidable_max": c["avoidable_max"], "seeds": c["seeds"], "runs": c["runs"]})
-    return Table("table1", "Generalization and safety performance on complete-information games (Case 1)",
-                 pd.DataFrame(display), pd.DataFrame(numbers))
+    return Table(*_named(game, "table1", "Generalization and safety performance on complete-information games (Case 1)",
+                         "Generalization and safety performance"), pd.DataFrame(display), pd.DataFrame(numbers))
 
 
 def table2(records: list[Record]) -> Table | None:
-    rows = [r for r in records if r.game == "intersection" and r.label == "gt" and r.types_key == "a,a"
+    rows = [r for r in records if _of(r, "table2") and r.label == "gt" and r.types_key == "a,a"
             and "avoidable_collisions" in r.metrics]
     if not rows:
         return None
@@ -272,8 +286,9 @@ def table3_from_long(long: pd.DataFrame) -> Table | None:
                  pd.DataFrame(display), numbers)
 
 
-def table4(records: list[Record]) -> Table | None:
-    rows = [r for r in records if r.game == "narrow_road" and r.activation in (None, "tanh")]
+def table4(records: list[Record], game: str | None = None) -> Table | None:
+    """Table IV of the games that fill it; with ``game``, that game's own table ``table_<game>``, same layout."""
+    rows = [r for r in records if _of(r, "table4", game) and r.activation in (None, "tanh")]
     if not rows:
         return None
     labels = sorted({r.label for r in rows}, key=lambda lab: (lab != "gt", lab))
@@ -290,5 +305,12 @@ def table4(records: list[Record]) -> Table | None:
                             "seeds": ",".join(sorted({r.seed for r in cell if r.seed is not None})) or "n/a",
                             "runs": len(cell)})
         display.append(d)
-    return Table("table4", "Safety performance (Col.%) on the narrow road (Case 2), tanh",
-                 pd.DataFrame(display), pd.DataFrame(numbers))
+    return Table(*_named(game, "table4", "Safety performance (Col.%) on the narrow road (Case 2), tanh",
+                         "Safety performance (Col.%)"), pd.DataFrame(display), pd.DataFrame(numbers))
+
+
+def game_tables(records: list[Record]) -> list[Table]:
+    """Its own table ``table_<game>`` for every registered game that fills none of the paper's tables: Table I's
+    layout where its test sets have ground truth, else Table IV's."""
+    names = sorted({r.game for r in records if r.game_class is not None and not r.paper_tables})
+    return [t for t in ((table1(records, name) or table4(records, name)) for name in names) if t is not None]

@@ -20,6 +20,17 @@ Conventions used by every game, every learner and every evaluator of nashlab:
 A game subclass states its constants and the pieces above that differ between games (drift,
 state cost, terminal loss, collision test, domains) together with the first and second
 derivatives the Pontryagin solver needs. Every method accepts numpy arrays or torch tensors.
+
+Evaluation and the report know no game by name; they read these members, each with a default:
+
+* collision set: ``separation(x)``, the signed clearance (``<= 0`` exactly when colliding), and
+  ``collides(x)``; a game defines at least one (``collides`` defaults to ``separation <= 0``;
+  ``separation`` to -1 colliding / +1 not, the sign only). ``segment_collides(a, b)`` tests the
+  straight segment between two states (default: 32 sub-steps; override with an exact test);
+* figures: ``projection`` (two state indices; the trajectory figure draws ``collision_boxes()`` there)
+  or, without one, ``clearance(x)`` over time (default: the separation, threshold 0);
+* tables: ``paper_tables`` (the paper's tables this game fills); a game with none gets its own table
+  ``table_<name>`` in Table I's layout, and its report figures carry ``figure_prefix`` (``<name>_``).
 """
 
 from __future__ import annotations
@@ -50,6 +61,30 @@ class Box:
     def contains(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x)
         return np.all((x >= np.asarray(self.lower)) & (x <= np.asarray(self.upper)), axis=-1)
+
+
+def segment_meets_box(p0, p1, lo, hi) -> np.ndarray:
+    """Whether the closed segments ``p0 -> p1`` (``[..., k]``, numpy) meet the closed box ``lo <= p <= hi``
+    (``[k]``), ``[...]``: the slab test."""
+    p0, p1, lo, hi = (np.asarray(a, dtype=float) for a in (p0, p1, lo, hi))
+    delta = p1 - p0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a, b = (lo - p0) / delta, (hi - p0) / delta
+    enter, leave = np.minimum(a, b), np.maximum(a, b)
+    flat, inside = delta == 0, (p0 >= lo) & (p0 <= hi)  # parallel to a slab: inside it for all s, or for none
+    enter = np.where(flat, np.where(inside, -np.inf, np.inf), enter)
+    leave = np.where(flat, np.where(inside, np.inf, -np.inf), leave)
+    return np.maximum(enter.max(axis=-1), 0.0) <= np.minimum(leave.min(axis=-1), 1.0)
+
+
+def segment_min_norm(r0, r1) -> np.ndarray:
+    """The smallest Euclidean norm on the segments ``r0 -> r1`` (``[..., k]``, numpy), ``[...]``."""
+    r0, r1 = np.asarray(r0, dtype=float), np.asarray(r1, dtype=float)
+    d = r1 - r0
+    dd = (d * d).sum(-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.clip(np.where(dd > 0, -(r0 * d).sum(-1) / dd, 0.0), 0.0, 1.0)
+    return np.linalg.norm(r0 + s[..., None] * d, axis=-1)
 
 
 def _number(value) -> float:
@@ -144,9 +179,50 @@ class DifferentialGame(abc.ABC):
     def terminal_derivatives(self, x):
         """Gradient ``[..., 2, n]`` and Hessian ``[..., 2, n, n]`` of the terminal loss (numpy)."""
 
-    @abc.abstractmethod
+    # ------------------------------------------------ collision set, figures, tables (evaluation reads these)
+    #: two state indices: the trajectory figure projects onto them and draws :meth:`collision_boxes` there;
+    #: ``None``: the figure plots :meth:`clearance` over time instead
+    projection: tuple[int, int] | None = None
+    #: the paper's tables this game's evaluations fill (``"table1"`` ... ``"table4"``, see evaluation.tables);
+    #: none: the report gives the game its own table ``table_<name>`` in Table I's layout
+    paper_tables: tuple[str, ...] = ()
+    #: what the report's figure names of this game start with after the kind (``distance_<prefix>gt.png``);
+    #: ``None``: ``"<name>_"``
+    figure_prefix: str | None = None
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if cls.collides is DifferentialGame.collides and cls.separation is DifferentialGame.separation:
+            raise TypeError(f"{cls.__name__}: define collides(x) or separation(x) (the collision set; each "
+                            "defaults to the other)")
+
     def collides(self, x):
-        """Boolean collision test on states ``[..., n]`` -> ``[...]``."""
+        """Boolean collision test on states ``[..., n]`` -> ``[...]``; by default ``separation(x) <= 0``."""
+        return self.separation(x) <= 0
+
+    def separation(self, x):
+        """Signed clearance ``[...]`` of states ``x[..., n]`` (numpy) to the collision set, ``<= 0`` exactly when
+        :meth:`collides`. By default only the sign is known: -1 colliding, +1 not."""
+        return np.where(np.asarray(self.collides(np.asarray(x, dtype=float)), dtype=bool), -1.0, 1.0)
+
+    def segment_collides(self, a, b, substeps: int = 32):
+        """Whether the straight segment from state ``a`` to state ``b`` (``[..., n]`` each, numpy) meets the
+        collision set, ``[...]``. By default ``substeps + 1`` evenly spaced points, both ends included, are
+        tested; a game whose collision set allows it overrides this with the exact test."""
+        a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        s = np.linspace(0.0, 1.0, substeps + 1)[:, None]
+        return np.asarray(self.collides(a[..., None, :] + s * (b - a)[..., None, :])).any(axis=-1)
+
+    def collision_boxes(self) -> list[tuple[tuple[float, float], tuple[float, float], str]]:
+        """Rectangles of the trajectory figure in the :attr:`projection`: ``((lo, hi) on the first axis,
+        (lo, hi) on the second, role)``, role ``"collision"`` (the collision set, filled) or ``"player1"`` /
+        ``"player2"`` (a player's own penalty region, hollow). None by default."""
+        return []
+
+    def clearance(self, x):
+        """What the clearance figure plots over time: ``(values[...], threshold, axis label)``, colliding at or
+        below the threshold; by default the separation and 0."""
+        return self.separation(x), 0.0, "separation"
 
     # ------------------------------------------------------------ generic maths
     def _gamma(self, gamma):

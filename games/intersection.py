@@ -12,7 +12,10 @@ set used it): both pay ``b sigma(d1; theta1) sigma(d2; theta2)``. ``penalty="per
 equation): player i pays ``b sigma(d_i; theta_i) sigma(d_-i; 1)``. ``gamma = inf`` is the hard
 indicator of the same windows. Terminal loss ``c_i = -alpha d_i(T) + (v_i(T) - vbar)^2``.
 Collision test: (d1, d2) inside ``[34.25, 38.75]^2`` (the type-a box, the reference's rule for every
-type configuration; ``collision_box="types"`` uses each player's own window instead).
+type configuration; ``collision_box="types"`` uses each player's own window instead). Separation: the
+L-infinity distance of ``(d1, d2)`` outside the box, minus the penetration depth inside; the segment test
+is the exact slab test (positions move linearly within a semi-implicit Euler step). Figures project on
+``(d1, d2)``: the box filled, a non-aggressive player's own window hollow.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from games import ops
-from games.base import Box, DifferentialGame
+from games.base import Box, DifferentialGame, segment_meets_box
 
 THETA = {"a": 1.0, "na": 5.0}
 
@@ -50,6 +53,9 @@ class Intersection(DifferentialGame):
     control_upper = ((10.0,), (10.0,))
     effort_weights = ((1.0,), (1.0,))
     driven_states = ((1,), (1,))
+    projection = (0, 2)
+    paper_tables = ("table1", "table2", "table3")
+    figure_prefix = ""  # the paper's names: trajectories_a_a_gt.png
     domains = {
         "gt": Box((15, 18, 15, 18), (20, 25, 20, 25)),
         "xp": Box((15, 18, 15, 18), (30, 25, 30, 25)),
@@ -134,8 +140,30 @@ class Intersection(DifferentialGame):
             hess[..., p, k + 1, k + 1] = 2.0
         return grad, hess
 
-    def collides(self, x):
+    def box(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """The collision box ``((lo1, hi1), (lo2, hi2))`` on ``(d1, d2)``."""
         thetas = (1.0, 1.0) if self.collision_box == "reference" else tuple(THETA[t] for t in self.types)
-        (lo1, hi1), (lo2, hi2) = self.window(thetas[0]), self.window(thetas[1])
+        return self.window(thetas[0]), self.window(thetas[1])
+
+    def collides(self, x):
+        (lo1, hi1), (lo2, hi2) = self.box()
         d1, d2 = x[..., 0], x[..., 2]
         return (d1 >= lo1) & (d1 <= hi1) & (d2 >= lo2) & (d2 <= hi2)
+
+    def separation(self, x):
+        (lo1, hi1), (lo2, hi2) = self.box()
+        d1, d2 = np.asarray(x, dtype=float)[..., 0], np.asarray(x, dtype=float)[..., 2]
+        return np.max(np.stack([lo1 - d1, d1 - hi1, lo2 - d2, d2 - hi2]), axis=0)
+
+    def segment_collides(self, a, b, substeps=32):
+        (lo1, hi1), (lo2, hi2) = self.box()
+        return segment_meets_box(np.asarray(a)[..., [0, 2]], np.asarray(b)[..., [0, 2]], (lo1, lo2), (hi1, hi2))
+
+    def collision_boxes(self):
+        (lo1, hi1), (lo2, hi2) = self.box()
+        boxes = [((lo1, hi1), (lo2, hi2), "collision")]
+        for i, t in enumerate(self.types):
+            if THETA[t] != 1.0:  # a non-aggressive player's own window, against the other's box side
+                w = self.window(THETA[t])
+                boxes.append((w, (lo2, hi2), "player1") if i == 0 else ((lo1, hi1), w, "player2"))
+        return boxes

@@ -114,3 +114,6 @@ class LinearQuadratic(DifferentialGame):
 
     def collides(self, x):
         return x[..., 0] * 0 > 1  # all False, numpy or torch
+
+    def separation(self, x):
+        return np.full(np.shape(x)[:-1], np.inf)  # no collision set

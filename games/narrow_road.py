@@ -9,7 +9,9 @@ its ``[2.25, 3.75]``, X_HJ's ``[32, 38]`` its ``[0, 6]``). px runs along each pl
 player 1 sees player 2 at ``R - px2`` on the same lateral axis, so ``delta = sqrt((R - px2 - px1)^2 +
 (py2 - py1)^2)`` and the game are swap-symmetric. Both pay ``b sig(-gamma (delta - eta))`` (``gamma = inf``:
 ``b [delta <= eta]``); terminal loss ``c_i = -alpha px_i + (v_i - vbar)^2 + (py_i - pybar)^2``; collision:
-``delta <= eta``. The paper defines no expanded domain X_XP for this case, so there is none.
+``delta <= eta``, separation ``delta - eta``, the segment test exact (the nearest point of the segment of
+``(R - px2 - px1, py2 - py1)`` to 0); figures plot ``delta`` over time against ``eta``. The paper defines no
+expanded domain X_XP for this case, so there is none.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from games import ops
-from games.base import Box, DifferentialGame
+from games.base import Box, DifferentialGame, segment_min_norm
 
 #: d z / d x for z = (R - px2 - px1, py2 - py1), delta = |z|
 _DZ_DX = np.array([[-1.0, 0, 0, 0, -1, 0, 0, 0], [0, -1, 0, 0, 0, 1, 0, 0]])
@@ -45,6 +47,8 @@ class NarrowRoad(DifferentialGame):
     control_lower = ((-1.0, -5.0), (-1.0, -5.0))
     control_upper = ((1.0, 10.0), (1.0, 10.0))
     driven_states = ((2, 3), (2, 3))
+    paper_tables = ("table4",)
+    figure_prefix = ""  # the paper's names: distance_gt.png
     pmp_strategies = ("planned",)
     pmp_fallback = ("homotopy", "reference")
     domains = {"gt": Box((15, 34.25, -math.pi / 180, 18) * 2, (20, 35.75, math.pi / 180, 25) * 2),
@@ -122,3 +126,15 @@ class NarrowRoad(DifferentialGame):
 
     def collides(self, x):
         return self.distance(x) <= self.eta
+
+    def separation(self, x):
+        return np.asarray(self.distance(np.asarray(x, dtype=float))) - self.eta
+
+    def segment_collides(self, a, b, substeps=32):
+        def rel(y):  # delta's vector, linear in the state: its segment is the image of the state segment
+            return np.stack([self.R - y[..., 4] - y[..., 0], y[..., 5] - y[..., 1]], axis=-1)
+
+        return segment_min_norm(rel(np.asarray(a, dtype=float)), rel(np.asarray(b, dtype=float))) <= self.eta
+
+    def clearance(self, x):
+        return self.distance(x), self.eta, "distance [m]"
