@@ -4,11 +4,11 @@
     python bench/train.py quality --data TRAIN_DIR --test TEST_DIR [--minutes 5] \
         [--presets intersection/hl-quick,intersection/hl-reference]
 
-``speed``: Case 1 (a,a) at the reference's sizes (spec 2.3, 6): SL on 1 000 trajectories (31 000 points,
-62 k network rows), HL's phase 2 (the same plus 30 000 collocation points: 122 k rows) and SSL (61 000
-collocation points: 122 k rows). Each is timed twice in the same process: through ``nashlab train``'s
-pipeline (Lightning Trainer, step-driven datamodule, logging) and as a plain full-batch loop (the same
-learner's loss terms and Adam on a batch built once, nothing else); the ratio is the pipeline's overhead.
+``speed``: Case 1 (a,a) at the reference's sizes (docs/reference-protocol.md#data-sets and #timings): SL on 1 000
+trajectories (31 000 points, 62 k network rows), HL's phase 2 (the same plus 30 000 collocation points: 122 k
+rows) and SSL (61 000 collocation points: 122 k rows). Each is timed twice in the same process: through
+``nashlab train``'s pipeline (Lightning Trainer, step-driven datamodule, logging) and as a plain full-batch loop
+(the same learner's loss terms and Adam on a batch built once, nothing else); the ratio is the pipeline's overhead.
 Ground truth is synthetic (the right format and size; values do not matter for speed). Wall-clock and
 process CPU seconds per iteration are both printed: on a shared machine only the latter is stable.
 

@@ -1,4 +1,4 @@
-"""Data for the paper's 1-D toy (:class:`games.toy.Toy1D`, spec 5).
+"""Data for the paper's 1-D toy (:class:`games.toy.Toy1D`, docs/reference-protocol.md#toy).
 
 * ``supervised``: the toy's supervised points ``(x, V)`` with gradient target 0 (the reference's
   ``(-0.75, -1)`` and ``(0.25, 0)``), every step;

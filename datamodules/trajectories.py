@@ -2,8 +2,9 @@
 
 Each saved row ``(t, x, costate_1, costate_2, V_1, V_2)`` of a trajectory becomes one point with time to
 go ``tau = T - t`` computed per row (the reference reversed the whole concatenated time row, which is only
-right when every trajectory has the same uniform grid; spec 9). Train and validation sets are split by
-trajectory, never by point, so no validation trajectory leaks into training through its neighbours.
+right when every trajectory has the same uniform grid; docs/reference-protocol.md#known-bugs). Train and validation
+sets are split by trajectory, never by point, so no validation trajectory leaks into training through its
+neighbours.
 """
 
 from __future__ import annotations

@@ -1,33 +1,32 @@
-"""Incomplete information (spec 3): both players hold a common belief over both players' types and
-rationality levels, update it by Bayes' rule from the actions they observe, and act on the value network
-of the type pair they currently find most likely.
+"""Incomplete information (docs/reference-protocol.md#incomplete-information): both players hold a common
+belief over both players' types and rationality levels, update it by Bayes' rule from the actions they
+observe, and act on the value network of the type pair they currently find most likely.
 
 Shapes: ``N`` starts, ``H`` hypotheses per player (``types x rationalities``, 4 by default, so the joint
 table is ``[N, H, H]`` = 16 hypotheses per start), ``A`` discrete actions, ``M`` type pairs (4).
 
 * **Hypotheses** per player ``beta = (theta, lambda_r)`` in the order ``[(na, 0.1), (na, 0.5), (a, 0.1),
   (a, 0.5)]`` (the reference's ``[(5, 0.1), (5, 0.5), (1, 0.1), (1, 0.5)]``).
-* **Prior** (common, spec 3.2): per player, ``P(theta) = w`` for the believed type and ``1 - w`` shared by
-  the others, the same for ``lambda_r``; the joint is the product over both players (``w = 0.8``; believed
-  ``na`` is the paper's ``p_i = Pr(theta_i = a) = 0.2``, believed ``a`` its ``0.8``).
-* **Likelihood** (spec 3.3): the Boltzmann model over the action grid ``{-5, ..., 10}`` of the
-  instantaneous Hamiltonian ``h_i`` of the hypothesised type pair's value network (its gradient, the
-  pair's running loss, the other player's control fixed to its observed action):
-  ``P(u_i | x, beta_1, beta_2) = exp(lambda_r,i h_i(u_i)) / sum_a exp(lambda_r,i h_i(a))``.
-  (For these separable control-affine games the other player's control and the collision term shift
-  ``h_i`` by a constant and cancel.)
+* **Prior** (common, docs/reference-protocol.md#belief-prior): per player, ``P(theta) = w`` for the believed type
+  and ``1 - w`` shared by the others, the same for ``lambda_r``; the joint is the product over both players (``w =
+  0.8``; believed ``na`` is the paper's ``p_i = Pr(theta_i = a) = 0.2``, believed ``a`` its ``0.8``).
+* **Likelihood** (docs/reference-protocol.md#belief-likelihood): the Boltzmann model over the action grid ``{-5,
+  ..., 10}`` of the instantaneous Hamiltonian ``h_i`` of the hypothesised type pair's value network (its gradient,
+  the pair's running loss, the other player's control fixed to its observed action): ``P(u_i | x, beta_1, beta_2)
+  = exp(lambda_r,i h_i(u_i)) / sum_a exp(lambda_r,i h_i(a))``. (For these separable control-affine games the other
+  player's control and the collision term shift ``h_i`` by a constant and cancel.)
 * **Update** at every frame ``k >= 1`` from the previous state ``x_{k-1}`` and the actions just taken:
   ``post ∝ P(u_1 | .) P(u_2 | .) b_{k-1}``, then ``b_k = (1 - m) post + m * target`` with ``m = 0.05``.
   ``mix_target="initial"`` (default) mixes toward the initial belief, as the paper and the reference's
   comment intend; ``mix_target="previous"`` reproduces the reference code, which mixes with ``b_{k-1}``.
-* **Decisions** (spec 3.4): *empathetic*: the arg-max pair ``(beta_1, beta_2)`` of the table; player 1
-  acts with the network of ``(theta_1 true, theta_2 hat)``, player 2 with ``(theta_1 hat, theta_2 true)``.
-  *Non-empathetic*: player ``i`` conditions the table on its own true ``beta_i`` (row or column) and takes
-  the other's arg-max. The action is the arg-max of ``h_i`` over the action grid with the other's last
+* **Decisions** (docs/reference-protocol.md#belief-decisions): *empathetic*: the arg-max pair ``(beta_1, beta_2)``
+  of the table; player 1 acts with the network of ``(theta_1 true, theta_2 hat)``, player 2 with ``(theta_1 hat,
+  theta_2 true)``. *Non-empathetic*: player ``i`` conditions the table on its own true ``beta_i`` (row or column)
+  and takes the other's arg-max. The action is the arg-max of ``h_i`` over the action grid with the other's last
   action fixed (0 at the first frame); the rationality does not enter the decision.
-* **Simulation** (spec 3.5): ``dt = 0.05 s``, 35 steps (36 states, ``t in [0, 1.75] s``), speeds clipped
-  to ``[0, 40]`` after ``v += u dt``, positions by the trapezoid ``d += (v_k + v_{k+1}) dt / 2``; the safety
-  test is the game's collision test on the 36 samples.
+* **Simulation** (docs/reference-protocol.md#belief-simulation): ``dt = 0.05 s``, 35 steps (36 states, ``t in [0,
+  1.75] s``), speeds clipped to ``[0, 40]`` after ``v += u dt``, positions by the trapezoid ``d += (v_k + v_{k+1})
+  dt / 2``; the safety test is the game's collision test on the 36 samples.
 
 Every setting is a field of :class:`BeliefSettings`; :func:`table3` produces the paper's Table III for any
 methods.
@@ -53,7 +52,8 @@ MIX_TARGETS = ("initial", "previous")
 
 @dataclass(frozen=True)
 class BeliefSettings:
-    """One incomplete-information experiment (defaults: the reference's, spec 3)."""
+    """One incomplete-information experiment (defaults: the reference's,
+    docs/reference-protocol.md#incomplete-information)."""
 
     true_types: tuple[str, str] = ("na", "na")
     true_rationality: tuple[float, float] = (0.5, 0.5)
@@ -116,7 +116,7 @@ def _marginal(values, believed, weight) -> np.ndarray:
 
 
 def prior_table(settings: BeliefSettings) -> np.ndarray:
-    """The common prior ``[H, H]`` over ``(beta_1, beta_2)`` (spec 3.2)."""
+    """The common prior ``[H, H]`` over ``(beta_1, beta_2)`` (docs/reference-protocol.md#belief-prior)."""
     per_player = []
     for i in range(2):
         pt = _marginal(settings.types, settings.believed_types[i], settings.prior_weight)
@@ -152,7 +152,8 @@ def bayes_update(belief: torch.Tensor, loglik: torch.Tensor, initial: torch.Tens
 
 
 def estimate_types(belief: torch.Tensor, settings: BeliefSettings) -> tuple[torch.Tensor, torch.Tensor]:
-    """Type indices ``(theta_1_hat, theta_2_hat)``, each ``[N]``, that players 2 and 1 act on (spec 3.4).
+    """Type indices ``(theta_1_hat, theta_2_hat)``, each ``[N]``, that players 2 and 1 act on
+    (docs/reference-protocol.md#belief-decisions).
 
     Player 1 estimates player 2's type, player 2 player 1's: from the joint arg-max of ``belief[N, H, H]``
     (empathetic) or from the arg-max of the row / column of its own true ``beta`` (non-empathetic).
@@ -205,7 +206,8 @@ class BeliefSimulator:
         return pairs
 
     def log_likelihood(self, games, x, p_all, u, s: BeliefSettings) -> torch.Tensor:
-        """``log P(u_1 | .) + log P(u_2 | .)`` per hypothesis, ``[N, H, H]`` (spec 3.3).
+        """``log P(u_1 | .) + log P(u_2 | .)`` per hypothesis, ``[N, H, H]``
+        (docs/reference-protocol.md#belief-likelihood).
 
         ``games[M]`` are the base game with each type pair's types, ``p_all[M, N, 2, n]`` the pairs'
         costates at ``x[N, n]``, ``u[N, 2]`` the observed actions.
@@ -231,7 +233,8 @@ class BeliefSimulator:
 
     def decide(self, games, x, p_all, last, belief, s: BeliefSettings) -> torch.Tensor:
         """Both players' actions ``[N, 2]``: arg-max of ``h_i`` over the action grid with the network of the
-        type pair each player acts on (spec 3.4) and the other's last action ``last[N, 2]`` fixed."""
+        type pair each player acts on (docs/reference-protocol.md#belief-decisions) and the other's last action
+        ``last[N, 2]`` fixed."""
         N, K = x.shape[0], len(s.types)
         grid = torch.as_tensor(s.actions, dtype=x.dtype)
         theta1_hat, theta2_hat = estimate_types(belief, s)

@@ -28,7 +28,8 @@ At every sample both players' controls are the game's Hamiltonian maximiser at t
 Optional ``state_bounds`` clip the driven components after their update (the incomplete-information
 simulator clips speeds to ``[0, 40]``).
 
-"Actual" values along the closed-loop trajectory (spec 2.6, used to colour the trajectory figures):
+"Actual" values along the closed-loop trajectory (docs/reference-protocol.md#evaluation; they colour the
+trajectory figures):
 ``V_i(t_j) = V_i^T(x_K) - sum_{k=j..K} l_i(x_k, u_k) dt`` with the game's running loss (soft penalty,
 the game's ``gamma``, 5 by default) -- the reference's right-inclusive Riemann sum over all ``K + 1``
 samples (``value_rule="reference"``; the control at the last sample is computed but never applied).
@@ -227,8 +228,8 @@ def rollout(game, oracle: CostateOracle, x0, dt: float = 0.02, steps: int | None
 
     ``costate_gain`` multiplies the costates before the Hamiltonian maximiser (``u = controls(gain p)``);
     1 is the correct feedback law. The reference's tanh closed-loop script divides the network's scaled
-    gradient by a hard-wired 10 whatever the model's output scale ``s`` (spec 2.6, 9), i.e. its
-    ``gain = s / 10``: 0.1 for the (a,a) SL/HL models (s = 1). Setting it reproduces that script's numbers.
+    gradient by a hard-wired 10 whatever the model's output scale ``s`` (docs/reference-protocol.md#evaluation),
+    i.e. its ``gain = s / 10``: 0.1 for the (a,a) SL/HL models (s = 1). Setting it reproduces that script's numbers.
 
     ``steps`` defaults to ``round(horizon / dt)`` (150 for the 3 s games at 0.02 s). The state is kept in
     ``dtype`` (float64 by default; the oracle casts to the model's dtype); ``device`` defaults to the

@@ -44,7 +44,8 @@ OUTPUT_FILES = ("trajectories.csv", "summary.json", "rollout.npz", "trajectories
 
 @dataclass(frozen=True)
 class EvalSettings:
-    """Closed-loop settings; the defaults are the reference's (spec 2.6, 4.5)."""
+    """Closed-loop settings; the defaults are the reference's (docs/reference-protocol.md#evaluation and
+    #narrow-road-evaluation)."""
 
     dt: float = 0.02
     steps: int | None = None  # round(horizon / dt): 150 for the 3 s games

@@ -3,8 +3,8 @@
 Phase 1, steps ``[0, method.supervised_steps)``: batch key ``supervised``; terms ``loss_value`` and
 ``loss_costate``. Phase 2: batch keys ``supervised`` and ``collocation``; terms ``loss_value`` and
 ``loss_costate`` (supervised points), ``loss_boundary`` (collocation points at the terminal time) and
-``loss_hji`` over every row, supervised and collocation (spec 2.5.3). Both kinds of points go through the
-network in one pass.
+``loss_hji`` over every row, supervised and collocation (docs/reference-protocol.md#hybrid). Both kinds of points go
+through the network in one pass.
 """
 
 from __future__ import annotations

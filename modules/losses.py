@@ -10,12 +10,14 @@ reference's normalisers apply unchanged.
   (the reference's L1 sum; the paper writes a norm).
 * :func:`loss_boundary`: the terminal (Dirichlet) error ``V_hat(tau=0) - s V(T, x)``: ``l1`` sums its
   absolute values, ``l2`` is its Euclidean norm (not squared), the reference's choice in HL.
-* :func:`hji_residual` / :func:`loss_hji`: the HJI residual in time to go of each player (spec 1.3),
+* :func:`hji_residual` / :func:`loss_hji`: the HJI residual in time to go of each player
+  (docs/reference-protocol.md#conventions),
   ``r_i = dV_hat_i/dtau - s h_i(x, lambda_hat / s, u*)`` with ``h_i = lambda_i . f(x, u*) - l_i(x, u*; gamma)``
   and ``u* = game.controls(lambda_hat / s)``, the game's closed-form maximiser applied to the network's own
   de-scaled gradients; running loss at the penalty shape ``gamma`` (value hardening's current one).
   ``r_i = 0`` is ``dV/dt + lambda . f - l = 0`` since ``dV/dt = -dV/dtau``. Each player's running loss
-  and dynamics use the physical player indices (spec 1.4), so player 2's Hamiltonian uses its own costate.
+  and dynamics use the physical player indices (docs/reference-protocol.md#conventions), so player 2's
+  Hamiltonian uses its own costate.
 * :func:`source_residual`: the toy's ``V' - s delta_a(x)``.
 """
 

@@ -4,8 +4,8 @@
 network (``in -> 64`` and ``3 x 64 -> 64``, all activated, then ``64 -> 1``) is ``width=64, depth=4``:
 12 929 parameters for Case 1, 13 185 for Case 2.
 
-Activations (spec 1.6), each with its own weight initialisation; biases keep PyTorch's default
-``U(-1/sqrt(fan_in), 1/sqrt(fan_in))``:
+Activations (docs/reference-protocol.md#network), each with its own weight initialisation; biases keep PyTorch's
+default ``U(-1/sqrt(fan_in), 1/sqrt(fan_in))``:
 
 * ``tanh``: Xavier-normal weights on every layer, the output layer included;
 * ``relu`` and ``gelu`` (exact erf): Kaiming-normal, fan-in mode, ReLU gain, every layer;
@@ -25,8 +25,8 @@ The swap is only right when the game is symmetric under exchanging the players, 
 V_1(x_2, x_1)``: Case 1 with equal types and Case 2. With mixed types, (a,na) or (na,a), the two players
 solve different problems, so one swap network receives, for the same input ``(p, q)``, the target of "a
 type-theta_1 player at p facing theta_2 at q" from player 1's rows and "a type-theta_2 player at p facing
-theta_1 at q" from player 2's rows (spec 9) and must average two different functions; use ``two_head`` for
-mixed types.
+theta_1 at q" from player 2's rows (docs/reference-protocol.md#known-bugs) and must average two different
+functions; use ``two_head`` for mixed types.
 
 Gradients: :meth:`ValueNetwork.value_and_gradients` takes one autograd pass w.r.t. the network's own
 input rows (each row's gradient is its own), so both players' costates over the whole state cost one

@@ -74,7 +74,8 @@ def _sigma(d, theta, game):
 
 
 def reference_loop_intersection(game, model, x0, dt=0.02, steps=150):
-    """The reference's closed loop, one trajectory, one step and one player at a time (spec 2.6)."""
+    """The reference's closed loop, one trajectory, one step and one player at a time
+    (docs/reference-protocol.md#evaluation)."""
     xs, us = [], []
     x = [float(v) for v in x0]
     for k in range(steps + 1):
@@ -105,7 +106,8 @@ def reference_loop_intersection(game, model, x0, dt=0.02, steps=150):
 
 
 def reference_loop_narrow_road(game, model, x0, dt=0.02, steps=150):
-    """The reference's Case-2 loop (spec 4.5): psi, v first, then positions with the new psi and v."""
+    """The reference's Case-2 loop (docs/reference-protocol.md#narrow-road-evaluation): psi, v first, then positions
+    with the new psi and v."""
     xs = []
     x = [float(v) for v in x0]
     for k in range(steps + 1):

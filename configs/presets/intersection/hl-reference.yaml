@@ -1,4 +1,4 @@
-# Hybrid learning (HL), Case 1, types (a,a): the reference schedule (spec 2.3, 2.5.3).
+# Hybrid learning (HL), Case 1, types (a,a): the reference schedule (docs/reference-protocol.md#data-sets, #hybrid).
 # Phase 1: 100 000 steps of SL on all training trajectories (the reference: 1 000, 62 k player rows).
 # Phase 2: 100 000 steps of SL + ||D||_2 / 15 + sum|r| / 200 with 30 000 collocation points per step
 # (1 000 pinned at t = T), the window growing over K = 100 000 steps from the start of phase 2; the HJI

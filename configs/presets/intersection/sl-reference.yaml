@@ -1,4 +1,4 @@
-# Supervised learning (SL), Case 1, types (a,a): the reference schedule (spec 1.5-1.7, 2.3-2.5.1).
+# Supervised learning (SL), Case 1, types (a,a): the reference schedule (docs/reference-protocol.md#normalisation to #supervised).
 # 100 000 full-batch iterations on every training trajectory (the reference: 1 700 trajectories,
 # 105.4 k player rows), Adam lr 2e-5, E_v / 40 + E_lambda / 120 (sums over points, not means), s = 1.
 description: SL, intersection (a,a), reference schedule

@@ -1,4 +1,4 @@
-# Self-supervised learning (SSL), Case 1, types (a,a): the reference schedule (spec 2.3, 2.5.2).
+# Self-supervised learning (SSL), Case 1, types (a,a): the reference schedule (docs/reference-protocol.md#data-sets, #self-supervised).
 # 61 000 collocation points per step (122 k player rows), uniform in X_HJ; 10 000 boundary-only
 # pre-training steps (all points at t = T), then the time window grows linearly to the full horizon over
 # K = 260 000 steps with 1 000 points pinned at t = T. sum|D| / 10 + sum|r| / 200 (L1 Dirichlet), s = 0.1.

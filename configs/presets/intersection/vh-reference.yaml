@@ -1,4 +1,4 @@
-# Value hardening (VH), Case 1, types (a,a): the reference schedule (spec 2.5.4).
+# Value hardening (VH), Case 1, types (a,a): the reference schedule (docs/reference-protocol.md#hardening).
 # The SSL loss and sampler (61 000 points, 1 000 at t = T, L1 Dirichlet, s = 0.1) with the collision
 # penalty's sigmoid shape gamma stepping through 50 evenly spaced values 0.001 -> 5, 5 400 steps each
 # (270 000 in all), warm-started (one continuous run keeps the Adam state). Pre-training (1 000 steps) and

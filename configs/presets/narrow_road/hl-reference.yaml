@@ -1,5 +1,5 @@
-# Hybrid learning (HL), Case 2: the reference schedule (spec 4.3-4.4), the player swap done right
-# (spec 4.4 bug 3). 100 000 SL steps (E_v / 40 + E_lambda / 500), then 100 000 steps adding
+# Hybrid learning (HL), Case 2: the reference schedule (docs/reference-protocol.md#narrow-road-learning), the player swap done right
+# (docs/reference-protocol.md#narrow-road-bugs, bug 3). 100 000 SL steps (E_v / 40 + E_lambda / 500), then 100 000 steps adding
 # ||D||_2 / 15 + sum|r| / 1000 on 30 000 collocation points per step (1 000 at t = T), K = 100 000. s = 1.
 description: HL, narrow road, reference schedule
 game: {name: narrow_road}

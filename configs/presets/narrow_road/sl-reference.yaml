@@ -1,4 +1,4 @@
-# Supervised learning (SL), Case 2 (narrow road): the reference schedule (spec 4.3-4.4).
+# Supervised learning (SL), Case 2 (narrow road): the reference schedule (docs/reference-protocol.md#narrow-road-learning).
 # 100 000 full-batch steps on every training trajectory (the reference: 1 450 trajectories, 89.9 k player
 # rows), E_v / 40 + E_lambda / 500 (8 costate components per player), s = 1.
 description: SL, narrow road, reference schedule

@@ -1,5 +1,5 @@
-# Self-supervised learning (SSL), Case 2: the reference schedule (spec 4.3-4.4), with the reference's
-# Case-2 bugs fixed (spec 4.4: each player's own lateral target, player 2's own speed costate).
+# Self-supervised learning (SSL), Case 2: the reference schedule (docs/reference-protocol.md#narrow-road-learning), with the reference's
+# Case-2 bugs fixed (docs/reference-protocol.md#narrow-road-bugs: each player's own lateral target, player 2's own speed costate).
 # 10 000 boundary-only pre-training steps with all 61 000 points at t = T, then K = 350 000 curriculum
 # steps (1 000 points pinned at t = T); sum|D| / 15 + sum|r| / 1000, L1 Dirichlet, s = 1.
 description: SSL, narrow road, reference schedule

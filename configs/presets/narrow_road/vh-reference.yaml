@@ -1,4 +1,4 @@
-# Value hardening (VH), Case 2: the reference schedule (spec 4.4): 50 gamma values 0.001 -> 5, 7 200 steps
+# Value hardening (VH), Case 2: the reference schedule (docs/reference-protocol.md#narrow-road-learning): 50 gamma values 0.001 -> 5, 7 200 steps
 # each (360 000 in all); the first gamma step holds the 1 000 pre-training steps and the K = 6 200 window
 # growth. SSL loss (sum|D| / 15 + sum|r| / 1000, L1), 61 000 points, 1 000 at t = T, s = 1.
 description: VH, narrow road, reference schedule

@@ -1,4 +1,4 @@
-# The paper's 1-D toy (spec 5), hybrid: 1 000 SL steps, then SL + boundary + residual terms (unit
+# The paper's 1-D toy (docs/reference-protocol.md#toy), hybrid: 1 000 SL steps, then SL + boundary + residual terms (unit
 # normalisers, L1) on the two SL points plus the two SSL points; 20 000 steps in all. Expected: the jump.
 description: toy, HL
 game: {name: toy, params: {a: 1.0e-7}}

@@ -1,4 +1,4 @@
-# The paper's 1-D toy (spec 5), supervised: the two points (-0.75, -1) and (0.25, 0) with gradient target 0,
+# The paper's 1-D toy (docs/reference-protocol.md#toy), supervised: the two points (-0.75, -1) and (0.25, 0) with gradient target 0,
 # sum|V - V*| + sum|V'|; 1 000 steps, 1-4-4-1 tanh, lr 2e-3. Expected: the jump is recovered.
 description: toy, SL
 game: {name: toy, params: {a: 1.0e-7}}

@@ -1,4 +1,4 @@
-# The paper's 1-D toy (spec 5), self-supervised: per step one point at the boundary x = 1 and one uniform
+# The paper's 1-D toy (docs/reference-protocol.md#toy), self-supervised: per step one point at the boundary x = 1 and one uniform
 # in [-1, 1]; sum|V(1)| + sum|V' - delta_a| with a = 1e-7; 1-4-4-1 tanh network, Adam lr 2e-3.
 # Expected outcome (paper, Figure 1): the flat V = 0, missing the jump.
 description: toy, SSL (collapses to the flat solution)

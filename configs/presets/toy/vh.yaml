@@ -1,4 +1,4 @@
-# The paper's 1-D toy (spec 5), value hardening: the source width a steps through 80 values 0.5 -> 1e-6,
+# The paper's 1-D toy (docs/reference-protocol.md#toy), value hardening: the source width a steps through 80 values 0.5 -> 1e-6,
 # 3 000 steps each, warm-started; 300 points per step, 80 at the boundary, the rest uniform; 1-6-6-1 tanh.
 # Differs from the reference toy script: no extra importance samples in [-a, a] and no switch-off of the
 # residual below a = 0.05 (the paper's point is that without them hardening loses its informative samples).
