@@ -1,6 +1,6 @@
 """Sweep throughput: two local workers against one, and what a trial costs beyond its training.
 
-    python bench/sweeps.py [--trials 8] [--steps 600] [--workdir DIR]
+    python bench/sweep_workers.py [--trials 8] [--steps 600] [--workdir DIR]
 
 Runs the same small sweep (the shipped ``table2-boundary-norm`` spec at test size: a few ground-truth
 starts, ``--steps`` steps a trial) twice in fresh stores, with ``--workers 1`` and then ``--workers 2``
