@@ -16,9 +16,10 @@ PROTOCOL = ROOT / "docs" / "reference-protocol.md"
 
 
 def tracked_text_files() -> list[Path]:
+    """The repository's text files, this test file left out (its patterns are not citations)."""
     names = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
     return [ROOT / n for n in names if n.endswith((".py", ".md", ".yaml", ".yml", ".sh", ".toml"))
-            and (ROOT / n).is_file()]
+            and (ROOT / n).is_file() and (ROOT / n).resolve() != Path(__file__).resolve()]
 
 
 def anchors(markdown: str) -> set[str]:
@@ -53,7 +54,5 @@ def test_relative_links_of_the_docs_resolve():
 def test_nothing_points_outside_the_repository():
     outside = re.compile(r"\.\./shared|/work/|shared/spec")  # the development machine's paths, never a user's
     for path in tracked_text_files():
-        if path == Path(__file__).resolve():
-            continue
         for number, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
             assert not outside.search(line), f"{path.relative_to(ROOT)}:{number} points outside the repository"
