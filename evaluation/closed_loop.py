@@ -48,6 +48,8 @@ import numpy as np
 import torch
 
 from evaluation.choices import INTEGRATORS, VALUE_RULES
+from games import integrate
+from games.integrate import masks
 
 log = logging.getLogger(__name__)
 
@@ -146,45 +148,13 @@ def analytic_costates(game) -> CostateOracle:
 
 # --------------------------------------------------------------------------- integration
 def _masks(game, like: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """0/1 masks ``[n]`` of the control-driven components and of the others."""
-    driven = torch.zeros(game.state_dim, dtype=like.dtype, device=like.device)
-    driven[[*game.driven_indices(0), *game.driven_indices(1)]] = 1.0
-    return driven, 1.0 - driven
-
-
-def _clip(x: torch.Tensor, bounds) -> torch.Tensor:
-    return x if bounds is None else torch.maximum(torch.minimum(x, bounds[1]), bounds[0])
+    return masks(game, like)
 
 
 def step(game, x: torch.Tensor, controls, dt: float, integrator: str = "semi_implicit", state_bounds=None,
          masks=None, oracle_controls=None, t: torch.Tensor | None = None) -> torch.Tensor:
-    """One step ``x[N, n] -> x[N, n]`` of length ``dt`` under ``controls`` (list of ``[N, m_i]``).
-
-    ``state_bounds`` is ``None`` or ``(lower[n], upper[n])`` applied to the driven components.
-    ``oracle_controls(t[N], x[N, n]) -> controls`` with ``t`` makes ``"rk4"`` recompute the controls at
-    every stage (continuous feedback); without it the controls are held.
-    """
-    driven, rest = masks if masks is not None else _masks(game, x)
-    if integrator == "semi_implicit":
-        half = _clip(x + dt * game.dynamics(x, controls) * driven, state_bounds)
-        return half + dt * game.dynamics(half, controls) * rest
-    if integrator == "trapezoid":
-        f = game.dynamics(x, controls)
-        half = _clip(x + dt * f * driven, state_bounds)
-        return half + 0.5 * dt * (f + game.dynamics(half, controls)) * rest
-    if integrator == "euler":
-        return _clip(x + dt * game.dynamics(x, controls), state_bounds)
-    if integrator == "rk4":
-        def f(s, y):
-            u = controls if oracle_controls is None else oracle_controls(t + s, y)
-            return game.dynamics(y, u)
-
-        k1 = f(0.0, x)
-        k2 = f(0.5 * dt, x + 0.5 * dt * k1)
-        k3 = f(0.5 * dt, x + 0.5 * dt * k2)
-        k4 = f(dt, x + dt * k3)
-        return _clip(x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4), state_bounds)
-    raise ValueError(f"integrator: {integrator!r} is unknown; choose one of {INTEGRATORS}")
+    """One step of :func:`games.integrate.step` (the one integrator of closed loop, Nash gap and rollouts)."""
+    return integrate.step(game, x, controls, dt, integrator, state_bounds, masks, oracle_controls, t)
 
 
 # --------------------------------------------------------------------------- rollouts

@@ -285,6 +285,31 @@ class DifferentialGame(abc.ABC):
         """``V_i(T, x) = -c_i(x)``, ``[..., 2]``."""
         return -self.terminal_loss(x)
 
+    def costate_rate(self, x, costates, gamma=None, penalty_scale: float = 1.0):
+        """Pontryagin's costate equation ``dp_i/dt = -dh_i/dx = -(da/dx)^T p_i + s dq_i/dx`` at fixed controls
+        (``B`` is constant, so the controls drop out), ``[..., 2, n]`` for ``x[..., n]``, ``costates[..., 2, n]``.
+
+        The one statement of it: the PMP solver integrates it (numpy, from the game's analytic
+        ``drift_jacobian`` and ``state_cost_derivatives``), the Pontryagin-rollout learner integrates it
+        backward along its own trajectories (torch, by autograd through ``drift`` and ``state_cost``, on any
+        device; the costates are held constant). A test checks that the two routes agree."""
+        gamma = self._gamma(gamma)
+        if not ops._is_torch(x):
+            gq, _ = self.state_cost_derivatives(x, gamma)
+            return -np.einsum("...kn,...ik->...in", self.drift_jacobian(x), costates) + penalty_scale * gq
+        import torch
+
+        with torch.enable_grad():
+            y = x.detach().requires_grad_(True)
+            drift, cost = self.drift(y), self.state_cost(y, gamma)
+            p = costates.detach()
+            rates = []
+            for i in range(2):
+                a_p = torch.autograd.grad((drift * p[..., i, :]).sum(), y, retain_graph=True)[0]
+                dq = torch.autograd.grad(cost[..., i].sum(), y, retain_graph=i == 0, allow_unused=True)[0]
+                rates.append(-a_p + penalty_scale * (torch.zeros_like(y) if dq is None else dq))
+        return torch.stack(rates, dim=-2)
+
     def plans(self, t: np.ndarray, x0: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """Candidate open-loop plans ``(u_1[len(t), m_1], u_2[len(t), m_2])`` that seed the Pontryagin
         solver's guesses: by default the reference's four extreme action pairs (per player the last

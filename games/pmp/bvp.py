@@ -61,9 +61,7 @@ class PMPSystem:
         game, s = self.game, self.scale
         u = game.controls(P)
         f = game.dynamics(x, u)
-        gq, _ = game.state_cost_derivatives(x, self.gamma)
-        ax = game.drift_jacobian(x)
-        pdot = -np.einsum("mkn,mik->min", ax, P) + s * gq
+        pdot = game.costate_rate(x, P, self.gamma, s)
         l = game.effort(u) + s * game.state_cost(x, self.gamma)
         return np.concatenate([f, pdot.reshape(len(Y), -1), -l], axis=1).T
 
