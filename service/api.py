@@ -12,6 +12,10 @@
   ``POST /{kind}/{name}/cancel``: no further trial starts (running ones finish).
 * ``GET /health``.
 
+Status answers (the ``GET`` routes but ``/health``) come from the study's last read when it is at most
+``Settings.status_max_age`` (1 s) old, rendered to JSON once per read (see :mod:`service.api_views`); with a
+read at hand they are answered on the event loop, without a worker thread or a store round trip.
+
 Security: a bearer token (``Authorization: Bearer TOKEN``, compared in constant time) guards every route but
 ``/health`` and the docs when the API has one; ``nashlab serve`` requires one to listen beyond loopback.
 Specs are data (safe YAML, strict models, shipped presets only, no file paths); bodies are capped; every
@@ -25,19 +29,20 @@ from __future__ import annotations
 import hmac
 import json
 import logging
+from collections.abc import Callable
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
 from typing import Any, Literal
 
 from fastapi import Depends, FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
-from pydantic import BaseModel
+from fastapi.responses import JSONResponse, Response
+from pydantic import BaseModel, TypeAdapter
 from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException
 
 from configs.sweep_spec import load_spec_text, parse_spec
-from service.api_views import Conflict, Limits, NotFound, Studies, Unavailable
+from service.api_views import Conflict, Limits, NotFound, Studies, Unavailable, View
 from sweeps.runner import Stores
 
 log = logging.getLogger(__name__)
@@ -57,6 +62,8 @@ class Settings:
     monitor_seconds: float = 5.0
     #: ground-truth processes of a preparation
     jobs: int = 1
+    #: seconds a study's read answers status requests (0: every request reads the stores)
+    status_max_age: float = 1.0
 
 
 # ------------------------------------------------------------------------------------ schemas
@@ -119,7 +126,7 @@ def _scheme(url: str) -> str:
 
 # ------------------------------------------------------------------------------------ requests
 def _bearer(settings: Settings):
-    def check(request: Request) -> None:
+    async def check(request: Request) -> None:  # no I/O: on the event loop, not in a worker thread
         if settings.token is None:
             return
         scheme, _, given = request.headers.get("authorization", "").partition(" ")
@@ -169,7 +176,7 @@ _SPEC_BODY = {"requestBody": {"required": True, "content": {
 
 # ------------------------------------------------------------------------------------ the app
 def create_app(settings: Settings) -> FastAPI:
-    studies = Studies(settings.stores, settings.limits)
+    studies = Studies(settings.stores, settings.limits, max_age=settings.status_max_age)
     monitor = None
     if settings.monitor_seconds > 0:
         from service.api_jobs import Monitor
@@ -221,12 +228,67 @@ def create_app(settings: Settings) -> FastAPI:
         return {"status": "ok", "storage": _scheme(settings.stores.storage_url),
                 "tracking": _scheme(settings.stores.tracking_uri)}
 
+    answers = Answers(studies)
     for plural, kind in KINDS.items():
-        _routes(app, studies, settings, plural, kind, guarded)
+        _routes(app, studies, answers, settings, plural, kind, guarded)
     return app
 
 
-def _routes(app: FastAPI, studies: Studies, settings: Settings, plural: str, kind: str, guarded) -> None:
+_ROWS = TypeAdapter(list[dict[str, Any]])
+
+
+class Answers:
+    """Status answers as JSON bytes, rendered once per read of a study (kept in the read's ``memo``)."""
+
+    def __init__(self, studies: Studies):
+        self.studies = studies
+
+    def _rendered(self, view: View | None, key: str, make: Callable[[View], bytes], ready: bool) -> bytes | None:
+        if view is None or (ready and key not in view.memo):
+            return None
+        return view.memoized(key, lambda: make(view))
+
+    def _summary(self, view: View) -> bytes:
+        return StudySummary(**self.studies.summary(view)).model_dump_json().encode()
+
+    def detail(self, name: str, kind: str, ready: bool = False) -> bytes | None:
+        """The detail answer; with ``ready``, only when it is at hand (None: read or render it in a thread)."""
+        view = self.studies.peek(name, kind) if ready else self.studies.view(name, kind)
+        return self._rendered(view, "detail.json", lambda v: StudyDetail(**self.studies.detail(v)).model_dump_json()
+                              .encode(), ready)
+
+    def trials(self, name: str, kind: str, ready: bool = False) -> bytes | None:
+        view = self.studies.peek(name, kind) if ready else self.studies.view(name, kind)
+        return self._rendered(view, "trials.json", lambda v: _ROWS.dump_json(self.studies.trial_rows(v)), ready)
+
+    def listing(self, kind: str, ready: bool = False) -> bytes | None:
+        names = self.studies.peek_names(kind) if ready else self.studies.names(kind)
+        if names is None:
+            return None
+        parts = []
+        for name in names:
+            try:
+                part = self._rendered(self.studies.peek(name) if ready else self.studies.view(name), "summary.json",
+                                      self._summary, ready)
+            except NotFound:  # deleted since the list was read
+                continue
+            if part is None:
+                return None
+            parts.append(part)
+        return b'{"studies":[' + b",".join(parts) + b"]}"
+
+
+async def _answer(render: Callable[..., bytes | None], *args) -> Response:
+    """``render(*args, ready=True)`` on the event loop when the answer is at hand, else ``render(*args)`` (which
+    may read the stores) in a worker thread."""
+    body = render(*args, ready=True)
+    if body is None:
+        body = await run_in_threadpool(render, *args)
+    return Response(body, media_type="application/json")
+
+
+def _routes(app: FastAPI, studies: Studies, answers: Answers, settings: Settings, plural: str, kind: str,
+            guarded) -> None:
     @app.post(f"/{plural}", response_model=StudyDetail, status_code=201, dependencies=guarded,
               openapi_extra=_SPEC_BODY, summary=f"submit a {kind} spec", tags=[plural])
     async def submit(request: Request):
@@ -237,18 +299,18 @@ def _routes(app: FastAPI, studies: Studies, settings: Settings, plural: str, kin
 
     @app.get(f"/{plural}", response_model=StudyList, dependencies=guarded, summary=f"list the {plural}",
              tags=[plural])
-    def listing() -> dict:
-        return {"studies": [studies.describe(name, kind, full=False) for name in studies.names(kind)]}
+    async def listing():
+        return await _answer(answers.listing, kind)
 
     @app.get(f"/{plural}/{{name}}", response_model=StudyDetail, dependencies=guarded,
              summary=f"one {kind}: state, trials, best value, MLflow parent run, table", tags=[plural])
-    def detail(name: str) -> dict:
-        return studies.describe(name, kind)
+    async def detail(name: str):
+        return await _answer(answers.detail, name, kind)
 
     @app.get(f"/{plural}/{{name}}/trials", response_model=list[dict[str, Any]], dependencies=guarded,
              summary="one row per trial", tags=[plural])
-    def trials(name: str) -> list:
-        return studies.trials(name, kind)
+    async def trials(name: str):
+        return await _answer(answers.trials, name, kind)
 
     @app.post(f"/{plural}/{{name}}/cancel", response_model=StudyDetail, dependencies=guarded,
               summary="hand out no further trial (running ones finish)", tags=[plural])

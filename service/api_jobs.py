@@ -26,7 +26,7 @@ import sys
 import threading
 from pathlib import Path
 
-from service.api_views import ERROR_ATTR, FINISHED_ATTR, NotFound, Studies, record_error, utc_now
+from service.api_views import ERROR_ATTR, FINISHED_ATTR, NotFound, Studies, View, record_error, utc_now
 from sweeps import study as st
 from sweeps.runner import CANCELLED_ATTR, DATASETS_ATTR, Stores, remaining
 
@@ -37,16 +37,16 @@ ENV_STORAGE, ENV_WORKDIR, ENV_EXPERIMENT = "NASHLAB_STORAGE_URL", "NASHLAB_WORKD
 MAX_STARTS = 3
 
 
-def due(studies: Studies, name: str) -> str | None:
-    """The job a study needs now: ``prepare``, ``finish`` or None."""
-    study, spec = studies.load(name)
-    attrs = study.user_attrs
+def due(studies: Studies, name: str, view: View | None = None) -> str | None:
+    """The job a study needs now: ``prepare``, ``finish`` or None (from ``view``, else a new read)."""
+    view = view if view is not None else studies.view(name, fresh=True)
+    attrs = view.user_attrs
     if attrs.get(ERROR_ATTR) or attrs.get(FINISHED_ATTR):
         return None
     if DATASETS_ATTR not in attrs:
         return None if attrs.get(CANCELLED_ATTR) else "prepare"
-    state, _ = studies.state(study, spec)
-    if state == "finishing" or (state in ("cancelled", "failed") and not st.counts(study)["running"]):
+    state, _ = studies.state(view, view.spec)
+    if state == "finishing" or (state in ("cancelled", "failed") and not st.counts(view)["running"]):
         return "finish"
     return None
 
@@ -81,7 +81,7 @@ class Monitor(threading.Thread):
                 proc.terminate()
 
     def tick(self) -> None:
-        for name in self.studies.names(submitted=True):
+        for name in self.studies.names(submitted=True, fresh=True):
             try:
                 self.look_after(name)
             except NotFound:  # deleted meanwhile
@@ -90,15 +90,19 @@ class Monitor(threading.Thread):
                 log.error("monitor: study %s: %s", name, _first_line(exc))
 
     def look_after(self, name: str) -> None:
-        study, spec = self.studies.load(name)
-        if DATASETS_ATTR in study.user_attrs:
+        # one read of the study decides everything (and answers the API's next status requests)
+        view = self.studies.view(name, fresh=True)
+        if DATASETS_ATTR in view.user_attrs:
             with self.studies.lock:
-                if st.reap(study, self.studies.storage) and spec.kind == "comparison":
-                    st.enqueue_cells(study, spec.cells(), max_attempts=1 + st.MAX_RETRY)
+                if st.reap(view, self.studies.storage):
+                    if view.spec.kind == "comparison":
+                        study, spec = self.studies.load(name)
+                        st.enqueue_cells(study, spec.cells(), max_attempts=1 + st.MAX_RETRY)
+                    view = self.studies.view(name, fresh=True)
         proc = self.running.get(name)
         if proc is not None and proc.poll() is None:
             return
-        job = due(self.studies, name)
+        job = due(self.studies, name, view)
         key = (name, job)
         if job is None or self.starts.get(key, 0) >= MAX_STARTS:
             return

@@ -1,8 +1,16 @@
 """What the HTTP API does with a study, without HTTP: admit a spec, create its study, describe it, cancel it.
 
 Everything is read from and written to the stores (the Optuna storage and MLflow), never kept in the API
-process, so a restarted API answers exactly as the one before. Nothing here imports torch: specs are
-validated by :mod:`configs.sweep_spec` and :mod:`sweeps.space`, the same code the CLI runs.
+process beyond a short-lived snapshot, so a restarted API answers exactly as the one before. Nothing here
+imports torch: specs are validated by :mod:`configs.sweep_spec` and :mod:`sweeps.space`, the same code the
+CLI runs.
+
+Reading: a study is read in one go (its attributes, directions and every trial: a :class:`View`) and every
+answer about it (state, counts, best value, trial rows) is derived from that read in memory, once per read.
+With ``max_age`` > 0 (the HTTP API: 1 s) a read is shared by the requests of the next ``max_age`` seconds
+(:class:`Snapshots`): at most one read of a study is under way at a time, requests that arrive meanwhile
+take the previous read (when it is at most ``2 * max_age`` old) or wait for the new one. What this API
+process writes (a submission, a cancel) is read again at once; what others write shows within ``max_age``.
 
 A study submitted here goes through these states (``state`` of :func:`describe`):
 ``preparing`` (its ground truth is being generated or found, see :mod:`service.api_jobs`), ``queued``
@@ -13,14 +21,21 @@ preparation was refused: ``message`` says why).
 
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import logging
 import math
 import threading
+import time
+from collections.abc import Callable, Container
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import optuna
+from optuna.study import StudyDirection
+from optuna.trial import FrozenTrial, TrialState
 
 from configs.sweep_spec import PRESET_KEY, ComparisonSpec, SweepSpec
 from sweeps import study as st
@@ -136,30 +151,204 @@ def _planned_datasets(spec: ComparisonSpec, workdir: Path) -> dict[str, str]:
     return out
 
 
-# ------------------------------------------------------------------------------------ the stores
-class Studies:
-    """The studies of one Optuna storage and MLflow tracking store, as the API sees them."""
+# ------------------------------------------------------------------------------------ reading
+@dataclass(eq=False)
+class View:
+    """One read of a study: its user attributes, directions and trials, and its spec parsed.
 
-    def __init__(self, stores: Stores, limits: Limits = Limits()):
+    It stands in for the ``optuna.Study`` that the read-only helpers take (:func:`sweeps.study.counts`,
+    :func:`sweeps.runner.remaining`, :func:`sweeps.runner.trials_summary`, the reading half of
+    :func:`sweeps.study.reap`): ``study_name``, ``user_attrs``, ``directions``, ``get_trials``. ``memo``
+    holds what is derived from it (computed once per read)."""
+
+    study_name: str
+    study_id: int
+    user_attrs: dict[str, Any]
+    directions: list[StudyDirection]
+    trials: list[FrozenTrial]
+    spec: SweepSpec | ComparisonSpec
+    memo: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    def get_trials(self, deepcopy: bool = False, states: Container[TrialState] | None = None) -> list[FrozenTrial]:
+        if deepcopy:
+            raise ValueError("deepcopy: a View's trials are a read-only snapshot; use deepcopy=False")
+        return self.trials if states is None else [t for t in self.trials if t.state in states]
+
+    def memoized(self, key: str, make: Callable[[], Any]) -> Any:
+        """``make()``, computed once per read (two threads may both compute it: same value)."""
+        try:
+            return self.memo[key]
+        except KeyError:
+            value = self.memo[key] = make()
+            return value
+
+
+class _Flight:
+    """One read under way; the requests that wait for it."""
+
+    def __init__(self, started: float):
+        self.started, self.done = started, threading.Event()
+        self.value: Any = None
+        self.error: BaseException | None = None
+
+
+class Snapshots:
+    """Values read from the stores, each shared for at most ``max_age`` seconds (0: every call reads).
+
+    ``get(key, read)`` answers from the last read of ``key`` while it is at most ``max_age`` old; otherwise one
+    caller reads (``read()``) and the callers that come meanwhile take the previous value (when at most
+    ``2 * max_age`` old) or wait for that read. ``fresh=True`` always reads (after a write, or where the value
+    decides what to do), and publishes what it read. ``reads`` counts the reads (for the log and tests)."""
+
+    def __init__(self, max_age: float = 0.0):
+        if max_age < 0:
+            raise ValueError(f"max_age: {max_age}; give 0 or more seconds")
+        self.max_age = max_age
+        self.reads = 0
+        self._lock = threading.Lock()
+        self._values: dict[Any, tuple[float, Any]] = {}
+        self._flights: dict[Any, _Flight] = {}
+
+    def peek(self, key) -> Any | None:
+        """The value of ``key`` if one at most ``max_age`` old is at hand (never reads)."""
+        got = self._values.get(key)
+        if got is None or self.max_age <= 0 or time.monotonic() - got[0] > self.max_age:
+            return None
+        return got[1]
+
+    def get(self, key, read: Callable[[], Any], *, fresh: bool = False) -> Any:
+        fresh = fresh or self.max_age <= 0
+        with self._lock:
+            now = time.monotonic()
+            got = self._values.get(key)
+            if not fresh and got is not None and now - got[0] <= self.max_age:
+                return got[1]
+            flight = None if fresh else self._flights.get(key)
+            if flight is None:
+                mine = _Flight(now)
+                if not fresh:
+                    self._flights[key] = mine
+        if flight is not None:
+            if got is not None and now - got[0] <= 2 * self.max_age:
+                return got[1]
+            flight.done.wait()
+            if flight.error is not None:
+                raise flight.error
+            return flight.value
+        try:
+            mine.value = read()
+            return mine.value
+        except BaseException as exc:
+            mine.error = exc
+            raise
+        finally:
+            with self._lock:
+                self.reads += 1
+                if self._flights.get(key) is mine:
+                    del self._flights[key]
+                if mine.error is None:
+                    current = self._values.get(key)
+                    if current is None or current[0] <= mine.started:  # never replace a newer read
+                        self._values[key] = (mine.started, mine.value)
+                elif isinstance(mine.error, NotFound):
+                    self._values.pop(key, None)
+            mine.done.set()
+
+
+def best(view: View) -> dict[str, Any]:
+    """A sweep's best value and trial (one objective; ties: the lowest trial number, as Optuna's
+    ``BaseStorage.get_best_trial``) or the size of its Pareto front (several: the complete trials no other
+    complete trial dominates, Optuna's ``best_trials`` without constraints)."""
+    out = {"best_value": None, "best_trial": None, "pareto_trials": None}
+    complete = view.get_trials(states=(TrialState.COMPLETE,))
+    if not isinstance(view.spec, SweepSpec) or not complete:
+        return out
+    if len(view.directions) == 1:
+        sign = -1.0 if view.directions[0] == StudyDirection.MAXIMIZE else 1.0
+        top = min(complete, key=lambda t: sign * t.value)
+        return {**out, "best_value": top.value, "best_trial": top.number}
+    signs = np.array([-1.0 if d == StudyDirection.MAXIMIZE else 1.0 for d in view.directions])
+    loss = np.array([t.values for t in complete], dtype=float) * signs  # minimise every column
+    no_worse = (loss[:, None, :] <= loss[None, :, :]).all(axis=2)  # [j, i]: j no worse than i everywhere
+    better = (loss[:, None, :] < loss[None, :, :]).any(axis=2)
+    dominated = (no_worse & better).any(axis=0)
+    return {**out, "pareto_trials": int((~dominated).sum())}
+
+
+class Studies:
+    """The studies of one Optuna storage and MLflow tracking store, as the API sees them; reads shared for
+    ``max_age`` seconds (see the module docstring; 0: every call reads the stores)."""
+
+    def __init__(self, stores: Stores, limits: Limits = Limits(), max_age: float = 0.0):
         self.stores, self.limits = stores, limits
         self.storage = st.open_storage(stores.storage_url)
+        self.snapshots = Snapshots(max_age)
         #: one enqueuer at a time in this process (enqueue_cells must not run twice at once on a study)
         self.lock = threading.Lock()
+        self._specs: dict[str, tuple[dict, SweepSpec | ComparisonSpec]] = {}  # parsed once per recorded spec
 
     # -------------------------------------------------------------------------------- reading
-    def names(self, kind: str | None = None, *, submitted: bool = False) -> list[str]:
+    def _read_studies(self) -> list[tuple[str, str, bool]]:
+        """``(name, kind, submitted)`` of nashlab's studies, in creation order."""
+        return [(s.study_name, s.user_attrs.get("kind"), SUBMITTED_ATTR in s.user_attrs)
+                for s in self.storage.get_all_studies() if s.user_attrs.get("spec") is not None]
+
+    def names(self, kind: str | None = None, *, submitted: bool = False, fresh: bool = False) -> list[str]:
         """nashlab's studies (of ``kind``); with ``submitted``, only those submitted over HTTP (the monitor's:
         a study launched by ``nashlab sweep``/``compare`` is prepared and finished by its launcher)."""
-        return [s.study_name for s in self.storage.get_all_studies()
-                if s.user_attrs.get("spec") is not None and kind in (None, s.user_attrs.get("kind"))
-                and (not submitted or SUBMITTED_ATTR in s.user_attrs)]
+        return [name for name, k, sub in self.snapshots.get("studies", self._read_studies, fresh=fresh)
+                if kind in (None, k) and (not submitted or sub)]
+
+    def peek_names(self, kind: str | None = None) -> list[str] | None:
+        """:meth:`names` when a recent enough read is at hand, else None (never reads)."""
+        got = self.snapshots.peek("studies")
+        return None if got is None else [name for name, k, _ in got if kind in (None, k)]
+
+    def _read(self, name: str) -> View:
+        storage = self.storage
+        try:
+            study_id = storage.get_study_id_from_name(name)
+        except KeyError:
+            raise NotFound(f"name: no study named {name!r}") from None
+        attrs = storage.get_study_user_attrs(study_id)
+        raw = attrs.get("spec")
+        if raw is None:
+            raise NotFound(f"name: no study named {name!r}")
+        known = self._specs.get(name)
+        if known is None or known[0] != raw:
+            from configs.sweep_spec import parse_spec
+
+            known = self._specs[name] = (raw, parse_spec(raw))
+        return View(name, study_id, attrs, storage.get_study_directions(study_id),
+                    storage.get_all_trials(study_id, deepcopy=False), known[1])
+
+    def view(self, name: str, kind: str | None = None, *, fresh: bool = False) -> View:
+        """The study's last read (at most ``max_age`` old) or a new one; NotFound unless it is nashlab's (and of
+        ``kind``)."""
+        try:
+            view = self.snapshots.get(("study", name), lambda: self._read(name), fresh=fresh)
+        except NotFound:
+            raise NotFound(f"name: no {kind or 'study'} named {name!r}") from None
+        return self.check(view, kind)
+
+    def peek(self, name: str, kind: str | None = None) -> View | None:
+        """:meth:`view` when a recent enough read is at hand, else None (never reads)."""
+        view = self.snapshots.peek(("study", name))
+        return None if view is None else self.check(view, kind)
+
+    @staticmethod
+    def check(view: View, kind: str | None) -> View:
+        if kind not in (None, view.spec.kind):
+            raise NotFound(f"name: no {kind} named {view.study_name!r}")
+        return view
 
     def load(self, name: str, kind: str | None = None) -> tuple[optuna.Study, SweepSpec | ComparisonSpec]:
-        if name not in self.names(kind):
+        """The study itself, to write to (read from the storage now)."""
+        if name not in self.names(kind, fresh=True):
             raise NotFound(f"name: no {kind or 'study'} named {name!r}")
         return st.load_study(name, self.storage)
 
-    def state(self, study: optuna.Study, spec) -> tuple[str, str | None]:
+    def state(self, study: optuna.Study | View, spec) -> tuple[str, str | None]:
         attrs = study.user_attrs
         if attrs.get(ERROR_ATTR):
             return "failed", attrs[ERROR_ATTR]
@@ -177,29 +366,32 @@ class Studies:
     def report_dir(self, name: str) -> Path:
         return self.stores.workdir / "studies" / name / "report"
 
-    def describe(self, name: str, kind: str | None = None, *, full: bool = True) -> dict:
-        study, spec = self.load(name, kind)
-        attrs = study.user_attrs
-        state, message = self.state(study, spec)
-        counts = st.counts(study)
-        out = {"name": name, "kind": spec.kind, "state": state, "message": message,
-               "total": len(spec.cells()) if isinstance(spec, ComparisonSpec) else spec.trials, "trials": counts,
-               "submitted_at": attrs.get(SUBMITTED_ATTR), "cancelled_at": attrs.get(CANCELLED_ATTR)}
-        if not full:
-            return out
-        best = {"best_value": None, "best_trial": None, "pareto_trials": None}
-        if isinstance(spec, SweepSpec) and counts["complete"]:
-            if len(study.directions) == 1:
-                best.update(best_value=study.best_value, best_trial=study.best_trial.number)
-            else:
-                best["pareto_trials"] = len(study.best_trials)
-        report = self.report_dir(name)
-        table = report / "table1.md"
-        out.update(best, mlflow=self._mlflow(attrs), spec=attrs["spec"],
-                   table=table.read_text() if table.is_file() else None,
-                   report_files=sorted(str(p.relative_to(report)) for p in report.rglob("*") if p.is_file())
-                   if report.is_dir() else [])
-        return out
+    def summary(self, view: View) -> dict:
+        """Name, kind, state, trial counts of one read (computed once per read)."""
+        def make() -> dict:
+            spec, attrs = view.spec, view.user_attrs
+            state, message = self.state(view, spec)
+            return {"name": view.study_name, "kind": spec.kind, "state": state, "message": message,
+                    "total": len(spec.cells()) if isinstance(spec, ComparisonSpec) else spec.trials,
+                    "trials": st.counts(view), "submitted_at": attrs.get(SUBMITTED_ATTR),
+                    "cancelled_at": attrs.get(CANCELLED_ATTR)}
+        return view.memoized("summary", make)
+
+    def detail(self, view: View) -> dict:
+        """:meth:`summary` and the best value, MLflow parent run, spec, Table I and report files (the report
+        directory is read after the storage: a study the read shows done has its files written)."""
+        def make() -> dict:
+            report = self.report_dir(view.study_name)
+            table = report / "table1.md"
+            return {**self.summary(view), **best(view), "mlflow": self._mlflow(view.user_attrs),
+                    "spec": view.user_attrs["spec"], "table": table.read_text() if table.is_file() else None,
+                    "report_files": sorted(str(p.relative_to(report)) for p in report.rglob("*") if p.is_file())
+                    if report.is_dir() else []}
+        return view.memoized("detail", make)
+
+    def describe(self, name: str, kind: str | None = None, *, full: bool = True, fresh: bool = False) -> dict:
+        view = self.view(name, kind, fresh=fresh)
+        return self.detail(view) if full else self.summary(view)
 
     def _mlflow(self, attrs: dict) -> dict:
         run, experiment = attrs.get(PARENT_ATTR), attrs.get(EXPERIMENT_ID_ATTR)
@@ -209,12 +401,17 @@ class Studies:
             url = st.mask(f"{uri.rstrip('/')}/#/experiments/{experiment}/runs/{run}")
         return {"experiment": self.stores.experiment, "experiment_id": experiment, "parent_run_id": run, "url": url}
 
+    def trial_rows(self, view: View) -> list[dict]:
+        """One row per trial that did work (computed once per read)."""
+        def make() -> list[dict]:
+            summary = trials_summary(view)
+            rows = summary.astype(object).where(summary.notna(), None).to_dict("records")
+            return [{k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in row.items()}
+                    for row in rows]
+        return view.memoized("trials", make)
+
     def trials(self, name: str, kind: str | None = None) -> list[dict]:
-        study, _ = self.load(name, kind)
-        summary = trials_summary(study)
-        rows = summary.astype(object).where(summary.notna(), None).to_dict("records")
-        return [{k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in row.items()}
-                for row in rows]
+        return self.trial_rows(self.view(name, kind))
 
     # -------------------------------------------------------------------------------- writing
     def submit(self, spec, kind: str) -> tuple[dict, bool]:
@@ -244,7 +441,8 @@ class Studies:
             if isinstance(spec, ComparisonSpec):
                 st.enqueue_cells(study, spec.cells())
         log.info("%s %s: %s", spec.kind, spec.name, "found" if existing else "created")
-        return self.describe(spec.name, kind), not existing
+        self.names(fresh=True)  # the listing shows it at once
+        return self.describe(spec.name, kind, fresh=True), not existing
 
     def _tracking_answers(self) -> None:
         """Refuse (503) before creating a study whose parent run could not be created."""
@@ -277,7 +475,7 @@ class Studies:
         if not study.user_attrs.get(CANCELLED_ATTR):
             study.set_user_attr(CANCELLED_ATTR, utc_now())
             log.info("%s %s: cancelled", kind, name)
-        return self.describe(name, kind)
+        return self.describe(name, kind, fresh=True)
 
 
 def record_error(study: optuna.Study, exc: BaseException) -> None:

@@ -60,11 +60,14 @@ def settings_of(args):
                          f"--token-file FILE or ${TOKEN_ENV} (or listen on 127.0.0.1)")
     if not 0 < args.port < 65536:
         raise ValueError(f"--port: {args.port}; give 1 to 65535")
+    if not args.status_max_age >= 0:
+        raise ValueError(f"--status-max-age: {args.status_max_age}; give 0 or more seconds (0: every status request "
+                         f"reads the stores)")
     workdir = resolve_workdir(args.workdir)
     stores = Stores(workdir, args.storage or default_storage(workdir), resolve_tracking_uri(args.tracking_uri, workdir),
                     args.experiment)
     return Settings(stores=stores, token=token, limits=Limits(max_trials=args.max_trials),
-                    monitor_seconds=args.monitor_seconds, jobs=args.jobs)
+                    monitor_seconds=args.monitor_seconds, jobs=args.jobs, status_max_age=args.status_max_age)
 
 
 def monitor_only(settings) -> int:
@@ -118,4 +121,7 @@ def add_parser(sub) -> None:
                    help="run only the monitor (no HTTP): where the API runs from an image without torch, the "
                         "monitor's finishing job (Table I) needs one with it")
     p.add_argument("--jobs", type=int, default=1, help="ground-truth processes when preparing a study")
+    p.add_argument("--status-max-age", type=float, default=1.0,
+                   help="seconds one read of a study answers status requests (default 1; 0: every request reads "
+                        "the stores)")
     p.set_defaults(func=run)

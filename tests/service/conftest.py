@@ -1,12 +1,16 @@
 """The HTTP API as users run it: ``nashlab serve`` in its own process on a free loopback port, real HTTP.
 
 :class:`Server` starts the command, waits for ``/health`` and stops it (``kill()`` is a ``kill -9``);
-:func:`call` sends one request with urllib and returns the status and the decoded JSON answer.
+:func:`call` sends one request with urllib and returns the status and the decoded JSON answer;
+:func:`fire` sends many from concurrent clients and times each. :func:`running_mlflow_server` and
+:func:`worker_command` are the rest of the scale-out stack (``bench/api_load.py`` uses them too).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+import math
 import os
 import signal
 import socket
@@ -15,6 +19,8 @@ import sys
 import time
 import urllib.error
 import urllib.request
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -47,6 +53,63 @@ def call(base: str, method: str, path: str, body=None, *, content_type: str = "a
         raw = error.read()
         assert error.headers.get_content_type() == "application/json", raw[:500]
         return error.code, json.loads(raw)
+
+
+def fire(base: str, paths: list[str], clients: int = 8, timeout: float = 60.0) -> list[tuple[str, int, float]]:
+    """GET every path of ``paths`` (each once, in order, from ``clients`` concurrent clients);
+    ``(path, status, seconds)`` of each request, in the order of ``paths``."""
+    def one(path: str) -> tuple[str, int, float]:
+        started = time.perf_counter()
+        status, _answer = call(base, "GET", path, timeout=timeout)
+        return path, status, time.perf_counter() - started
+
+    with ThreadPoolExecutor(clients) as pool:
+        return list(pool.map(one, paths))
+
+
+def percentile(values: list[float], q: float) -> float:
+    """The nearest-rank ``q`` quantile (0 < q <= 1) of ``values``: the smallest value at least ``q`` of them do
+    not exceed (the p95 of 200 values is the 190th smallest)."""
+    ordered = sorted(values)
+    return ordered[max(0, math.ceil(q * len(ordered)) - 1)]
+
+
+@contextlib.contextmanager
+def running_mlflow_server(backend_store_uri: str, where: Path) -> Iterator[str]:
+    """``mlflow server`` over ``backend_store_uri``, artifacts served from ``where/mlartifacts``, on a free loopback
+    port (its log in ``where/mlflow.log``); yields its URI and stops it (and its workers) afterwards."""
+    port = free_port()
+    env = {**os.environ, "MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"}
+    log = Path(where) / "mlflow.log"
+    proc = subprocess.Popen(["mlflow", "server", "--backend-store-uri", backend_store_uri, "--serve-artifacts",
+                             "--artifacts-destination", str(Path(where) / "mlartifacts"), "--host", "127.0.0.1",
+                             "--port", str(port), "--workers", "1"], env=env, stdout=open(log, "w"),
+                            stderr=subprocess.STDOUT, start_new_session=True)
+    uri = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.time() + 120
+        while True:
+            assert proc.poll() is None, log.read_text()[-3000:]
+            assert time.time() < deadline, f"mlflow server did not answer in 120 s: {log.read_text()[-3000:]}"
+            try:
+                with urllib.request.urlopen(uri + "/health", timeout=2):
+                    break
+            except OSError:
+                time.sleep(0.5)
+        yield uri
+    finally:
+        os.killpg(proc.pid, signal.SIGTERM)  # the server and its gunicorn/uvicorn workers (its own session)
+        proc.wait(timeout=30)
+
+
+def worker_command(storage: str, study: str, tracking_uri: str, workdir: Path, threads: int = 1) -> list[str]:
+    """``nashlab worker`` for ``study`` (run it with :data:`ROOT` as the working directory)."""
+    return [sys.executable, "-m", "service.cli", "worker", "--storage", storage, "--study", study,
+            "--tracking-uri", tracking_uri, "--workdir", str(workdir), "--threads", str(threads)]
+
+
+def worker_env() -> dict:
+    return {**os.environ, "PYTHONPATH": str(ROOT), "MLFLOW_DISABLE_TELEMETRY": "true"}
 
 
 class Server:

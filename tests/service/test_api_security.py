@@ -131,6 +131,8 @@ def test_listening_beyond_loopback_needs_a_token(tmp_path, monkeypatch):
         "nashlab serve: error: --token-file: cannot read")
     assert _serve_fails(tmp_path, "--monitor-only", "--monitor-seconds", "0").startswith(
         "nashlab serve: error: --monitor-seconds: --monitor-only needs a positive interval")
+    assert _serve_fails(tmp_path, "--status-max-age", "-1").startswith(
+        "nashlab serve: error: --status-max-age: -1.0; give 0 or more seconds")
 
 
 @pytest.fixture

@@ -6,16 +6,14 @@ comparison done with Table I in the answer and its artifacts served by the MLflo
 
 from __future__ import annotations
 
-import os
+import random
 import subprocess
-import sys
 import time
-import urllib.request
 
 import pytest
 
 from tests.conftest import fresh_postgres_database
-from tests.service.conftest import ROOT, free_port
+from tests.service.conftest import ROOT, fire, percentile, running_mlflow_server, worker_command, worker_env
 from tests.sweeps.conftest import shrink
 
 
@@ -29,24 +27,8 @@ def databases():
 
 @pytest.fixture
 def mlflow_server(databases, tmp_path):
-    port = free_port()
-    env = {**os.environ, "MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"}
-    proc = subprocess.Popen(["mlflow", "server", "--backend-store-uri", databases[1], "--serve-artifacts",
-                             "--artifacts-destination", str(tmp_path / "mlartifacts"), "--host", "127.0.0.1",
-                             "--port", str(port), "--workers", "1"], env=env, stdout=open(tmp_path / "mlflow.log", "w"),
-                            stderr=subprocess.STDOUT, start_new_session=True)
-    uri = f"http://127.0.0.1:{port}"
-    deadline = time.time() + 120
-    while time.time() < deadline:
-        assert proc.poll() is None, (tmp_path / "mlflow.log").read_text()[-3000:]
-        try:
-            with urllib.request.urlopen(uri + "/health", timeout=2):
-                break
-        except OSError:
-            time.sleep(0.5)
-    yield uri
-    os.killpg(proc.pid, 15)  # the server and its gunicorn/uvicorn workers (its own session)
-    proc.wait(timeout=30)
+    with running_mlflow_server(databases[1], tmp_path) as uri:
+        yield uri
 
 
 def _wait(server, name, states, timeout):
@@ -61,18 +43,17 @@ def _wait(server, name, states, timeout):
     raise AssertionError(f"{name} still {detail['state']} after {timeout} s: {server.output()[-3000:]}")
 
 
-def _status_latencies(api, name, clients: int = 8, each: int = 25) -> list[float]:
-    """Seconds of ``clients x each`` detail requests from concurrent clients, sorted; every one answered 200."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    def one(_):
-        started = time.perf_counter()
-        status, _detail = api.call("GET", f"/comparisons/{name}")
-        assert status == 200
-        return time.perf_counter() - started
-
-    with ThreadPoolExecutor(clients) as pool:
-        return sorted(pool.map(one, range(clients * each)))
+#: p95 bounds of the status load below. The issue's 50 ms target is for bench/api_load.py (status p95 23 to
+#: 49 ms there, at load averages of 4 to 6.5 on this 2-core machine, which other sessions share). Here the API
+#: has just been restarted and pytest runs beside whatever else the machine runs (17 to 80 ms measured), so
+#: the bound is 3x the worse: a neighbour's burst does not fail it, while the API before its reads were shared
+#: (p95 427 to 629 ms in the bench, 433 ms here) would. Reading the stores per request again, even once per
+#: request (p95 211 to 294 ms in the bench with --status-max-age 0), is caught by the ratio, which the
+#: machine's load moves far less: a status answer must cost less than GET /health's single storage read in
+#: the same load (measured 0.24x to 0.38x in the bench, 0.31x and 0.38x here; 1.9x to 2.3x with --status-max-age 0,
+#: 3.2x to 6.2x before).
+STATUS_P95_BOUND_S = 0.250
+STATUS_TO_HEALTH_P95 = 1.0
 
 
 def test_the_scale_out_recipe_runs_a_comparison_submitted_over_http(serve, databases, mlflow_server, tmp_path):
@@ -89,18 +70,26 @@ def test_the_scale_out_recipe_runs_a_comparison_submitted_over_http(serve, datab
     assert detail["mlflow"]["url"].startswith(f"{mlflow_server}/#/experiments/")
     _wait(api, "e2e", ("queued",), timeout=300)  # the monitor prepared the ground truth
 
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "MLFLOW_DISABLE_TELEMETRY": "true"}
-    worker = [sys.executable, "-m", "service.cli", "worker", "--storage", databases[0], "--study", "e2e",
-              "--tracking-uri", mlflow_server, "--workdir", str(workdir), "--threads", "1"]
-    workers = [subprocess.Popen(worker, cwd=ROOT, env=env, stdout=open(tmp_path / f"worker{i}.log", "w"),
+    worker = worker_command(databases[0], "e2e", mlflow_server, workdir)
+    workers = [subprocess.Popen(worker, cwd=ROOT, env=worker_env(), stdout=open(tmp_path / f"worker{i}.log", "w"),
                                 stderr=subprocess.STDOUT) for i in range(2)]
     try:
         _wait(api, "e2e", ("running", "finishing", "done"), timeout=300)
         api.kill()  # kill -9 of the API while the workers train: they do not need it
         api = serve(*args, workdir=workdir)
-        latencies = _status_latencies(api, "e2e")
-        print(f"API status requests while two workers train: {len(latencies)} answered, p95 "
-              f"{1e3 * latencies[int(0.95 * len(latencies)) - 1]:.1f} ms")
+        # 200 status requests from 8 concurrent clients while the workers train, 50 GET /health among them (the
+        # baseline: one storage read each): every one answered
+        paths = [("/comparisons/e2e", "/comparisons", "/comparisons/e2e/trials")[i % 3] for i in range(200)]
+        paths += ["/health"] * 50
+        random.Random(0).shuffle(paths)
+        results = fire(api.base, paths, clients=8)
+        assert [status for _, status, _ in results] == [200] * 250
+        p95, health = (percentile([s for path, _, s in results if (path == "/health") == baseline], 0.95)
+                       for baseline in (False, True))
+        print(f"API status requests while two workers train: 200 answered, p95 {1e3 * p95:.1f} ms "
+              f"({p95 / health:.2f}x GET /health's p95, {1e3 * health:.1f} ms)")
+        assert p95 < STATUS_P95_BOUND_S and p95 < STATUS_TO_HEALTH_P95 * health, \
+            f"status p95 {1e3 * p95:.1f} ms, GET /health p95 {1e3 * health:.1f} ms"
         for proc in workers:
             assert proc.wait(timeout=600) == 0, (tmp_path / "worker0.log").read_text()[-3000:]
     finally:
