@@ -5,10 +5,8 @@ parent run, cells) and runs ``nashlab worker`` processes against it, then checks
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
-import sys
 import time
 
 import optuna
@@ -16,7 +14,7 @@ from optuna.trial import TrialState
 
 from sweeps import study as st
 from sweeps.runner import Stores, launch
-from tests.service.conftest import ROOT, MlflowServer
+from tests.service.conftest import ROOT, MlflowServer, worker_command, worker_env
 from tests.sweeps.conftest import shrink
 
 
@@ -36,11 +34,9 @@ def _launch(spec, stores: Stores) -> optuna.Study:
 
 
 def _worker(stores: Stores, study: str, log, *extra: str) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "service.cli", "--log-level", "INFO", "worker", "--storage", stores.storage_url,
-           "--study", study, "--tracking-uri", stores.tracking_uri, "--workdir", str(stores.workdir),
-           "--threads", "1", "--poll-seconds", "1", "--grace-period", str(stores.grace_period), *extra]
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "MLFLOW_DISABLE_TELEMETRY": "true"}
-    return subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=open(log, "w"), stderr=subprocess.STDOUT)
+    cmd = worker_command(stores.storage_url, study, stores.tracking_uri, stores.workdir, 1, "--poll-seconds", "1",
+                         "--grace-period", str(stores.grace_period), *extra)
+    return subprocess.Popen(cmd, cwd=ROOT, env=worker_env(), stdout=open(log, "w"), stderr=subprocess.STDOUT)
 
 
 def _wait_for(what, timeout: float, every: float = 0.2):
