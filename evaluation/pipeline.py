@@ -11,6 +11,13 @@ Used by ``nashlab evaluate`` and by the report. Outputs of :func:`write_outputs`
   gt_value`` (float32), which the report's figures read back;
 * ``trajectories.png`` (Case 1) or ``distance.png`` (Case 2), the single-model figure.
 
+With :class:`NashGapSettings` (``nashlab evaluate --nash-gap``; off by default, it costs far more than the
+rollout) also the Nash gap of :mod:`evaluation.nash_gap` on at most ``n`` of the starts (a random subset drawn
+with ``seed`` when the test set has more): the flat metrics ``nash_gap_<p>_<stat>`` of
+:func:`evaluation.nash_gap.summarise`, ``nash_gap_n_starts`` and ``nash_gap_seconds``; ``summary.json`` gains a
+``nash_gap`` section (settings and the ``traj_id`` of the starts used) and ``trajectories.csv`` the columns
+``nash_gap_<p>``, ``nash_gap_<p>_rel``, ``nash_gap_<p>_converged`` (empty for starts not in the subset).
+
 Logged to a run (:func:`log_to_mlflow`) under the test set's key ``KEY`` (``LABEL-HASH``, see
 :func:`evaluation.run.test_set_key`): metrics ``eval/KEY/<name>`` (the flat ``summary["metrics"]``), tags
 ``eval/KEY/label``, ``eval/KEY/test_path``, ``eval/KEY/test_hash``, ``eval/KEY/selection``, ``eval/game``,
@@ -56,6 +63,29 @@ class EvalSettings:
     costate_gain: float = 1.0
 
 
+@dataclass(frozen=True)
+class NashGapSettings:
+    """The Nash gap on at most ``n`` starts (all when the test set has no more; otherwise ``n`` drawn without
+    replacement by ``numpy.random.default_rng(seed)``, kept in test-set order), ``iterations`` Adam iterations
+    per best response. The closed loop's ``dt``, steps, integrator, gain and device are :class:`EvalSettings`'."""
+
+    n: int = 100
+    seed: int = 0
+    iterations: int = 200
+
+    def __post_init__(self):
+        for name, value, low in (("n", self.n, 1), ("seed", self.seed, 0), ("iterations", self.iterations, 1)):
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
+                what = "a positive integer" if low else "a non-negative integer"
+                raise ValueError(f"--nash-gap-{name}: {value!r} must be {what}")
+
+    def pick(self, n_starts: int) -> np.ndarray:
+        """Indices (sorted) of the starts the gap is measured on."""
+        if n_starts <= self.n:
+            return np.arange(n_starts)
+        return np.sort(np.random.default_rng(self.seed).choice(n_starts, self.n, replace=False))
+
+
 @dataclass
 class Evaluation:
     summary: dict
@@ -70,9 +100,49 @@ def _rate_metrics(prefix: str, rate: M.Rate | None) -> dict:
             f"{prefix}_rate_hi": rate.hi}
 
 
+def check_nash_gap(settings: EvalSettings, nash_gap: NashGapSettings | None, games=()) -> None:
+    """Refuse closed-loop settings and games (of the test sets) the Nash gap cannot follow, before any rollout."""
+    if nash_gap is None:
+        return
+    if not settings.hold:
+        raise ValueError("--nash-gap: the best response holds each player's controls over a step; it has no "
+                         "counterpart of --rk4-feedback (drop one of them)")
+    for game in games:
+        gamma = getattr(game, "gamma", None)
+        if gamma is not None and not (math.isfinite(gamma) and gamma > 0):
+            raise ValueError(f"--nash-gap: the test set's {game.name} game has the hard collision penalty (gamma = "
+                             f"{gamma}), whose gradient a best response cannot follow; measure the gap on a test set "
+                             "of the soft-penalty game (finite gamma)")
+
+
+def _nash_gap(model: LoadedModel, test: TestSet, settings: EvalSettings, ng: NashGapSettings, table) -> tuple:
+    """The flat metrics, the summary section and the seconds of the Nash gap; adds its columns to ``table``."""
+    from evaluation.nash_gap import nash_gap, summarise
+
+    index = ng.pick(len(test.starts))
+    t0 = time.perf_counter()
+    results = nash_gap(test.game, model.module, test.starts[index], horizon_steps=settings.steps, dt=settings.dt,
+                       iterations=ng.iterations, integrator=settings.integrator, costate_gain=settings.costate_gain,
+                       device=settings.device)
+    seconds = time.perf_counter() - t0
+    game = test.game if hasattr(test.game, "collides") else None  # br_collision_rate needs a collision test
+    flat = {**summarise(results, game), "nash_gap_n_starts": int(len(index)), "nash_gap_seconds": seconds}
+    for br in results:
+        key = f"nash_gap_{br.player + 1}"
+        for column, values in ((key, br.gap), (f"{key}_rel", br.relative), (f"{key}_converged", br.converged)):
+            full = np.full(len(test.starts), np.nan)
+            full[index] = values
+            table[column] = full
+    section = {**asdict(ng), "n_starts": int(len(index)), "traj_id": [int(i) for i in test.traj_id[index]],
+               "gamma": getattr(test.game, "gamma", None), "value_rule": "left"}
+    return flat, section, seconds
+
+
 def evaluate(model: LoadedModel, test: TestSet, settings: EvalSettings = EvalSettings(),
-             disjointness: dict | None = None) -> Evaluation:
-    """Roll out every start of ``test`` under ``model`` and score it (see the module docstring)."""
+             disjointness: dict | None = None, nash_gap: NashGapSettings | None = None) -> Evaluation:
+    """Roll out every start of ``test`` under ``model`` and score it (see the module docstring); with
+    ``nash_gap`` also measure the model's Nash gap."""
+    check_nash_gap(settings, nash_gap, [test.game])
     game = test.game
     oracle = autograd_costates(model.module)
     t0 = time.perf_counter()
@@ -124,6 +194,10 @@ def evaluate(model: LoadedModel, test: TestSet, settings: EvalSettings = EvalSet
             table[key] = values
         flat.update({k: v for k, v in errors.items() if isinstance(v, float)})
         flat.update({f"control_mae_{k}": v for k, v in errors["control_mae_by_name"].items()})
+    gap_section = None
+    if nash_gap is not None:
+        gap_flat, gap_section, seconds["nash_gap"] = _nash_gap(model, test, settings, nash_gap, table)
+        flat.update(gap_flat)
 
     info = model.info
     summary = {
@@ -140,6 +214,8 @@ def evaluate(model: LoadedModel, test: TestSet, settings: EvalSettings = EvalSet
         "disjointness": disjointness,
         "seconds": seconds,
     }
+    if gap_section is not None:
+        summary["nash_gap"] = gap_section
     arrays = {"t": roll["t"], "x": x.astype(np.float32), "value": roll["value"].astype(np.float32),
               "collided": collided, "avoidable": table["avoidable"].to_numpy(dtype=float)}
     if gt_x is not None:

@@ -16,6 +16,10 @@ file's SHA-256), plus the selection (``-collision-free``, ``-firstN``) when only
   replaced; anything else is refused before any work starts, so a user's file is never overwritten;
 * MLflow (the model's run): metrics ``eval/TEST/<name>``, tags ``eval/TEST/{label,test_path,test_hash,
   selection}``, artifacts under ``evaluation/TEST/``.
+
+**The Nash gap** (``nash_gap``, a :class:`evaluation.pipeline.NashGapSettings`; ``None``, the default, skips it)
+adds the ``nash_gap_*`` metrics to the same summary, files and ``eval/TEST/`` metrics: it is measured on a subset
+of the evaluation's starts, so it does not change ``TEST``.
 """
 
 from __future__ import annotations
@@ -32,6 +36,8 @@ from evaluation.pipeline import (
     OUTPUT_FILES,
     EvalSettings,
     Evaluation,
+    NashGapSettings,
+    check_nash_gap,
     check_output_dir,
     evaluate,
     log_to_mlflow,
@@ -126,9 +132,11 @@ def _check_target(out: Path, model_key: str, key: str, field: str) -> None:
 
 def evaluate_models(models: list[LoadedModel], tests: list[TestSet], settings: EvalSettings | None = None, *,
                     workdir: Path, out=None, tracking_uri: str | None = None, force: bool = False,
-                    log_runs: bool = True, figure: bool = True) -> list[EvaluationResult]:
+                    log_runs: bool = True, figure: bool = True,
+                    nash_gap: NashGapSettings | None = None) -> list[EvaluationResult]:
     """Evaluate every model on each test set of its game and types (see the module docstring)."""
     settings = settings or EvalSettings()
+    check_nash_gap(settings, nash_gap, [test.game for test in tests])
     pairs = pair_models(models, tests, device=settings.device)
     disjoint = [check_disjoint(test, model.info.training_data, force=force) for model, test in pairs]
     field = "--out" if out is not None else "--workdir"
@@ -144,7 +152,7 @@ def evaluate_models(models: list[LoadedModel], tests: list[TestSet], settings: E
         raise ValueError(f"{field}: two evaluations would write {twice[0]}; give each model and test set once")
     results = []
     for (model, test), check, target in zip(pairs, disjoint, targets):
-        result = evaluate(model, test, settings, disjointness=check)
+        result = evaluate(model, test, settings, disjointness=check, nash_gap=nash_gap)
         result.summary["key"] = {"model": model.info.key, "test": test_set_key(test)}
         paths = write_outputs(result, target, test.game, figure=figure)
         run_id = model.info.run_id if log_runs else None
