@@ -9,7 +9,11 @@ the Markdown/LaTeX the formatted cells):
   ``(a,na)`` pools ``(a,na)`` and ``(na,a)`` as the paper does (errors averaged, collision counts summed).
   Several runs (seeds) of one cell: errors are averaged (``±`` their standard deviation across runs in the
   CSV), collision counts pooled. A boundary norm other than the main results' L1 is named in the method
-  label, e.g. ``HL (L2)``.
+  label, e.g. ``HL (L2)``. Where a cell's evaluations measured the Nash gap (``nashlab evaluate --nash-gap``), two
+  more columns: the mean gap per player in value units and in percent of ``|V|`` (``P1 / P2``; averaged over the
+  runs that measured it, ``n/a`` for cells none of which did; in ``(a,na)`` cells player 1 is the aggressive
+  one, so an ``(na,a)`` run's players are swapped); the CSV adds the mean, median and maximum of both. Reports
+  whose evaluations have no Nash gap have neither column.
 * **Table II** (Case 1 ``(a,a)``, ``X_GT``): avoidable collisions per method and activation (runs with
   boundary norm L1 or unrecorded; where a method has only runs of another norm, those, with the norm named
   in the cell) and, for HL with tanh, per boundary norm present (``-`` for the other methods).
@@ -165,6 +169,28 @@ def _cell_numbers(group: list[Record]) -> dict:
     }
 
 
+NASH_GAP_STATS = ("mean", "median", "max", "rel_mean", "rel_median", "rel_max")
+
+
+def _nash_gap_numbers(group: list[Record]) -> dict:
+    """The Nash gap of a cell, per player: each statistic averaged over the runs that measured it (the maxima:
+    their maximum), ``None`` where none did; an ``(na,a)`` run's players swapped (player 1 = the aggressive one)."""
+    out = {}
+    for p in (1, 2):
+        for stat in NASH_GAP_STATS:
+            values = [r.metrics.get(f"nash_gap_{3 - p if r.types_key == 'na,a' else p}_{stat}") for r in group]
+            values = [v for v in values if v is not None and not math.isnan(v)]
+            out[f"nash_gap_{p}_{stat}"] = (max(values) if stat.endswith("max") else float(np.mean(values))) \
+                if values else None
+    measured = [r.metrics["nash_gap_n_starts"] for r in group if r.metrics.get("nash_gap_n_starts") is not None]
+    out["nash_gap_n_starts"] = int(sum(measured)) if measured else None
+    return out
+
+
+def _pair(a, b, fmt) -> str:
+    return "n/a" if a is None or b is None else f"{fmt(a)} / {fmt(b)}"
+
+
 def _spread(c: dict) -> str:
     """The per-run (per-seed) spread of the avoidable-collision rate behind a pooled cell."""
     if c["avoidable_min"] is None or c["runs"] < 2:
@@ -191,6 +217,7 @@ def table1(records: list[Record]) -> Table | None:
     label_order = lambda lab: ({"gt": 0, "xp": 1}.get(lab, 2), lab)  # noqa: E731
     type_order = lambda t: (TYPE_ORDER.index(t) if t in TYPE_ORDER else 9, t)  # noqa: E731
     keys = sorted(groups, key=lambda k: (label_order(k[0]), type_order(k[1]), method_key(k[2])))
+    with_gap = any("nash_gap_n_starts" in r.metrics for r in rows)  # else Table I has no Nash gap columns
     display, numbers = [], []
     for label, types, method in keys:
         c = _cell_numbers(groups[(label, types, method)])
@@ -209,6 +236,14 @@ def table1(records: list[Record]) -> Table | None:
                         **_rate_columns("avoidable_continuous", c["avoidable_continuous"]),
                         **_rate_columns("collision", c["collision"]), "avoidable_min": c["avoidable_min"],
                         "avoidable_max": c["avoidable_max"], "seeds": c["seeds"], "runs": c["runs"]})
+        if with_gap:
+            g, row = _nash_gap_numbers(groups[(label, types, method)]), display[-1]
+            tail = {k: row.pop(k) for k in ("per-run Col.% (min-max)", "seeds", "runs")}  # the gap before these
+            row["Nash gap P1 / P2"] = _pair(g["nash_gap_1_mean"], g["nash_gap_2_mean"], lambda v: f"{v:.3g}")
+            row["Nash gap % of |V| P1 / P2"] = _pair(g["nash_gap_1_rel_mean"], g["nash_gap_2_rel_mean"],
+                                                     lambda v: f"{100 * v:.2f}")
+            row.update(tail)
+            numbers[-1].update(g)
     return Table("table1", "Generalization and safety performance on complete-information games (Case 1)",
                  pd.DataFrame(display), pd.DataFrame(numbers))
 
