@@ -1,22 +1,24 @@
 """Benchmark: the Nash gap (exploitability) of a value model on a ground-truth test set, and its wall time.
 
-    python bench/nash_gap.py --model MODEL --test TEST_DIR [--limit 100] [--iterations 200] [--dt 0.02]
+    python bench/nash_gap.py [--model MODEL] --test TEST_DIR [--limit 100] [--iterations 200] [--dt 0.02]
         [--integrator semi_implicit] [--gamma G] [--device cpu] [--threads N] [--tracking-uri URI]
         [--collision-free] [--pmp] [--json FILE]
 
-``--model`` is what ``nashlab evaluate --model`` takes (a TorchScript file, a checkpoint or an MLflow run id,
-through :func:`evaluation.models.load_model`), ``--test`` a dataset directory written by ``nashlab generate``
-(through :func:`evaluation.testset.load_test_set`; ``--collision-free`` and ``--limit`` select its starts as
-``nashlab evaluate`` does). The model's recorded game and types must be the test set's.
+``--model`` (needed unless ``--pmp``) is what ``nashlab evaluate --model`` takes (a TorchScript file, a
+checkpoint or an MLflow run id, through :func:`evaluation.models.load_model`), ``--test`` a dataset directory
+written by ``nashlab generate`` (through :func:`evaluation.testset.load_test_set`; ``--collision-free`` and
+``--limit`` select its starts as ``nashlab evaluate`` does). The model's recorded game and types must be the
+test set's.
 
 Printed: per player the gap ``nash_gap_<p>`` (mean, median, max in cost units and relative to ``|V_p|``), the
 most negative raw gap, the share of starts whose best response converged, the mean iterations, the share of
 best responses that collide, and the seconds the two best responses took (see :mod:`evaluation.nash_gap`).
 With ``--pmp`` also the open-loop gap of the test set's ground truth itself (each player best-responding to the
 other's PMP control sequence, held fixed), which is ~0 up to the discretisation of the 0.02 s grid for an
-open-loop equilibrium. The feedback gap of the ground truth would need a PMP solve from every state a
-deviation reaches and is not measured. The starts are one batch: the time grows with iterations x steps, and
-with the number of starts only through the batch's arithmetic (a GPU, ``--device cuda``, absorbs large batches).
+open-loop equilibrium; without ``--model`` only that is measured. The feedback gap of the ground truth would
+need a PMP solve from every state a deviation reaches and is not measured. The starts are one batch: the time
+grows with iterations x steps, and with the number of starts only through the batch's arithmetic (a GPU,
+``--device cuda``, absorbs large batches).
 """
 
 from __future__ import annotations
@@ -45,7 +47,7 @@ def _print(title: str, metrics: dict, prefix: str) -> None:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--model", required=True, help="TorchScript file, checkpoint or MLflow run id")
+    parser.add_argument("--model", help="TorchScript file, checkpoint or MLflow run id (needed unless --pmp)")
     parser.add_argument("--test", required=True, help="a ground-truth dataset directory (nashlab generate)")
     parser.add_argument("--limit", type=int, help="only the first N starts (default: all)")
     parser.add_argument("--collision-free", action="store_true", help="only starts whose ground truth does not collide")
@@ -62,21 +64,26 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
+    if args.model is None and not args.pmp:
+        raise ValueError("--model: give a value model, or --pmp for the ground truth's open-loop gap alone")
 
-    model = load_model(args.model, tracking_uri=args.tracking_uri, device=args.device)
     test = select(load_test_set(args.test), args.collision_free, args.limit)
-    check_compatible(test, model.info)
-    check_state_dimension(model.module, test.game, device=args.device)
     game = test.game
-    print(f"model {args.model} ({model.info.method or 'method unknown'}), test {args.test}: {len(test.starts)} "
-          f"starts of {game.name} {','.join(getattr(game, 'types', ()) or ())}, {args.iterations} iterations")
-    metrics = nash_gap_metrics(game, model.module, test.starts, horizon_steps=args.steps, dt=args.dt,
-                               iterations=args.iterations, gamma=args.gamma, integrator=args.integrator,
-                               device=args.device)
-    _print("feedback Nash gap of the model:", metrics, "nash_gap")
-    print(f"  {metrics['nash_gap_seconds']:.1f} s for both players "
-          f"({metrics['nash_gap_seconds'] / len(test.starts):.3f} s per start)")
-    out = {"model": args.model, "test": args.test, "n": len(test.starts), "iterations": args.iterations, **metrics}
+    print(f"test {args.test}: {len(test.starts)} starts of {game.name} {','.join(getattr(game, 'types', ()) or ())}, "
+          f"{args.iterations} iterations")
+    out = {"model": args.model, "test": args.test, "n": len(test.starts), "iterations": args.iterations}
+    if args.model is not None:
+        model = load_model(args.model, tracking_uri=args.tracking_uri, device=args.device)
+        check_compatible(test, model.info)
+        check_state_dimension(model.module, test.game, device=args.device)
+        print(f"model {args.model} ({model.info.method or 'method unknown'})")
+        metrics = nash_gap_metrics(game, model.module, test.starts, horizon_steps=args.steps, dt=args.dt,
+                                   iterations=args.iterations, gamma=args.gamma, integrator=args.integrator,
+                                   device=args.device)
+        _print("feedback Nash gap of the model:", metrics, "nash_gap")
+        print(f"  {metrics['nash_gap_seconds']:.1f} s for both players "
+              f"({metrics['nash_gap_seconds'] / len(test.starts):.3f} s per start)")
+        out.update(metrics)
     if args.pmp:
         t0 = time.perf_counter()
         gt = test.gt

@@ -3,6 +3,7 @@
 Argument parsing and printing; the work is :func:`evaluation.run.evaluate_models`, which checks all
 inputs (and output directories) before the first evaluation starts. Several ``--model`` and ``--test`` values
 evaluate every model on each test set of its game and types in one process (a whole Table I at once).
+``--nash-gap`` (off by default: about 1000x the rollout's cost) adds the Nash gap on a seeded subset of the starts.
 """
 
 from __future__ import annotations
@@ -51,7 +52,39 @@ def _report(result) -> None:
         e = s["errors"]
         print(f"  value MAE {e['value_mae']:.3f} (median {e['value_median_ae']:.4f}); control MAE "
               f"{e['control_mae']:.3f} (variance {e['control_abs_error_variance']:.3f})")
+    if "nash_gap" in s:
+        m, ng = s["metrics"], s["nash_gap"]
+        cells = [f"player {p} {m[f'nash_gap_{p}_mean']:.4g} (median {m[f'nash_gap_{p}_median']:.4g}, max "
+                 f"{m[f'nash_gap_{p}_max']:.4g}; {100 * m[f'nash_gap_{p}_rel_mean']:.2f}% of |V|)" for p in (1, 2)]
+        print(f"  Nash gap on {ng['n_starts']} starts ({s['seconds']['nash_gap']:.1f} s): " + ", ".join(cells))
     print(f"  wrote {result.out}" + (f"; logged to run {result.logged_to}" if result.logged_to else ""))
+
+
+NASH_GAP_OPTIONS = (("n", "--nash-gap-n", 1), ("seed", "--nash-gap-seed", 0),
+                    ("iterations", "--nash-gap-iterations", 1))
+
+
+def _nash_gap_settings(args):
+    """``NashGapSettings`` of ``--nash-gap`` and its options (``None`` without it); bad values name their flag."""
+    given = {name: getattr(args, f"nash_gap_{name}") for name, _, _ in NASH_GAP_OPTIONS}
+    if not args.nash_gap:
+        for name, flag, _ in NASH_GAP_OPTIONS:
+            if given[name] is not None:
+                raise ValueError(f"{flag}: applies only with --nash-gap (add --nash-gap, or drop {flag})")
+        return None
+    from evaluation.pipeline import NashGapSettings
+
+    values = {}
+    for name, flag, low in NASH_GAP_OPTIONS:
+        if given[name] is None:
+            continue
+        try:
+            values[name] = int(given[name])
+        except ValueError:
+            values[name] = None
+        if values[name] is None or values[name] < low:
+            raise ValueError(f"{flag}: {given[name]!r} must be a {'positive' if low else 'non-negative'} integer")
+    return NashGapSettings(**values)
 
 
 def run(args) -> int:
@@ -61,6 +94,7 @@ def run(args) -> int:
     from evaluation.run import evaluate_models, load_models
     from evaluation.testset import load_test_set, select, starts_from_csv
 
+    nash_gap = _nash_gap_settings(args)  # before anything is loaded
     if args.threads:
         import torch
 
@@ -82,7 +116,8 @@ def run(args) -> int:
                             value_rule=args.value_rule, continuous=not args.no_continuous, device=args.device,
                             costate_gain=args.costate_gain)
     results = evaluate_models(models, tests, settings, workdir=workdir, out=args.out, tracking_uri=tracking_uri,
-                              force=args.force, log_runs=not args.no_log, figure=not args.no_figure)
+                              force=args.force, log_runs=not args.no_log, figure=not args.no_figure,
+                              nash_gap=nash_gap)
     for result in results:
         _report(result)
     return 0
@@ -124,6 +159,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="multiply the value gradients before the controls (default 1, the feedback law); 0.1 "
                         "reproduces the reference tanh script's fixed inverse scale of 10 for (a,a) SL/HL (s = 1)")
     p.add_argument("--no-continuous", action="store_true", help="skip the continuous-time collision check")
+    p.add_argument("--nash-gap", action="store_true",
+                   help="also the Nash gap (exploitability): each player's best response to the other's feedback "
+                        "policy, per start, and how much it gains (metrics nash_gap_1_*, nash_gap_2_*). Off by "
+                        "default: it costs about 1000x the rollout (measured on Case 1 with a reference-size "
+                        "network, one thread of a busy 2-core CPU: 282 s for 100 starts, 2.8 s per start, 200 "
+                        "iterations; the rollout of the same 100 starts took 0.28 s)")
+    p.add_argument("--nash-gap-n", metavar="N",
+                   help="with --nash-gap: at most N starts, a random subset (--nash-gap-seed) when the test set has "
+                        "more (default 100)")
+    p.add_argument("--nash-gap-seed", metavar="SEED", help="with --nash-gap: seed of that subset (default 0)")
+    p.add_argument("--nash-gap-iterations", metavar="K",
+                   help="with --nash-gap: Adam iterations per best response (default 200; each start stops "
+                        "earlier when converged)")
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda, cuda:1, ...)")
     p.add_argument("--threads", type=int, help="torch intra-op threads (default: torch's; 1 is much faster for "
                                                "rollouts on a machine whose cores are busy)")
