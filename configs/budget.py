@@ -33,7 +33,7 @@ from typing import Any
 
 from pydantic import Field, model_validator
 
-from configs.experiment import ExperimentConfig, uses_collocation, uses_supervised
+from configs.experiment import ExperimentConfig, uses_collocation, uses_rollouts, uses_supervised
 from configs.schedules import Frozen, TimeWindow, _Span, _Staircase
 
 MODES = ("steps", "seconds", "points")
@@ -91,7 +91,8 @@ def steps_for_seconds(seconds: float, steps_per_second: float) -> int:
 def points_seen(config: ExperimentConfig, supervised_points: int | None = None) -> int:
     """Points a run of ``config`` draws over its ``trainer.max_steps``: ground-truth points (``data.supervised_batch``
     a step, or all ``supervised_points`` of the training set when it is null) on every step that trains on
-    them, plus ``data.collocation_points`` on every step that trains on those (HL: after its SL phase)."""
+    them, plus ``data.collocation_points`` on every step that trains on those (HL: after its SL phase), plus
+    the samples of Pontryagin rollouts."""
     method, data, steps = config.method, config.data, config.trainer.max_steps
     total = 0
     if uses_supervised(method):
@@ -104,6 +105,8 @@ def points_seen(config: ExperimentConfig, supervised_points: int | None = None) 
     if uses_collocation(method):
         physics_steps = steps - (method.supervised_steps if method.name == "hybrid" else 0)
         total += data.collocation_points * physics_steps
+    if uses_rollouts(method):  # every sample of every rollout is a point the network is trained on
+        total += method.rollout_starts * (method.rollout_steps + 1) * steps
     return total
 
 

@@ -12,7 +12,7 @@ Sections:
   1-D example (:class:`games.toy.Toy1D`).
 * ``network``: width, number of activated layers, activation, SIREN frequency, output scale ``s`` (the
   network predicts ``s V``), and how one network serves both players (``swap`` or ``two_head``).
-* ``method``: one of ``supervised``, ``self_supervised``, ``hybrid``, ``value_hardening`` with its loss
+* ``method``: one of ``supervised``, ``self_supervised``, ``hybrid``, ``value_hardening``, ``pontryagin`` with its loss
   normalisers (each term is a *sum* over points divided by its normaliser, as in the reference), its
   boundary norm, phase boundary (hybrid) and hardening schedule (value hardening).
 * ``data``: ground-truth dataset, validation split (by trajectory), point counts per step, time window.
@@ -126,8 +126,30 @@ class ValueHardeningMethod(Frozen):
     hardening_gamma: Schedule
 
 
+class RolloutNormalisers(Frozen):
+    costate_rollout: Schedule
+    value_rollout: Schedule
+
+
+class PontryaginMethod(Frozen):
+    """PR: no ground truth; the network's gradients against backward Pontryagin rollouts along its own
+    closed-loop trajectories (modules/pontryagin.py)."""
+
+    name: Literal["pontryagin"]
+    normalisers: RolloutNormalisers
+    #: starts of the closed-loop rollouts per step, drawn uniformly in ``start_domain``
+    rollout_starts: int = Field(default=64, gt=0)
+    #: steps of each rollout over the horizon (dt = T / rollout_steps)
+    rollout_steps: int = Field(default=30, gt=1)
+    #: the game domain the starts are drawn in
+    start_domain: str = "gt"
+    #: the penalty shape of the running loss the backward costate and value feel; None = the game's own
+    rollout_gamma: float | None = Field(default=None, gt=0)
+
+
 Method = Annotated[
-    SupervisedMethod | SelfSupervisedMethod | HybridMethod | ValueHardeningMethod, Field(discriminator="name")
+    SupervisedMethod | SelfSupervisedMethod | HybridMethod | ValueHardeningMethod | PontryaginMethod,
+    Field(discriminator="name"),
 ]
 
 
@@ -136,7 +158,11 @@ def uses_supervised(method) -> bool:
 
 
 def uses_collocation(method) -> bool:
-    return method.name != "supervised"
+    return method.name not in ("supervised", "pontryagin")
+
+
+def uses_rollouts(method) -> bool:
+    return method.name == "pontryagin"
 
 
 # -------------------------------------------------------------------------------- data
@@ -233,7 +259,13 @@ class ExperimentConfig(Frozen):
         if uses_collocation(method) and self.data.collocation_points == 0:
             raise ValueError(f"data.collocation_points: {method.name} needs collocation points; set it > 0")
         if not uses_collocation(method) and self.data.collocation_points > 0:
-            raise ValueError("data.collocation_points: supervised learning uses none; set it to 0")
+            raise ValueError(f"data.collocation_points: {method.name} uses none; set it to 0")
+        if uses_rollouts(method):
+            if self.game.name == TOY_GAME:
+                raise ValueError("method.name: pontryagin needs a differential game (the toy has no dynamics)")
+            if method.start_domain not in game.domains:
+                raise ValueError(f"method.start_domain: {method.start_domain!r} is not a domain of {self.game.name}; "
+                                 f"choose one of {sorted(game.domains)}")
         if self.game.name == TOY_GAME:
             if self.network.players != "swap":
                 raise ValueError("network.players: the toy has a single value; leave it at 'swap'")

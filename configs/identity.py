@@ -24,7 +24,8 @@ from pathlib import Path
 
 TAG_PREFIX = "nashlab."
 #: the config's method names and the labels the tables use
-METHOD_LABELS = {"supervised": "SL", "self_supervised": "SSL", "hybrid": "HL", "value_hardening": "VH"}
+METHOD_LABELS = {"supervised": "SL", "self_supervised": "SSL", "hybrid": "HL", "value_hardening": "VH",
+                 "pontryagin": "PR"}
 _FIELDS = ("game", "game_params", "types", "method", "preset", "activation", "boundary_norm", "seed",
            "training_data")
 

@@ -5,7 +5,9 @@ Batch entries (see :mod:`modules.problems` for the keys):
 * ``supervised``: training ground-truth points, all of them every step (``data.supervised_batch: null``,
   the reference's full batch) or ``supervised_batch`` rows drawn with replacement;
 * ``collocation``: ``data.collocation_points`` points uniform in the game's ``hj`` box and in time to go
-  ``[0, data.time_window.value_at(step) * T]``, the last ``data.terminal_points`` at the terminal time.
+  ``[0, data.time_window.value_at(step) * T]``, the last ``data.terminal_points`` at the terminal time;
+* ``starts``: ``method.rollout_starts`` states ``[N, n]`` uniform in the game's ``method.start_domain`` box
+  (Pontryagin rollouts start there).
 
 Validation entries: ``trajectories`` (held-out ground-truth trajectories: ``data.validation_share`` of
 ``data.dataset``, or all of ``data.validation_dataset``) and ``collocation`` (fixed points over the full
@@ -73,6 +75,13 @@ class GameDataModule(StepDataModule):
             self._on_device = {device: {"supervised": {k: v.to(device) for k, v in supervised.items()},
                                         "lower": self.lower.to(device), "upper": self.upper.to(device)}}
         cached = self._on_device[device]
+        if "starts" in keys:
+            method = self.config.method
+            box = self.game.domain(method.start_domain)
+            lower = torch.tensor(box.lower, dtype=torch.float32, device=device)
+            upper = torch.tensor(box.upper, dtype=torch.float32, device=device)
+            uniform = torch.rand(method.rollout_starts, lower.shape[0], generator=generator, device=device)
+            batch["starts"] = lower + uniform * (upper - lower)
         if "supervised" in keys:
             batch["supervised"] = sample_rows(cached["supervised"], data.supervised_batch, generator)
         if "collocation" in keys:

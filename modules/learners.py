@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from modules.base import ValueLearner
 from modules.hybrid import Hybrid
+from modules.pontryagin import PontryaginRollouts
 from modules.self_supervised import SelfSupervised
 from modules.supervised import Supervised
 from modules.value_hardening import ValueHardening
@@ -13,6 +14,7 @@ LEARNERS: dict[str, type[ValueLearner]] = {
     "self_supervised": SelfSupervised,
     "hybrid": Hybrid,
     "value_hardening": ValueHardening,
+    "pontryagin": PontryaginRollouts,
 }
 
 

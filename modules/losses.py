@@ -19,6 +19,9 @@ reference's normalisers apply unchanged.
   and dynamics use the physical player indices (docs/reference-protocol.md#conventions), so player 2's
   Hamiltonian uses its own costate.
 * :func:`source_residual`: the toy's ``V' - s delta_a(x)``.
+* :func:`pontryagin_targets`: the costates and values of a Pontryagin rollout, integrated backward from the
+  terminal condition along given trajectories (the targets of ``loss_costate_rollout`` and
+  ``loss_value_rollout``, which are :func:`loss_costate` and :func:`loss_value` of them).
 """
 
 from __future__ import annotations
@@ -72,3 +75,30 @@ def source_residual(toy, x: torch.Tensor, dvalue_dx: torch.Tensor, output_scale:
 def loss_hji(residual: torch.Tensor) -> torch.Tensor:
     """``sum |r|`` over points and players; ``residual[N, P]``."""
     return residual.abs().sum()
+
+
+def pontryagin_targets(game, x: torch.Tensor, controls: list[torch.Tensor], dt: float,
+                       gamma: float | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Backward Pontryagin costates ``[N, K+1, 2, n]`` and values ``[N, K+1, 2]`` (physical units) along
+    trajectories ``x[N, K+1, n]`` driven by ``controls`` (two ``[N, K, m_i]``, held over each step).
+
+    Terminal condition ``p_i(T) = dV_i(T)/dx = -dc_i/dx``, ``V_i(T) = -c_i``; backward in time the costate
+    follows :meth:`games.base.DifferentialGame.costate_rate` (Heun's predictor-corrector, second order) and
+    the value ``dV_i/dt = l_i(x, u)`` (trapezoid over each step with its held control). Nothing here carries
+    gradients: these are targets.
+    """
+    n_steps = x.shape[1] - 1
+    with torch.enable_grad():
+        terminal_x = x[:, -1].detach().requires_grad_(True)
+        terminal = game.terminal_value(terminal_x)
+        costate = torch.stack([torch.autograd.grad(terminal[:, i].sum(), terminal_x, retain_graph=i == 0)[0]
+                               for i in range(2)], dim=1)
+    costates, values = [costate], [terminal.detach()]
+    for k in range(n_steps - 1, -1, -1):
+        late = game.costate_rate(x[:, k + 1], costates[-1], gamma)
+        guess = costates[-1] - dt * late
+        costates.append(costates[-1] - 0.5 * dt * (late + game.costate_rate(x[:, k], guess, gamma)))
+        held = [u[:, k] for u in controls]
+        loss = 0.5 * (game.running_loss(x[:, k], held, gamma) + game.running_loss(x[:, k + 1], held, gamma))
+        values.append(values[-1] - dt * loss)
+    return torch.stack(costates[::-1], dim=1).detach(), torch.stack(values[::-1], dim=1).detach()

@@ -46,6 +46,12 @@ def run(args) -> int:
 
 
 def _run(args) -> int:
+    import os
+
+    from configs.tracking_store import check_tracking_uri
+
+    # before torch and Lightning are imported (seconds on a loaded machine): a server that is not there fails now
+    check_tracking_uri(args.tracking_uri or os.environ.get("MLFLOW_TRACKING_URI", ""))
     from configs.budget import scale_to_steps
     from configs.loader import load_config
     from sweeps.fit import fit

@@ -1,0 +1,123 @@
+"""Pontryagin rollouts (PR): the costate equation from two routes, the backward rollout against closed forms and
+against the PMP ground truth, the method's loss terms at the closed-form value and away from it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from configs.loader import validate
+from games.integrate import step
+from games.registry import make_game
+from modules import losses
+from modules.learners import build_learner
+from modules.problems import Evaluation
+
+
+def _lq_config(**method) -> object:
+    return validate({
+        "game": {"name": "lq"}, "network": {"width": 16, "depth": 2, "players": "two_head"},
+        "method": {"name": "pontryagin", "normalisers": {"value_rollout": 1, "costate_rollout": 1},
+                   "rollout_starts": 16, "rollout_steps": 200, **method},
+        "trainer": {"max_steps": 4}})
+
+
+@pytest.mark.parametrize("name, params", [("intersection", {"types": ("a", "na")}), ("narrow_road", {}), ("lq", {})])
+def test_the_costate_equation_is_the_same_by_its_analytic_derivatives_and_by_autograd(name, params):
+    game = make_game(name, **params)
+    rng = np.random.default_rng(0)
+    box = game.domain("hj")
+    x = rng.uniform(box.lower, box.upper, size=(64, game.state_dim))
+    if name == "intersection":  # near the collision zone, where the penalty's gradient is large
+        x[:, 0] = rng.uniform(30, 42, 64)
+        x[:, 2] = rng.uniform(30, 42, 64)
+    p = rng.normal(size=(64, 2, game.state_dim)) * 10
+    analytic = game.costate_rate(x, p)
+    by_autograd = game.costate_rate(torch.tensor(x), torch.tensor(p)).numpy()
+    assert np.abs(analytic).max() > 1  # not a vacuous comparison
+    np.testing.assert_allclose(by_autograd, analytic, rtol=1e-9, atol=1e-9)
+
+
+def _closed_loop(game, x0: torch.Tensor, dt: float, steps: int, gain: float = 1.0):
+    """The LQ game's closed-form feedback Nash trajectory (costates scaled by ``gain``): x, held controls, t."""
+    x, states, held = x0, [x0], []
+    for k in range(steps):
+        u = game.controls(gain * game.costate(torch.tensor(k * dt, dtype=x.dtype), x))
+        x = step(game, x, u, dt)
+        held.append(u)
+        states.append(x)
+    controls = [torch.stack([u[i] for u in held], 1) for i in range(2)]
+    return torch.stack(states, 1), controls, dt * torch.arange(steps + 1)
+
+
+def test_the_backward_costate_along_the_closed_form_trajectory_is_the_closed_form_gradient():
+    game = make_game("lq")
+    x0 = torch.tensor(np.random.default_rng(1).uniform(-1, 1, size=(32, 2)), dtype=torch.float64)
+    for steps, tolerance in ((100, 3e-2), (400, 8e-3)):  # first order in dt: 4x the steps, ~4x closer
+        dt = game.horizon / steps
+        x, controls, t = _closed_loop(game, x0, dt, steps)
+        costate, value = losses.pontryagin_targets(game, x, controls, dt)
+        exact_costate = game.costate(t[None, :], x)
+        exact_value = game.value(t[None, :], x)
+        scale = exact_costate.abs().max()
+        assert (costate - exact_costate).abs().max() < tolerance * scale, steps
+        assert (value - exact_value).abs().max() < tolerance * exact_value.abs().max(), steps
+    assert torch.equal(costate[:, :, 0, 1], torch.zeros_like(costate[:, :, 0, 1]))  # decoupled: no cross costate
+
+
+def _closed_form_evaluate(game, gain: float):
+    def evaluate(points: dict, create_graph: bool = True) -> Evaluation:
+        t = game.horizon - points["time_to_go"]
+        return Evaluation(value=gain * game.value(t, points["x"]), costate=gain * game.costate(t, points["x"]))
+    return evaluate
+
+
+def test_the_rollout_losses_vanish_at_the_closed_form_value_and_not_at_a_perturbed_one():
+    config = _lq_config()
+    starts = {"starts": torch.tensor(np.random.default_rng(2).uniform(-1, 1, size=(16, 2)), dtype=torch.float64)}
+    terms = {}
+    for gain in (1.0, 1.3):
+        learner = build_learner(config)
+        learner.problem.evaluate = _closed_form_evaluate(learner.problem.game, gain)  # the network: a closed form
+        terms[gain] = {k: float(v) for k, v in learner.loss_terms(starts, 0).items()}
+    assert set(terms[1.0]) == {"loss_costate_rollout", "loss_value_rollout"}
+    for name in terms[1.0]:
+        assert terms[1.3][name] > 20 * terms[1.0][name], (name, terms)
+
+
+def test_the_backward_costate_along_a_pmp_trajectory_is_its_stored_costate():
+    """Case 1 (a,a): one equilibrium of the PMP solver, resampled on a fine grid, with its open-loop controls;
+    integrating the costates backward along it from its terminal state reproduces the solver's costates."""
+    from games.pmp.solve import Solver, SolverSettings, resample
+
+    game = make_game("intersection", types=("a", "a"))
+    result = Solver(game, SolverSettings()).solve(np.array([15.0, 18.0, 16.5, 20.0]))
+    assert result.converged
+    steps = 1500
+    t = np.linspace(0.0, game.horizon, steps + 1)
+    path = resample(game, result.chosen.sol, t)
+    x = torch.tensor(path["x"])[None]
+    # held controls of each step: the solver's controls at its midpoint
+    mid = resample(game, result.chosen.sol, 0.5 * (t[1:] + t[:-1]))["controls"]
+    costate, value = losses.pontryagin_targets(game, x, [torch.tensor(u)[None] for u in mid], game.horizon / steps)
+    stored = torch.tensor(path["costate"])[None]
+    assert stored.abs().max() > 1
+    assert (costate - stored).abs().max() < 1e-2 * stored.abs().max()
+    assert (value - torch.tensor(path["value"])[None]).abs().max() < 1e-2 * value.abs().max()
+
+
+def test_one_training_step_moves_the_network_toward_the_rollout_targets():
+    torch.manual_seed(0)
+    config = _lq_config(rollout_steps=20)
+    learner = build_learner(config).double()
+    starts = {"starts": torch.tensor(np.random.default_rng(3).uniform(-1, 1, size=(16, 2)))}
+    optimiser = torch.optim.Adam(learner.parameters(), lr=1e-2)
+    first = None
+    for _ in range(60):
+        optimiser.zero_grad()
+        loss = learner.total_loss(learner.loss_terms(starts, 0), 0)
+        first = float(loss.detach()) if first is None else first
+        loss.backward()
+        optimiser.step()
+    assert float(loss.detach()) < 0.3 * first
