@@ -57,9 +57,16 @@ def test_the_scale_out_recipe_runs_a_comparison_submitted_over_http(serve, datab
     workers = [subprocess.Popen(worker, cwd=ROOT, env=worker_env(), stdout=open(tmp_path / f"worker{i}.log", "w"),
                                 stderr=subprocess.STDOUT) for i in range(2)]
     try:
-        _wait(api, "e2e", ("running", "finishing", "done"), timeout=300)
+        before = _wait(api, "e2e", ("running", "finishing", "done"), timeout=300)
         api.kill()  # kill -9 of the API while the workers train: they do not need it
         api = serve(*args, workdir=workdir)
+        status, after = api.call("GET", "/comparisons/e2e")
+        assert status == 200
+        # the same study from the stores: what cannot change is equal, and no trial went missing
+        steady = ("name", "kind", "spec", "mlflow", "total", "submitted_at")
+        assert {k: after.get(k) for k in steady} == {k: before.get(k) for k in steady}
+        assert sum(after["trials"].values()) >= sum(before["trials"].values())
+        assert after["trials"]["complete"] >= before["trials"]["complete"]
         # 200 status requests from 8 concurrent clients while the workers train, 50 GET /health among them (the
         # baseline: one storage read each): every one answered
         paths = [("/comparisons/e2e", "/comparisons", "/comparisons/e2e/trials")[i % 3] for i in range(200)]
