@@ -121,3 +121,4 @@ def test_one_training_step_moves_the_network_toward_the_rollout_targets():
         loss.backward()
         optimiser.step()
     assert float(loss.detach()) < 0.3 * first
+
