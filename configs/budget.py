@@ -29,19 +29,20 @@ network each point is two network rows, for every method alike).
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import Field, model_validator
 
 from configs.experiment import ExperimentConfig, uses_collocation, uses_rollouts, uses_supervised
 from configs.schedules import Frozen, TimeWindow, _Span, _Staircase
 
-MODES = ("steps", "seconds", "points")
+MODES = ("steps", "seconds", "points", "preset")
 CADENCES = ("validate_every_steps", "checkpoint_every_steps", "log_every_steps")
 
 
 class Budget(Frozen):
-    """One run's budget, exactly one mode: ``{steps: 5000}``, ``{seconds: 600}`` or ``{points: 10000000}``."""
+    """One run's budget, exactly one mode: ``{steps: 5000}``, ``{seconds: 600}``, ``{points: 10000000}`` or
+    ``{preset: true}`` (each preset's own ``trainer.max_steps``)."""
 
     #: optimiser steps
     steps: int | None = Field(default=None, gt=0)
@@ -49,6 +50,8 @@ class Budget(Frozen):
     seconds: float | None = Field(default=None, gt=0)
     #: points seen in training (steps x points per step, see :func:`points_per_step`)
     points: int | None = Field(default=None, gt=0)
+    #: ``true``: every run trains its own preset's whole schedule (the paper's protocol: each method as published)
+    preset: Literal[True] | None = None
 
     @model_validator(mode="after")
     def _one_mode(self):
@@ -67,6 +70,10 @@ class Budget(Frozen):
         config (and ``supervised_points`` when it trains on full ground-truth batches)."""
         if self.steps is not None:
             return self.steps
+        if self.preset:
+            if config is None:
+                raise ValueError("budget.preset: the steps are the preset's own; converting needs the run's config")
+            return config.trainer.max_steps
         if self.seconds is not None:
             if steps_per_second is None:
                 raise ValueError("budget.seconds: converting seconds to steps needs the measured steps per second")

@@ -223,6 +223,9 @@ class GroundTruthRule(Frozen):
 class MethodEntry(Frozen):
     label: str = Field(max_length=20)
     preset: str
+    #: the preset of a type configuration whose normalisers and output scale differ (``"a,na": "intersection/
+    #: sl-fast-a-na"``); the types not named here take ``preset`` with their types set
+    presets_by_types: dict[str, str] = Field(default_factory=dict)
     #: extra ``--set`` overrides for this method (config paths -> values)
     overrides: dict[str, Any] = Field(default_factory=dict)
 
@@ -253,6 +256,11 @@ class ComparisonSpec(_Spec):
             raise ValueError(f"seeds: must be unique, got {self.seeds}")
         if len(set(self.types)) != len(self.types):
             raise ValueError(f"types: must be unique, got {self.types}")
+        for method in self.methods:
+            stray = sorted(set(method.presets_by_types) - set(self.types))
+            if stray:
+                raise ValueError(f"methods.{method.label}.presets_by_types: {stray[0]!r} is not one of types "
+                                 f"{self.types}; remove it or add it to types")
         sets: dict[str, DatasetSpec] = {"data": self.data}
         if self.validation is not None:
             sets["validation"] = self.validation

@@ -18,10 +18,13 @@ _BUDGET = re.compile(r"^\s*(?:(steps|points|seconds)\s*=\s*)?([0-9.eE+]+)\s*(ste
 
 
 def parse_budget(text: str) -> dict:
-    """``--budget``: ``500s``, ``10m``, ``1h`` (wall-clock), ``2000steps``, ``steps=2000``, ``points=5e6``."""
+    """``--budget``: ``500s``, ``10m``, ``1h`` (wall-clock), ``2000steps``, ``steps=2000``, ``points=5e6``, ``preset``
+    (each preset's own schedule)."""
+    if str(text).strip() == "preset":
+        return {"preset": True}
     match = _BUDGET.match(str(text))
     if not match:
-        raise ValueError(f"--budget: {text!r}; write e.g. 600s, 10m, 2000steps or points=5000000")
+        raise ValueError(f"--budget: {text!r}; write e.g. 600s, 10m, 2000steps, points=5000000 or preset")
     mode, number, unit = match.groups()
     try:
         value = float(number)
@@ -150,7 +153,7 @@ def add_study_arguments(parser: argparse.ArgumentParser) -> None:
                         help="local worker processes (default 1; 0 launches the study for nashlab worker processes "
                              "elsewhere)")
     add_store_arguments(parser)
-    parser.add_argument("--budget", help="replace the spec's budget: 600s, 10m, 2000steps, points=5000000")
+    parser.add_argument("--budget", help="replace the spec's budget: 600s, 10m, 2000steps, points=5000000, preset")
     parser.add_argument("--threads", type=int, help="torch threads per worker (1 on a shared machine)")
     parser.add_argument("--progress-seconds", type=float, default=30.0, help="seconds between progress lines")
     parser.add_argument("--validate-only", action="store_true", help="check the spec and stop")

@@ -70,6 +70,7 @@ def cell_config(spec: ComparisonSpec, cell: dict, datasets: dict[str, str], traj
     """The cell's config before budgeting: the method's preset, types, seed and data."""
     method = next(m for m in spec.methods if m.label == cell["method"])
     types = cell["types"] or None
+    preset = method.presets_by_types.get(types or "", method.preset)
     overrides = [f"{k}={json.dumps(v)}" for k, v in method.overrides.items()]
     if types:
         overrides.append(f"game.params.types={json.dumps(types.split(','))}")
@@ -80,9 +81,9 @@ def cell_config(spec: ComparisonSpec, cell: dict, datasets: dict[str, str], traj
         overrides.append(f"data.validation_dataset={json.dumps(validation)}")
     if trajectories is not None:
         overrides.append(f"data.max_trajectories={trajectories}")
-    config = load_config(method.preset, overrides)
+    config = load_config(preset, overrides)
     if config.game.name != spec.game:
-        raise ValueError(f"methods.{method.label}.preset: {method.preset} is a {config.game.name} preset, the "
+        raise ValueError(f"methods.{method.label}.preset: {preset} is a {config.game.name} preset, the "
                          f"comparison's game is {spec.game}")
     return config
 
@@ -138,6 +139,8 @@ def spend(config, budget, workdir: Path, charged: float = 0.0, trajectories: int
                        "budget.safety": f"{SAFETY:g}"})
     elif budget.steps is not None:
         steps = budget.steps
+    elif budget.preset:
+        steps = config.trainer.max_steps
     else:
         steps = steps_for_points(config, budget.points)
         params["budget.points"] = str(budget.points)
@@ -172,6 +175,8 @@ def check_cells(spec: ComparisonSpec, datasets: dict[str, str] | None = None) ->
         config = cell_config(spec, cell, datasets)  # the preset, its overrides and the game
         if spec.budget.seconds is not None:
             continue
+        if spec.budget.preset:
+            continue  # the preset's own schedule always fits itself
         steps = spec.budget.steps or steps_for_points(config, spec.budget.points)
         try:
             scale_to_steps(config, steps, name="budget")

@@ -170,3 +170,46 @@ def test_reaper_fails_a_trial_no_worker_claimed(tmp_path, monkeypatch):
 def test_a_spec_of_the_other_kind_names_the_right_command():
     with pytest.raises(ValueError, match=r"^kind: this is a sweep spec, not a comparison; run it with nashlab sweep"):
         load_spec("table2-activation", "comparison")
+
+
+def test_each_type_configuration_of_a_comparison_takes_its_own_preset():
+    from configs import load_config
+    from sweeps.compare import cell_config
+
+    spec = load_spec("paper-table1")
+    datasets = {f"data/{t}": "not-generated-yet" for t in spec.types}
+    for cell in spec.cells():
+        if cell["method"] != "HL":
+            continue
+        config = cell_config(spec, cell, datasets)
+        suffix = "" if cell["types"] == "a,a" else "-" + cell["types"].replace(",", "-")
+        reference = load_config(f"intersection/hl-reference{suffix}")
+        assert list(config.game.params["types"]) == cell["types"].split(",")
+        # the type configuration's own output scale and normalisers, on the fast schedule
+        assert config.network.output_scale == reference.network.output_scale
+        assert config.method.normalisers == reference.method.normalisers
+        assert config.trainer.max_steps == load_config("intersection/hl-fast").trainer.max_steps
+    na_na = load_config("intersection/sl-fast-na-na")
+    assert na_na.method.normalisers.value.value_at(0) == 80 and na_na.network.output_scale == 0.1
+
+
+def test_a_preset_for_types_the_comparison_does_not_have_is_refused():
+    raw = load_spec("compare-default").model_dump(mode="json")
+    raw["methods"][0]["presets_by_types"] = {"na,na": "intersection/sl-fast-na-na"}
+    with pytest.raises(ValueError, match=r"methods\.SL\.presets_by_types: 'na,na' is not one of types"):
+        parse_spec(raw)
+
+
+def test_a_preset_budget_trains_each_method_on_its_own_schedule(tmp_path):
+    from configs import Budget, load_config
+    from service.sweep_cmd import parse_budget
+    from sweeps.compare import spend
+
+    assert parse_budget("preset") == {"preset": True}
+    config = load_config("intersection/hl-fast")
+    assert Budget(preset=True).to_steps(config) == config.trainer.max_steps == 120_000
+    plan = spend(config, Budget(preset=True), tmp_path)
+    assert plan.config.trainer.max_steps == 120_000 and plan.config.method == config.method
+    assert plan.params["budget.mode"] == "preset" and plan.max_time is None
+    with pytest.raises(ValueError, match="exactly one"):
+        Budget(preset=True, steps=10)
