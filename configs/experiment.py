@@ -145,6 +145,10 @@ class PontryaginMethod(Frozen):
     start_domain: str = "gt"
     #: the penalty shape of the running loss the backward costate and value feel; None = the game's own
     rollout_gamma: float | None = Field(default=None, gt=0)
+    #: share of each step's starts re-drawn where the rollout loss was largest (0: all uniform); the rest are new
+    resample_share: float = Field(default=0.0, ge=0, lt=1)
+    #: how many past starts (with their last loss) the re-drawn ones are chosen from
+    resample_pool: int = Field(default=1024, gt=0)
 
 
 Method = Annotated[

@@ -29,14 +29,17 @@ from __future__ import annotations
 import torch
 
 
-def loss_value(value: torch.Tensor, value_target: torch.Tensor) -> torch.Tensor:
-    """``sum |value - value_target|``; both ``[N, P]`` (P players)."""
-    return (value - value_target).abs().sum()
+def loss_value(value: torch.Tensor, value_target: torch.Tensor, per: int | None = None) -> torch.Tensor:
+    """``sum |value - value_target|``; both ``[N, P]`` (P players). ``per=G``: the sums of ``G`` equal
+    consecutive groups of rows, ``[G]`` (e.g. each rollout's samples)."""
+    error = (value - value_target).abs()
+    return error.sum() if per is None else error.reshape(per, -1).sum(1)
 
 
-def loss_costate(costate: torch.Tensor, costate_target: torch.Tensor) -> torch.Tensor:
-    """``sum |costate - costate_target|``; both ``[N, P, n]``."""
-    return (costate - costate_target).abs().sum()
+def loss_costate(costate: torch.Tensor, costate_target: torch.Tensor, per: int | None = None) -> torch.Tensor:
+    """``sum |costate - costate_target|``; both ``[N, P, n]``; ``per`` as in :func:`loss_value`."""
+    error = (costate - costate_target).abs()
+    return error.sum() if per is None else error.reshape(per, -1).sum(1)
 
 
 def loss_boundary(value: torch.Tensor, terminal_value: torch.Tensor, norm: str) -> torch.Tensor:

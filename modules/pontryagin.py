@@ -24,8 +24,13 @@ the policy it currently induces; as it does, the policy changes and the targets 
 satisfies both the network's feedback law and Pontryagin's necessary conditions along its own trajectories
 (open-loop conditions, as for the PMP ground truth).
 
-Not here yet: re-drawing starts toward where this loss is large (the paper's sampler), and conditioning on
-game parameters (one model for every type pair).
+**Re-drawn starts** (``method.resample_share`` > 0): a pool of ``method.resample_pool`` past starts with the
+loss each had when last used. Each step keeps the first ``(1 - share) B`` of the batch's new uniform starts
+and adds the ``share B`` pool starts of largest loss (deterministic: the top of the pool); after the step the
+re-used starts carry their new loss and the new ones replace the pool's smallest. The pool is a module
+buffer, so it is in every checkpoint and resume stays exact.
+
+Not here yet: conditioning on game parameters (one model for every type pair).
 """
 
 from __future__ import annotations
@@ -38,8 +43,35 @@ from modules.base import ValueLearner
 
 
 class PontryaginRollouts(ValueLearner):
+    def __init__(self, config, game=None):
+        super().__init__(config, game)
+        method = self.config.method
+        if method.resample_share > 0:  # buffers: saved in checkpoints, moved with the module
+            n = self.problem.game.state_dim
+            self.register_buffer("pool_starts", torch.zeros(method.resample_pool, n))
+            self.register_buffer("pool_loss", torch.full((method.resample_pool,), -torch.inf))
+
     def batch_keys(self, step: int) -> tuple[str, ...]:
         return ("starts",)
+
+    def _with_pool(self, starts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """``starts`` with their last ``share`` replaced by the pool's largest-loss starts; their pool indices."""
+        k = round(self.config.method.resample_share * starts.shape[0])
+        known = int(torch.isfinite(self.pool_loss).sum())
+        k = min(k, known)
+        if k == 0:
+            return starts, None
+        chosen = torch.topk(self.pool_loss, k).indices
+        return torch.cat([starts[:starts.shape[0] - k], self.pool_starts[chosen].to(starts.dtype)]), chosen
+
+    def _update_pool(self, starts: torch.Tensor, loss: torch.Tensor, chosen: torch.Tensor | None) -> None:
+        fresh = starts.shape[0] - (0 if chosen is None else chosen.shape[0])
+        if chosen is not None:
+            self.pool_loss[chosen] = loss[fresh:].to(self.pool_loss.dtype)
+        fresh = min(fresh, self.pool_loss.shape[0])
+        replaced = torch.topk(self.pool_loss, fresh, largest=False).indices  # the smallest (never used: -inf)
+        self.pool_starts[replaced] = starts[:fresh].to(self.pool_starts.dtype)
+        self.pool_loss[replaced] = loss[:fresh].to(self.pool_loss.dtype)
 
     @property
     def rollout_dt(self) -> float:
@@ -64,13 +96,24 @@ class PontryaginRollouts(ValueLearner):
         return torch.stack(states, dim=1), controls, time_to_go
 
     def loss_terms(self, batch: dict, step: int) -> dict:
-        x, controls, time_to_go = self.rollout(batch["starts"])
+        starts, chosen = batch["starts"], None
+        if self.config.method.resample_share > 0:
+            starts, chosen = self._with_pool(starts)
+        x, controls, time_to_go = self.rollout(starts)
         costate, value = losses.pontryagin_targets(self.problem.game, x, controls, self.rollout_dt,
                                                    self.config.method.rollout_gamma)
         n, samples = x.shape[0], x.shape[1]
         points = {"time_to_go": time_to_go.repeat(n), "x": x.reshape(n * samples, -1)}
         evaluation = self.problem.evaluate(points)
         scale = self.problem.output_scale
-        return {"loss_costate_rollout": losses.loss_costate(evaluation.costate,
-                                                            scale * costate.reshape(n * samples, 2, -1)),
-                "loss_value_rollout": losses.loss_value(evaluation.value, scale * value.reshape(n * samples, 2))}
+        costate_target = scale * costate.reshape(n * samples, 2, -1)
+        value_target = scale * value.reshape(n * samples, 2)
+        if self.config.method.resample_share > 0 and self.training:
+            weights = self.config.method.normalisers
+            per_start = (losses.loss_costate(evaluation.costate.detach(), costate_target, per=n)
+                         / weights.costate_rollout.value_at(step)
+                         + losses.loss_value(evaluation.value.detach(), value_target, per=n)
+                         / weights.value_rollout.value_at(step))
+            self._update_pool(starts, per_start, chosen)
+        return {"loss_costate_rollout": losses.loss_costate(evaluation.costate, costate_target),
+                "loss_value_rollout": losses.loss_value(evaluation.value, value_target)}

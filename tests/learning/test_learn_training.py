@@ -18,7 +18,8 @@ from sweeps.fit import fit
     ("intersection/hl-reference", ["method.supervised_steps=3", "data.time_window={start_step: 3, growth_steps: 4}",
                                    "data.supervised_batch=64",
                                    "optimiser.learning_rate={kind: cosine, start: 1e-3, end: 1e-4, steps: 10}"]),
-    ("intersection/pr-fast", ["method.rollout_starts=8", "method.rollout_steps=5",
+    ("intersection/pr-fast", ["method.rollout_starts=8", "method.rollout_steps=5", "method.resample_share=0.5",
+                              "method.resample_pool=12",
                               "optimiser.learning_rate={kind: cosine, start: 1e-3, end: 1e-4, steps: 10}"]),
     ("narrow_road/vh-reference", ["data.time_window={start_step: 1, growth_steps: 3}",
                                   "method.hardening_gamma={kind: geometric, start: 0.01, end: 5, n_values: 5, "

@@ -122,3 +122,28 @@ def test_one_training_step_moves_the_network_toward_the_rollout_targets():
         optimiser.step()
     assert float(loss.detach()) < 0.3 * first
 
+
+
+def test_resampling_re_draws_the_starts_of_largest_loss_and_keeps_its_pool_in_the_state():
+    config = _lq_config(rollout_steps=10, resample_share=0.25, resample_pool=32)
+    torch.manual_seed(0)
+    learner = build_learner(config).double()
+    assert {"pool_starts", "pool_loss"} <= set(learner.state_dict())  # in every checkpoint
+    rng = np.random.default_rng(5)
+    first = torch.tensor(rng.uniform(-1, 1, size=(16, 2)))
+    learner.loss_terms({"starts": first}, 0)  # an empty pool: all 16 new starts go in, with their losses
+    assert int(torch.isfinite(learner.pool_loss).sum()) == 16
+    # each start's pool loss is its own rollout loss: the first start alone, same weights, gives the same number
+    alone = build_learner(config).double()
+    alone.load_state_dict(learner.state_dict(), strict=False)
+    alone.pool_loss.fill_(-torch.inf)
+    alone.loss_terms({"starts": first[:1]}, 0)
+    index = int((learner.pool_starts == first[0]).all(1).nonzero()[0])
+    assert torch.isclose(alone.pool_loss.max(), learner.pool_loss[index])
+    # the next step re-draws the 4 (a quarter of 16) of largest loss, in place of its last 4 new starts
+    worst = torch.topk(learner.pool_loss, 4).indices
+    expected = learner.pool_starts[worst].clone()
+    starts, chosen = learner._with_pool(torch.tensor(rng.uniform(-1, 1, size=(16, 2))))
+    assert torch.equal(starts[12:], expected) and torch.equal(chosen, worst)
+    learner.loss_terms({"starts": torch.tensor(rng.uniform(-1, 1, size=(16, 2)))}, 1)
+    assert int(torch.isfinite(learner.pool_loss).sum()) == 28  # 12 new ones added, the 4 re-used updated
