@@ -6,11 +6,13 @@ import dataclasses
 
 from games.base import DifferentialGame
 from games.intersection import Intersection
+from games.intersection_types import IntersectionTypes
 from games.lq import LinearQuadratic
 from games.narrow_road import NarrowRoad
 
 GAMES: dict[str, type[DifferentialGame]] = {
     "intersection": Intersection,
+    "intersection_types": IntersectionTypes,
     "narrow_road": NarrowRoad,
     "lq": LinearQuadratic,
 }
