@@ -54,6 +54,7 @@ class Intersection(DifferentialGame):
     effort_weights = ((1.0,), (1.0,))
     driven_states = ((1,), (1,))
     projection = (0, 2)
+    distances = (0, 2)  # the state indices of d1, d2 (the collision test's coordinates)
     paper_tables = ("table1", "table2", "table3")
     figure_prefix = ""  # the paper's names: trajectories_a_a_gt.png
     domains = {
@@ -147,17 +148,18 @@ class Intersection(DifferentialGame):
 
     def collides(self, x):
         (lo1, hi1), (lo2, hi2) = self.box()
-        d1, d2 = x[..., 0], x[..., 2]
+        d1, d2 = x[..., self.distances[0]], x[..., self.distances[1]]
         return (d1 >= lo1) & (d1 <= hi1) & (d2 >= lo2) & (d2 <= hi2)
 
     def separation(self, x):
         (lo1, hi1), (lo2, hi2) = self.box()
-        d1, d2 = np.asarray(x, dtype=float)[..., 0], np.asarray(x, dtype=float)[..., 2]
-        return np.max(np.stack([lo1 - d1, d1 - hi1, lo2 - d2, d2 - hi2]), axis=0)
+        d = np.asarray(x, dtype=float)[..., list(self.distances)]
+        return np.max(np.stack([lo1 - d[..., 0], d[..., 0] - hi1, lo2 - d[..., 1], d[..., 1] - hi2]), axis=0)
 
     def segment_collides(self, a, b, substeps=32):
         (lo1, hi1), (lo2, hi2) = self.box()
-        return segment_meets_box(np.asarray(a)[..., [0, 2]], np.asarray(b)[..., [0, 2]], (lo1, lo2), (hi1, hi2))
+        d = list(self.distances)
+        return segment_meets_box(np.asarray(a)[..., d], np.asarray(b)[..., d], (lo1, lo2), (hi1, hi2))
 
     def collision_boxes(self):
         (lo1, hi1), (lo2, hi2) = self.box()

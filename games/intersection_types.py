@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from games import ops
-from games.base import Box, DifferentialGame, segment_meets_box
+from games.base import Box, DifferentialGame
 from games.intersection import THETA, Intersection
 
 _D, _V, _T = (0, 3), (1, 4), (2, 5)  # the d, v and theta indices of the two players
@@ -58,6 +58,7 @@ class IntersectionTypes(DifferentialGame):
     effort_weights = ((1.0,), (1.0,))
     driven_states = ((1,), (1,))
     projection = (0, 3)
+    distances = (0, 3)
     domains = _domains()
     # the windows and their sigmoids are Case 1's, with theta an array (read from the state) or a number
     window = Intersection.window
@@ -145,19 +146,9 @@ class IntersectionTypes(DifferentialGame):
     def box(self):
         return self.window(1.0), self.window(1.0)  # the reference's rule: the type-a box for every type pair
 
-    def collides(self, x):
-        (lo1, hi1), (lo2, hi2) = self.box()
-        d1, d2 = x[..., 0], x[..., 3]
-        return (d1 >= lo1) & (d1 <= hi1) & (d2 >= lo2) & (d2 <= hi2)
-
-    def separation(self, x):
-        (lo1, hi1), (lo2, hi2) = self.box()
-        d1, d2 = np.asarray(x, dtype=float)[..., 0], np.asarray(x, dtype=float)[..., 3]
-        return np.max(np.stack([lo1 - d1, d1 - hi1, lo2 - d2, d2 - hi2]), axis=0)
-
-    def segment_collides(self, a, b, substeps=32):
-        (lo1, hi1), (lo2, hi2) = self.box()
-        return segment_meets_box(np.asarray(a)[..., [0, 3]], np.asarray(b)[..., [0, 3]], (lo1, lo2), (hi1, hi2))
+    # Case 1's collision test on (d1, d2), at their indices here
+    collides, separation = Intersection.collides, Intersection.separation
+    segment_collides = Intersection.segment_collides
 
     def collision_boxes(self):
         (lo1, hi1), (lo2, hi2) = self.box()
