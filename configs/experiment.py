@@ -15,7 +15,8 @@ Sections:
 * ``method``: one of ``supervised``, ``self_supervised``, ``hybrid``, ``value_hardening`` with its loss
   normalisers (each term is a *sum* over points divided by its normaliser, as in the reference), its
   boundary norm, phase boundary (hybrid) and hardening schedule (value hardening).
-* ``data``: ground-truth dataset, validation split (by trajectory), point counts per step, time window.
+* ``data``: ground-truth dataset, validation split (by trajectory), point counts per step, time window,
+  and optionally residual-adaptive collocation (``data.adaptive``, off by default).
 * ``optimiser``: Adam with a learning-rate schedule, optional gradient clipping.
 * ``trainer``: steps, seed, validation / checkpoint / logging cadence, accelerator.
 
@@ -140,6 +141,28 @@ def uses_collocation(method) -> bool:
 
 
 # -------------------------------------------------------------------------------- data
+#: torch.multinomial draws from at most 2**24 categories
+MAX_POOL_POINTS = 2**24
+
+
+class AdaptiveConfig(Frozen):
+    """Residual-adaptive collocation (:mod:`datamodules.adaptive`): ``share`` of each step's non-terminal
+    collocation points come from a pool of ``pool_points`` candidates (uniform in X_HJ x the time window when
+    the pool is built) drawn with probability proportional to ``|HJI residual| ** power`` under the current
+    network; the pool is rebuilt on the first step of every ``refresh_steps`` block that draws collocation
+    points. The rest of the batch stays uniform; the terminal points are unchanged."""
+
+    #: share of the non-terminal collocation points drawn from the pool (0 = the uniform batches exactly)
+    share: float = Field(ge=0.0, le=1.0)
+    #: candidates in the pool, scored in chunks on the training device
+    pool_points: int = Field(default=20000, gt=0, le=MAX_POOL_POINTS)
+    #: the pool is rebuilt at steps k * refresh_steps (the first step of each block that draws collocation);
+    #: not rescaled by --steps (it trades scoring cost against staleness, not a schedule's shape)
+    refresh_steps: int = Field(default=100, gt=0)
+    #: draw probability proportional to residual ** power (0: uniform over the pool)
+    power: float = Field(default=1.0, ge=0.0)
+
+
 class DataConfig(Frozen):
     #: a `nashlab generate` dataset directory (train and, unless validation_dataset is set, validation)
     dataset: str | None = None
@@ -160,6 +183,8 @@ class DataConfig(Frozen):
     time_window: TimeWindow = TimeWindow()
     #: fixed collocation points (full window) on which validation reports HJI residual statistics
     validation_collocation_points: int = Field(default=4096, ge=0)
+    #: residual-adaptive collocation; None (the default) = every collocation point uniform
+    adaptive: AdaptiveConfig | None = None
 
     @model_validator(mode="after")
     def _sizes(self):
@@ -234,6 +259,9 @@ class ExperimentConfig(Frozen):
             raise ValueError(f"data.collocation_points: {method.name} needs collocation points; set it > 0")
         if not uses_collocation(method) and self.data.collocation_points > 0:
             raise ValueError("data.collocation_points: supervised learning uses none; set it to 0")
+        if not uses_collocation(method) and self.data.adaptive is not None:
+            raise ValueError("data.adaptive: supervised learning draws no collocation points to adapt; remove it "
+                             "(data.adaptive=null)")
         if self.game.name == TOY_GAME:
             if self.network.players != "swap":
                 raise ValueError("network.players: the toy has a single value; leave it at 'swap'")

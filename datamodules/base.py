@@ -7,7 +7,13 @@ on the device the token arrived on, from what the learner says it needs at the c
 resumed from a checkpoint draws exactly the batches an uninterrupted run draws. Validation batches are
 fixed at construction and never touch that generator.
 
-A subclass implements :meth:`StepDataModule.training_batch` and :meth:`StepDataModule.validation_points`.
+With ``data.adaptive`` set, part of each step's collocation points come from a pool scored by the learner's
+residual (:mod:`datamodules.adaptive`); the learner hands its scorer to :meth:`training_batch`
+(``learner.collocation_scores``), and the pool, with the step it was built at, is saved in the checkpoint
+beside the generator's state.
+
+A subclass implements :meth:`StepDataModule.training_batch`, :meth:`StepDataModule.uniform_collocation` and
+:meth:`StepDataModule.validation_points`.
 """
 
 from __future__ import annotations
@@ -15,6 +21,11 @@ from __future__ import annotations
 import pytorch_lightning as pl
 import torch
 from torch.utils.data import DataLoader, Dataset
+
+from datamodules.adaptive import AdaptivePool, mixed_collocation
+
+#: the key of the adaptive pool in the datamodule's checkpoint state
+POOL_KEY = "adaptive_pool"
 
 
 class _StepTokens(Dataset):
@@ -37,10 +48,26 @@ class StepDataModule(pl.LightningDataModule):
         self._generator: torch.Generator | None = None
         self._pending_state: dict | None = None
         self._validation_cache: dict = {}
+        adaptive = config.data.adaptive
+        self.pool = AdaptivePool(adaptive) if adaptive is not None else None
 
     # ------------------------------------------------------------------- subclass hooks
-    # training_batch(keys, step, generator, device) -> dict: the batch entries `keys` of `step`;
+    # training_batch(keys, step, generator, device, scorer=None) -> dict: the batch entries `keys` of `step`
+    #     (collocation through self.collocation, which needs `scorer` when data.adaptive is set);
+    # uniform_collocation(n, n_terminal, window, generator, device) -> dict: n uniform points of the window,
+    #     the last n_terminal at the terminal time;
     # validation_points() -> dict: fixed validation entries ("trajectories", "collocation"), on the CPU.
+
+    def collocation(self, step: int, generator: torch.Generator, device: torch.device, scorer=None) -> dict:
+        """The collocation points of ``step``: uniform, or partly from the adaptive pool (``data.adaptive``)."""
+        data = self.config.data
+        window = data.time_window.value_at(step)
+
+        def uniform(n, n_terminal, g):
+            return self.uniform_collocation(n, n_terminal, window, g, device)
+
+        return mixed_collocation(data.adaptive, self.pool, data.collocation_points, data.terminal_points, step,
+                                 window, uniform, scorer, generator, device)
 
     # --------------------------------------------------------------------------- RNG
     def generator(self, device: torch.device) -> torch.Generator:
@@ -58,12 +85,23 @@ class StepDataModule(pl.LightningDataModule):
 
     def state_dict(self) -> dict:
         if self._generator is None:
-            return dict(self._pending_state or {})
-        return {"generator_state": self._generator.get_state(), "device": self._generator.device.type}
+            state = dict(self._pending_state or {})
+        else:
+            state = {"generator_state": self._generator.get_state(), "device": self._generator.device.type}
+        if self.pool is not None:
+            state[POOL_KEY] = self.pool.state_dict()
+        return state
 
     def load_state_dict(self, state: dict) -> None:
+        state = dict(state or {})
+        pool = state.pop(POOL_KEY, {})
+        if self.pool is not None:
+            self.pool.load_state_dict(pool)
+        elif pool:
+            raise ValueError("resume: the checkpoint holds an adaptive collocation pool but this config has no "
+                             "data.adaptive; resume with the config that wrote it")
         self._generator = None
-        self._pending_state = dict(state) if state else None
+        self._pending_state = state or None
 
     # ----------------------------------------------------------------------- loaders
     def train_dataloader(self) -> DataLoader:
@@ -76,8 +114,9 @@ class StepDataModule(pl.LightningDataModule):
         device = batch.device
         if self.trainer.training:
             step = self.trainer.global_step
-            keys = self.trainer.lightning_module.batch_keys(step)
-            return self.training_batch(keys, step, self.generator(device), device)
+            learner = self.trainer.lightning_module
+            return self.training_batch(learner.batch_keys(step), step, self.generator(device), device,
+                                       scorer=learner.collocation_scores)
         return self.validation_batch(device)
 
     def validation_batch(self, device: torch.device) -> dict:

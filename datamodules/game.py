@@ -5,7 +5,8 @@ Batch entries (see :mod:`modules.problems` for the keys):
 * ``supervised``: training ground-truth points, all of them every step (``data.supervised_batch: null``,
   the reference's full batch) or ``supervised_batch`` rows drawn with replacement;
 * ``collocation``: ``data.collocation_points`` points uniform in the game's ``hj`` box and in time to go
-  ``[0, data.time_window.value_at(step) * T]``, the last ``data.terminal_points`` at the terminal time.
+  ``[0, data.time_window.value_at(step) * T]``, the last ``data.terminal_points`` at the terminal time
+  (with ``data.adaptive``, part of the others from the residual-adaptive pool: :mod:`datamodules.adaptive`).
 
 Validation entries: ``trajectories`` (held-out ground-truth trajectories: ``data.validation_share`` of
 ``data.dataset``, or all of ``data.validation_dataset``) and ``collocation`` (fixed points over the full
@@ -66,7 +67,8 @@ class GameDataModule(StepDataModule):
                              "points": int(truth.x.shape[0] * truth.x.shape[1])}
         return out
 
-    def training_batch(self, keys, step: int, generator: torch.Generator, device: torch.device) -> dict:
+    def training_batch(self, keys, step: int, generator: torch.Generator, device: torch.device,
+                       scorer=None) -> dict:
         data, batch = self.config.data, {}
         if device not in self._on_device:  # moved once, kept for every later step
             supervised = {} if self._train_points is None else self._train_points
@@ -76,10 +78,14 @@ class GameDataModule(StepDataModule):
         if "supervised" in keys:
             batch["supervised"] = sample_rows(cached["supervised"], data.supervised_batch, generator)
         if "collocation" in keys:
-            batch["collocation"] = sample_collocation(
-                data.collocation_points, data.terminal_points, cached["lower"], cached["upper"], self.game.horizon,
-                data.time_window.value_at(step), generator)
+            batch["collocation"] = self.collocation(step, generator, device, scorer)
         return batch
+
+    def uniform_collocation(self, n: int, n_terminal: int, window: float, generator: torch.Generator,
+                            device: torch.device) -> dict:
+        cached = self._on_device[device]
+        return sample_collocation(n, n_terminal, cached["lower"], cached["upper"], self.game.horizon, window,
+                                  generator)
 
     def validation_points(self) -> dict:
         out = {}

@@ -4,7 +4,8 @@
   ``(-0.75, -1)`` and ``(0.25, 0)``), every step;
 * ``collocation``: ``data.collocation_points`` points, the last ``data.terminal_points`` at the boundary
   ``x = 1``, the others uniform in ``[1 - w (1 - lo), 1]`` with ``w = data.time_window.value_at(step)``:
-  the window grows from the boundary like the games' time window (``w = 1``: the whole domain).
+  the window grows from the boundary like the games' time window (``w = 1``: the whole domain); with
+  ``data.adaptive``, part of the others from the residual-adaptive pool (:mod:`datamodules.adaptive`).
 
 Validation: ``trajectories`` = a grid over the domain with the exact (jump) value and gradient 0 (the
 point x = 0 left out), ``collocation`` = fixed uniform points for the residual.
@@ -35,13 +36,17 @@ class ToyDataModule(StepDataModule):
             distance[n - n_terminal:] = 0.0
         return {"x": boundary - distance}
 
-    def training_batch(self, keys, step: int, generator: torch.Generator, device: torch.device) -> dict:
-        data, batch = self.config.data, {}
+    def uniform_collocation(self, n: int, n_terminal: int, window: float, generator: torch.Generator,
+                            device: torch.device) -> dict:
+        return self._collocation(n, n_terminal, window, generator, device)
+
+    def training_batch(self, keys, step: int, generator: torch.Generator, device: torch.device,
+                       scorer=None) -> dict:
+        batch = {}
         if "supervised" in keys:
             batch["supervised"] = {k: v.to(device) for k, v in self._supervised.items()}
         if "collocation" in keys:
-            batch["collocation"] = self._collocation(data.collocation_points, data.terminal_points,
-                                                     data.time_window.value_at(step), generator, device)
+            batch["collocation"] = self.collocation(step, generator, device, scorer)
         return batch
 
     def validation_points(self) -> dict:

@@ -9,6 +9,8 @@ which named loss terms it forms from them (:meth:`ValueLearner.loss_terms`). Thi
   learning rate;
 * builds Adam with the learning-rate schedule (a ``LambdaLR`` stepped every optimiser step, so the rate is
   ``optimiser.learning_rate.value_at(global_step)``);
+* scores collocation candidates for residual-adaptive sampling (:meth:`ValueLearner.collocation_scores`,
+  handed to the datamodule with every batch);
 * validates with gradients enabled (the Trainer must run with ``inference_mode=False``): value MAE, median
   absolute value error and costate MAE on held-out ground truth (physical units), and HJI residual
   statistics on fixed collocation points.
@@ -72,6 +74,17 @@ class ValueLearner(pl.LightningModule):
         """Whether every collocation point of ``step`` sits at the terminal time (pre-training)."""
         data = self.config.data
         return data.time_window.value_at(step) == 0 or data.terminal_points == data.collocation_points
+
+    def collocation_scores(self, points: dict, step: int) -> torch.Tensor:
+        """``|residual|`` summed over players at each of ``points``, ``[N]``, at ``step``'s penalty shape: what
+        the adaptive collocation pool (``data.adaptive``) draws in proportion to. In chunks, on the points'
+        device, keeping no graph (no parameter gradient is touched)."""
+        gamma, scores = self.hardening_gamma(step), []
+        with torch.enable_grad():
+            for chunk in _chunks(points):
+                evaluation = self.problem.evaluate(chunk, create_graph=False)
+                scores.append(self.problem.residual(chunk, evaluation, gamma).detach().abs().sum(dim=-1))
+        return torch.cat(scores)
 
     # ------------------------------------------------------------------------- mechanics
     def normaliser(self, term: str, step: int) -> float:
