@@ -6,7 +6,8 @@ A :class:`RunIdentity` is built once from the run's config and its datamodule's 
 * MLflow run tags (:meth:`to_tags` / :meth:`from_tags`): ``nashlab.game``, ``nashlab.game_params`` (JSON),
   ``nashlab.types`` (``a,na``; empty when the game has none), ``nashlab.method`` (the config's method name,
   e.g. ``hybrid``), ``nashlab.preset``, ``nashlab.activation``, ``nashlab.boundary_norm`` (empty for SL),
-  ``nashlab.seed``, ``nashlab.training_data`` (JSON list); plus the plain ``game``, ``types``, ``method`` and
+  ``nashlab.seed``, ``nashlab.training_data`` (JSON list), ``nashlab.collocation`` (``uniform``, or ``adaptive``
+  with ``data.adaptive``; absent on older runs, read as ``uniform``); plus the plain ``game``, ``types``, ``method`` and
   ``preset`` tags users filter on in the MLflow UI;
 * JSON (:meth:`to_json` / :meth:`from_json`), stored as the TorchScript extra file ``nashlab.json`` of the
   exported interchange model;
@@ -27,6 +28,8 @@ TAG_PREFIX = "nashlab."
 METHOD_LABELS = {"supervised": "SL", "self_supervised": "SSL", "hybrid": "HL", "value_hardening": "VH"}
 _FIELDS = ("game", "game_params", "types", "method", "preset", "activation", "boundary_norm", "seed",
            "training_data")
+#: fields added later, with the value a record written before them has
+_OPTIONAL = {"collocation": "uniform"}
 
 
 @dataclass(frozen=True)
@@ -51,6 +54,8 @@ class RunIdentity:
     boundary_norm: str | None
     seed: int
     training_data: tuple[TrainingData, ...] = ()
+    #: "uniform" collocation, or "adaptive" (``data.adaptive``: residual-adaptive); a label of its own in the tables
+    collocation: str = "uniform"
 
     # ------------------------------------------------------------------------ building
     @classmethod
@@ -62,7 +67,8 @@ class RunIdentity:
         return cls(game=config.game.name, game_params=_frozen_params(params),
                    types=tuple(types) if types else None, method=config.method.name, preset=config.name,
                    activation=config.network.activation, boundary_norm=getattr(config.method, "boundary_norm", None),
-                   seed=int(config.trainer.seed), training_data=_training_data(training_data or {}))
+                   seed=int(config.trainer.seed), training_data=_training_data(training_data or {}),
+                   collocation="adaptive" if getattr(config.data, "adaptive", None) is not None else "uniform")
 
     @property
     def params(self) -> dict:
@@ -70,8 +76,9 @@ class RunIdentity:
 
     @property
     def method_label(self) -> str:
-        """``SL``, ``SSL``, ``HL`` or ``VH`` (the tables' names)."""
-        return METHOD_LABELS.get(self.method, self.method)
+        """``SL``, ``SSL``, ``HL`` or ``VH`` (the tables' names); ``SSL-adaptive`` etc. with adaptive collocation."""
+        label = METHOD_LABELS.get(self.method, self.method)
+        return label if self.collocation == "uniform" else f"{label}-{self.collocation}"
 
     def datasets(self, role: str = "training") -> list[TrainingData]:
         return [d for d in self.training_data if d.role == role]
@@ -98,7 +105,8 @@ class RunIdentity:
                    training_data=tuple(TrainingData(role=str(d["role"]), path=str(d["path"]),
                                                     content_hash=str(d["content_hash"]),
                                                     trajectories=int(d["trajectories"]))
-                                       for d in data["training_data"]))
+                                       for d in data["training_data"]),
+                   collocation=str(data.get("collocation") or _OPTIONAL["collocation"]))
 
     @classmethod
     def from_json(cls, text: str | bytes) -> RunIdentity:
@@ -118,7 +126,7 @@ class RunIdentity:
         data = self.to_dict()
         tags = {TAG_PREFIX + k: json.dumps(data[k], sort_keys=True) if k in ("game_params", "training_data")
                 else ",".join(data[k]) if k == "types" and data[k] else "" if data[k] is None else str(data[k])
-                for k in _FIELDS}
+                for k in (*_FIELDS, *_OPTIONAL)}
         # the plain tags users filter on (``tags.method = 'hybrid'``) keep their names
         tags.update(game=self.game, types=tags[TAG_PREFIX + "types"], method=self.method, preset=self.preset)
         return tags
@@ -128,7 +136,7 @@ class RunIdentity:
         """The identity :meth:`to_tags` wrote, ``None`` when the run carries none (not a nashlab training run)."""
         if TAG_PREFIX + "game" not in tags:
             return None
-        raw = {k: tags.get(TAG_PREFIX + k, "") for k in _FIELDS}
+        raw = {k: tags.get(TAG_PREFIX + k, "") for k in (*_FIELDS, *_OPTIONAL)}
         try:
             data = {**raw, "game_params": json.loads(raw["game_params"] or "{}"),
                     "training_data": json.loads(raw["training_data"] or "[]"),

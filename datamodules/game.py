@@ -70,20 +70,24 @@ class GameDataModule(StepDataModule):
     def training_batch(self, keys, step: int, generator: torch.Generator, device: torch.device,
                        scorer=None) -> dict:
         data, batch = self.config.data, {}
-        if device not in self._on_device:  # moved once, kept for every later step
-            supervised = {} if self._train_points is None else self._train_points
-            self._on_device = {device: {"supervised": {k: v.to(device) for k, v in supervised.items()},
-                                        "lower": self.lower.to(device), "upper": self.upper.to(device)}}
-        cached = self._on_device[device]
+        cached = self._cached(device)
         if "supervised" in keys:
             batch["supervised"] = sample_rows(cached["supervised"], data.supervised_batch, generator)
         if "collocation" in keys:
             batch["collocation"] = self.collocation(step, generator, device, scorer)
         return batch
 
+    def _cached(self, device: torch.device) -> dict:
+        """The training points and the box on ``device``: moved once, kept for every later step."""
+        if device not in self._on_device:
+            supervised = {} if self._train_points is None else self._train_points
+            self._on_device = {device: {"supervised": {k: v.to(device) for k, v in supervised.items()},
+                                        "lower": self.lower.to(device), "upper": self.upper.to(device)}}
+        return self._on_device[device]
+
     def uniform_collocation(self, n: int, n_terminal: int, window: float, generator: torch.Generator,
                             device: torch.device) -> dict:
-        cached = self._on_device[device]
+        cached = self._cached(device)
         return sample_collocation(n, n_terminal, cached["lower"], cached["upper"], self.game.horizon, window,
                                   generator)
 

@@ -11,7 +11,8 @@ Budget modes (``budget`` of a :class:`~configs.sweep_spec.ComparisonSpec`):
   export and MLflow logging), trains: the trainer measures its own seconds per step on this machine (each
   phase of a hybrid run separately), schedules ``SAFETY`` of the steps that fit, rescales every schedule
   of the preset to them, and caps the run at the remaining seconds (a cap that cuts the schedule is tagged
-  on the run, ``nashlab.stopped_early``).
+  on the run, ``nashlab.stopped_early``). With residual-adaptive collocation (``data.adaptive``) the rate
+  adds one pool rebuild, timed separately, per ``refresh_steps`` steps of the collocation phase.
 * ``steps``: every cell trains that many gradient steps (schedules rescaled), ground truth free.
 * ``points``: every cell sees that many points (steps = points / rows per step of its preset).
 
@@ -92,7 +93,7 @@ def seconds_per_step(config, workdir: Path) -> tuple[float, float, float]:
     of a run around its steps (building the learner and data, the final validation, checkpoint and export),
     and the seconds the measurement took."""
     from sweeps.fit import fit
-    from sweeps.pruning import StepTimer
+    from sweeps.pruning import PoolTimer, StepTimer
 
     started = time.perf_counter()
     probe = scale_to_steps(config, max(config.trainer.max_steps, 10 * CALIBRATION_STEPS))
@@ -108,13 +109,17 @@ def seconds_per_step(config, workdir: Path) -> tuple[float, float, float]:
         variants = [(supervised, share), (hybrid, 1.0 - share)]
     cost, fixed = 0.0, None
     for variant, weight in variants:
-        timer = StepTimer(warmup=5)
+        timer, pool = StepTimer(warmup=5), PoolTimer(at=CALIBRATION_STEPS + 5)
         t0 = time.perf_counter()
         fit(variant, workdir=workdir, track=False, stop_after_steps=CALIBRATION_STEPS + 5, progress=False,
-            callbacks=[timer], export=fixed is None)
+            callbacks=[timer, pool], export=fixed is None)
         per_step = timer.seconds_per_step or math.inf
-        if fixed is None:
-            fixed = max(0.0, time.perf_counter() - t0 - (CALIBRATION_STEPS + 5) * per_step)
+        if fixed is None:  # less the pool timer's own two scorings
+            fixed = max(0.0, time.perf_counter() - t0 - (CALIBRATION_STEPS + 5) * per_step - 2 * (pool.seconds or 0))
+        if pool.seconds is not None:  # the variant's steps draw collocation: a pool rebuild every refresh_steps
+            every = variant.data.adaptive.refresh_steps
+            timed = sum(1 for s in range(5, CALIBRATION_STEPS + 5) if s % every == 0)  # already in per_step
+            per_step += pool.seconds * (1 / every - timed / CALIBRATION_STEPS)
         cost += weight * per_step
     return cost, fixed, time.perf_counter() - started
 

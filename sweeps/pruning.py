@@ -53,3 +53,29 @@ class StepTimer(pl.Callback):
             self.t0, self.step0 = time.perf_counter(), step
         elif self.t0 is not None and step > self.step0:
             self.seconds_per_step = (time.perf_counter() - self.t0) / (step - self.step0)
+
+
+class PoolTimer(pl.Callback):
+    """Wall-clock seconds of one rebuild of the adaptive collocation pool (``data.adaptive``): scoring
+    ``pool_points`` candidates with the learner, timed once at step ``at`` on the training device (the second
+    of two scorings, after a warm-up one), with a generator of its own so the run's batches are untouched.
+    ``seconds`` stays None without ``data.adaptive`` or when step ``at`` draws no collocation points."""
+
+    def __init__(self, at: int = 10):
+        self.at = at
+        self.seconds: float | None = None
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        import torch
+
+        datamodule, step = trainer.datamodule, trainer.global_step
+        settings = pl_module.config.data.adaptive
+        if step != self.at or settings is None or "collocation" not in pl_module.batch_keys(step):
+            return
+        device = pl_module.device
+        generator = torch.Generator(device=device).manual_seed(0)
+        candidates = datamodule.uniform_collocation(settings.pool_points, 0, 1.0, generator, device)
+        for _ in range(2):
+            started = time.perf_counter()
+            float(pl_module.collocation_scores(candidates, step).sum())  # waits for the device
+            self.seconds = time.perf_counter() - started

@@ -196,3 +196,36 @@ def test_a_pool_in_a_checkpoint_of_a_config_without_adaptive_sampling_is_refused
     plain = build_datamodule(quick_config("intersection/ssl-reference"))
     with pytest.raises(ValueError, match="^resume: the checkpoint holds an adaptive collocation pool"):
         plain.load_state_dict(adaptive.state_dict())
+
+
+def test_the_pool_rebuild_is_timed_for_wall_clock_budgets_only_where_it_happens(quick_config, intersection_data,
+                                                                                tmp_path):
+    from sweeps.pruning import PoolTimer
+
+    ssl = ["data.time_window={start_step: 0, growth_steps: 1}", "trainer.max_steps=20"]
+    hl = ["method.supervised_steps=15", "data.time_window={start_step: 15, growth_steps: 1}",
+          "trainer.max_steps=20", "data.supervised_batch=64"]
+    timed = {}
+    for name, preset, extra in (("ssl adaptive", "intersection/ssl-reference", [*ssl, ADAPTIVE]),
+                                ("ssl uniform", "intersection/ssl-reference", ssl),
+                                ("hl supervised phase", "intersection/hl-reference", [*hl, ADAPTIVE])):
+        timer = PoolTimer(at=8)
+        fit(quick_config(preset, intersection_data, extra=extra), workdir=tmp_path / name.replace(" ", "-"),
+            track=False, progress=False, stop_after_steps=10, callbacks=[timer], export=False)
+        timed[name] = timer.seconds
+    assert timed["ssl adaptive"] > 0 and timed["ssl uniform"] is None and timed["hl supervised phase"] is None
+
+
+def test_adaptive_runs_carry_a_label_of_their_own():
+    from configs.identity import RunIdentity
+
+    labels = {preset: RunIdentity.from_config(load_config(preset)).method_label
+              for preset in ("intersection/ssl-fast", "intersection/ssl-adaptive-fast", "intersection/hl-fast",
+                             "intersection/hl-adaptive-fast", "intersection/vh-adaptive-fast")}
+    assert labels == {"intersection/ssl-fast": "SSL", "intersection/ssl-adaptive-fast": "SSL-adaptive",
+                      "intersection/hl-fast": "HL", "intersection/hl-adaptive-fast": "HL-adaptive",
+                      "intersection/vh-adaptive-fast": "VH-adaptive"}
+    ident = RunIdentity.from_config(load_config("intersection/hl-adaptive-fast"))
+    assert RunIdentity.from_tags(ident.to_tags()) == ident and RunIdentity.from_json(ident.to_json()) == ident
+    older = {k: v for k, v in ident.to_tags().items() if k != "nashlab.collocation"}  # a run from before the field
+    assert RunIdentity.from_tags(older).collocation == "uniform"

@@ -8,10 +8,12 @@ import sys
 import optuna
 import pytest
 
+from configs.loader import flatten, load_config
 from configs.sweep_spec import ComparisonSpec, SweepSpec, list_specs, load_spec, load_spec_text, parse_spec
 from configs.tracking_store import owner_tags
 from service.sweep_cmd import parse_budget
 from sweeps import study as st
+from sweeps.compare import check_cells
 from sweeps.space import check_space, suggest, trial_config
 
 SHIPPED = list_specs()
@@ -20,8 +22,28 @@ SHIPPED = list_specs()
 def test_every_kind_of_spec_is_shipped():
     kinds = {load_spec(name).kind for name in SHIPPED}
     assert kinds == {"sweep", "comparison"}
-    assert {"table2-activation", "table2-boundary-norm", "vh-hardening", "hl-fast-tuning", "compare-default"} \
-        <= set(SHIPPED)
+    assert {"table2-activation", "table2-boundary-norm", "vh-hardening", "hl-fast-tuning", "compare-default",
+            "compare-adaptive"} <= set(SHIPPED)
+
+
+@pytest.mark.parametrize("name", [n for n in SHIPPED if load_spec(n).kind == "comparison"])
+def test_shipped_comparison_cells_load_their_presets(name):
+    check_cells(load_spec(name))
+
+
+def test_the_adaptive_comparison_pairs_each_uniform_preset_with_its_adaptive_twin():
+    spec = load_spec("compare-adaptive")
+    presets = {m.label: m.preset for m in spec.methods}
+    assert set(presets) == {"SSL", "SSL-adaptive", "VH", "VH-adaptive", "HL", "HL-adaptive"}
+    assert spec.seeds == [0, 1, 2] and len(spec.cells()) == 18
+    default = load_spec("compare-default")  # the same budget, data and tests: its uniform rows compare
+    assert (spec.budget, spec.data, spec.tests, spec.ground_truth) == \
+        (default.budget, default.data, default.tests, default.ground_truth)
+    for label in ("SSL", "VH", "HL"):
+        uniform, adaptive = flatten(load_config(presets[label])), flatten(load_config(presets[f"{label}-adaptive"]))
+        changed = {k for k in set(uniform) | set(adaptive) if uniform.get(k) != adaptive.get(k)}
+        assert changed == {"name", "description", "data.adaptive", "data.adaptive.share", "data.adaptive.pool_points",
+                           "data.adaptive.refresh_steps", "data.adaptive.power"}, label
 
 
 @pytest.mark.parametrize("name", [n for n in SHIPPED if load_spec(n).kind == "sweep"])
