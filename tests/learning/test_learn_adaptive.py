@@ -139,7 +139,7 @@ def test_bad_adaptive_settings_are_refused_naming_the_field(override, field):
 
 
 def test_adaptive_sampling_for_a_method_without_collocation_is_refused():
-    with pytest.raises(ValueError, match=r"^invalid config: data.adaptive: supervised learning draws no collocation"):
+    with pytest.raises(ValueError, match=r"^invalid config: data.adaptive: supervised draws no collocation"):
         load_config("intersection/sl-fast", ["data.adaptive={share: 0.5}"])
 
 
