@@ -75,8 +75,11 @@ def uninterrupted_hash(tmp_path_factory) -> str:
 def _stop_mid_run(out: Path, sig: int, *extra: str) -> subprocess.CompletedProcess:
     """Start `generate` in its own process group, send ``sig`` to the group (as a terminal's Ctrl-C does)
     once two shards are finished, and return the finished process."""
+    # SIGINT as a terminal leaves it: a harness started in the background (``cmd &`` in a script) hands its
+    # children SIGINT ignored, and Python then never raises KeyboardInterrupt
     proc = subprocess.Popen([sys.executable, "-m", "service.cli", *RESUMABLE, *extra, "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 300
     while time.time() < deadline and _finished(out) < 2:
         time.sleep(0.05)
