@@ -199,29 +199,34 @@ def reap(study: optuna.Study, storage, tracking_uri: str | None = None) -> list[
 
     Gone: its owner process on this host died, or (RDB) its heartbeat stopped for the grace period. With
     ``tracking_uri``, the dead attempt's MLflow run is marked FAILED with the reason, so the UI agrees."""
-    from optuna.exceptions import UpdateFinishedTrialError
-
     stale = _stale_ids(study, storage)
     grace = getattr(storage, "grace_period", None)
     now = datetime.datetime.now()
     failed = []
     for trial in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
         why = _why_dead(trial, stale, now, grace)
-        if why is None:
-            continue
-        try:
-            storage.set_trial_user_attr(trial._trial_id, "failure", why)
-            if not storage.set_trial_state_values(trial._trial_id, TrialState.FAIL):
-                continue
-        except UpdateFinishedTrialError:  # another reaper (or the worker itself) finished it first
-            continue
-        failed.append(trial.number)
-        log.warning("study %s: trial %d failed: %s", study.study_name, trial.number, why)
-        retry(study, trial)
-        run_id = trial.user_attrs.get("mlflow_run_id")
-        if tracking_uri and run_id:
-            _fail_run(tracking_uri, run_id, why)
+        if why is not None and fail_and_retry(study, storage, trial, why, tracking_uri):
+            failed.append(trial.number)
     return failed
+
+
+def fail_and_retry(study: optuna.Study, storage, trial, why: str, tracking_uri: str | None = None) -> bool:
+    """Fail a RUNNING trial for ``why``, retry it (:func:`retry`) and mark its MLflow run FAILED; True when this
+    process's FAIL transition won (only then is it retried, so a trial is never retried twice)."""
+    from optuna.exceptions import UpdateFinishedTrialError
+
+    try:
+        storage.set_trial_user_attr(trial._trial_id, "failure", why)
+        if not storage.set_trial_state_values(trial._trial_id, TrialState.FAIL):
+            return False
+    except UpdateFinishedTrialError:  # another reaper (or the worker itself) finished it first
+        return False
+    log.warning("study %s: trial %d failed: %s", study.study_name, trial.number, why)
+    retry(study, storage.get_trial(trial._trial_id))
+    run_id = trial.user_attrs.get("mlflow_run_id")
+    if tracking_uri and run_id:
+        _fail_run(tracking_uri, run_id, why)
+    return True
 
 
 def _fail_run(tracking_uri: str, run_id: str, why: str) -> None:
@@ -261,11 +266,8 @@ def retry(study: optuna.Study, trial) -> bool:
 def storage_error(exc: BaseException) -> bool:
     """True for a failure of the storage itself (a lost connection, a restarting server), not of a trial."""
     from optuna.exceptions import StorageInternalError
+    from sqlalchemy.exc import SQLAlchemyError
 
-    try:
-        from sqlalchemy.exc import SQLAlchemyError
-    except ImportError:  # pragma: no cover - optuna depends on sqlalchemy
-        SQLAlchemyError = StorageInternalError
     return isinstance(exc, (StorageInternalError, SQLAlchemyError, StorageUnreachable))
 
 

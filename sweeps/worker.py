@@ -132,7 +132,7 @@ class _Loop:
             self.last_ok = time.monotonic()
             if "run" in actions.values():
                 continue
-            if "wait" not in actions.values() and (actions or not self.options.wait) and not self._forever():
+            if self._done(actions):
                 return self.ran
             time.sleep(self.options.poll_seconds)
         return self.ran
@@ -146,6 +146,13 @@ class _Loop:
         if self.options.wait:  # not submitted yet
             return []
         raise ValueError(f"--study: no study named {self.study_name!r} in this storage")
+
+    def _done(self, actions: dict[str, str]) -> bool:
+        """Nothing ran this round (``actions``: study name -> "run"|"wait"|"done"): is the work over? Never for
+        a service worker; not while a study awaits its launch or, with ``--wait``, while none is submitted."""
+        if self._forever() or "wait" in actions.values():
+            return False
+        return bool(actions) or not self.options.wait
 
     def _forever(self) -> bool:
         """``--all --wait``: a service worker that waits for new studies (``--study X --wait`` ends with X)."""
@@ -168,9 +175,8 @@ class _Loop:
         study, _ = st.load_study(name, storage)
         trial = storage.get_trial(trial_id)
         if trial.state == TrialState.RUNNING:
-            storage.set_trial_user_attr(trial_id, "failure", "its worker lost the storage while running it")
-            storage.set_trial_state_values(trial_id, TrialState.FAIL)
-            st.retry(study, storage.get_trial(trial_id))
+            st.fail_and_retry(study, storage, trial, "its worker lost the storage while running it",
+                              self.stores.tracking_uri)
         self.in_hand = None
 
     def _run_one(self, study: optuna.Study, spec, storage) -> None:

@@ -171,6 +171,30 @@ def test_reaper_fails_trials_of_dead_processes_only(tmp_path):
     assert states[alive.number] == optuna.trial.TrialState.RUNNING
 
 
+def test_fail_and_retry_wins_once_retries_the_cell_and_fails_its_mlflow_run(tmp_path):
+    """Two processes that both decide a trial is dead: one fails and retries it, the other does nothing."""
+    from mlflow.tracking import MlflowClient
+
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    client = MlflowClient(tracking_uri=uri)
+    run_id = client.create_run(client.create_experiment("x")).info.run_id
+    storage = st.open_storage(st.default_storage(tmp_path))
+    study = st.open_study(load_spec("compare-default"), storage)
+    st.enqueue_cells(study, load_spec("compare-default").cells())
+    trial = study.ask()
+    trial.set_user_attr("mlflow_run_id", run_id)
+    frozen = storage.get_trial(trial._trial_id)
+    assert st.fail_and_retry(study, storage, frozen, "worker gone", uri)
+    assert not st.fail_and_retry(study, storage, frozen, "worker gone", uri)  # already FAIL: no second retry
+    trials = study.get_trials()
+    assert trials[trial.number].state == optuna.trial.TrialState.FAIL
+    assert trials[trial.number].user_attrs["failure"] == "worker gone"
+    retried = [t for t in trials if t.user_attrs.get("retry_of") == trial.number]
+    assert len(retried) == 1 and retried[0].user_attrs["slot"] == trial.user_attrs["slot"]
+    assert retried[0].user_attrs["attempt"] == 2
+    assert client.get_run(run_id).info.status == "FAILED"
+
+
 def test_storage_urls():
     with pytest.raises(ValueError, match="^--storage: SQLite"):
         st.open_storage("sqlite:///x.db")
