@@ -36,6 +36,7 @@ Evaluation and the report know no game by name; they read these members, each wi
 from __future__ import annotations
 
 import abc
+import functools
 import math
 from dataclasses import dataclass
 
@@ -159,6 +160,11 @@ class DifferentialGame(abc.ABC):
     def drift_jacobian(self, x):
         """``da/dx``, ``[..., n, n]`` (numpy)."""
 
+    def drift_vjp(self, x, p):
+        """``p da/dx`` for costates ``p[..., k, n]`` (rows times the drift Jacobian), ``[..., k, n]`` (numpy). By
+        default through :meth:`drift_jacobian`; a game may write the product out (its tests check it is equal)."""
+        return p @ self.drift_jacobian(x)
+
     @abc.abstractmethod
     def drift_curvature(self, x, p):
         """``sum_k p_k d^2 a_k / dx^2`` for one costate ``p[..., n]``, ``[..., n, n]`` (numpy)."""
@@ -170,6 +176,14 @@ class DifferentialGame(abc.ABC):
     @abc.abstractmethod
     def state_cost_derivatives(self, x, gamma=None):
         """Gradient ``[..., 2, n]`` and Hessian ``[..., 2, n, n]`` of the soft state cost (numpy)."""
+
+    def state_cost_terms(self, x, gamma=None, hessian: bool = False):
+        """``(q, grad)`` or, with ``hessian``, ``(q, grad, hess)``: :meth:`state_cost` and
+        :meth:`state_cost_derivatives` of the soft penalty at once (numpy), for the PMP solver. This default
+        calls the two; a game may compute them together (then its tests check it equals them)."""
+        q = self.state_cost(x, gamma)
+        grad, hess = self.state_cost_derivatives(x, gamma)
+        return (q, grad, hess) if hessian else (q, grad)
 
     @abc.abstractmethod
     def terminal_loss(self, x):
@@ -239,12 +253,25 @@ class DifferentialGame(abc.ABC):
         """Full-state indices driven by player ``i``'s controls, one per control."""
         return [self.block(i).start + row for row in self.driven_states[i]]
 
+    @functools.cached_property
+    def _layout(self):
+        """numpy constants of :meth:`controls`, :meth:`dynamics` and :meth:`effort`, per player: (full-state
+        indices driven, effort weights, lower and upper bounds); and whether no state is driven twice."""
+        per = tuple((np.array(self.driven_indices(i)), np.array(self.effort_weights[i], dtype=float),
+                     np.array(self.control_lower[i], dtype=float), np.array(self.control_upper[i], dtype=float))
+                    for i in (0, 1))
+        driven = np.concatenate([p[0] for p in per])
+        return per, len(set(driven.tolist())) == len(driven)
+
     def controls(self, costates):
         """Hamiltonian-maximising controls from costates.
 
         ``costates[..., 2, n]`` (``p_i = dV_i/dx``; only the player's own block matters) ->
         list of two arrays ``u_i[..., m_i]``: ``clip(lambda_ii[driven] / (2 r_i), lo_i, hi_i)``.
         """
+        if not ops._is_torch(costates):  # the same formula on cached constants (the PMP solver calls this a lot)
+            return [np.minimum(np.maximum(costates[..., i, idx] / (2.0 * r), lo), hi)
+                    for i, (idx, r, lo, hi) in enumerate(self._layout[0])]
         out = []
         for i in range(2):
             own = costates[..., i, self.driven_indices(i)]
@@ -255,8 +282,24 @@ class DifferentialGame(abc.ABC):
             out.append(ops.namespace(own).minimum(ops.namespace(own).maximum(u, lo), hi))
         return out
 
+    def control_input(self, controls):
+        """``sum_i B_i u_i``, ``[..., n]`` (numpy): each control added to the state it drives."""
+        per, distinct = self._layout
+        lead = np.shape(controls[0])[:-1]
+        if np.shape(controls[1])[:-1] != lead:
+            lead = np.broadcast_shapes(lead, np.shape(controls[1])[:-1])
+        out = np.zeros(lead + (self.state_dim,), dtype=np.result_type(*controls))
+        for (idx, *_), c in zip(per, controls):
+            if distinct:
+                out[..., idx] = c
+            else:
+                np.add.at(out, (Ellipsis, idx), c)
+        return out
+
     def dynamics(self, x, controls):
         """``f(x, u) = a(x) + B u``, ``[..., n]``; ``controls`` as returned by :meth:`controls`."""
+        if not ops._is_torch(x):
+            return self.drift(x) + self.control_input(controls)
         f = self.drift(x)
         pieces = []
         for i in range(2):
@@ -268,7 +311,8 @@ class DifferentialGame(abc.ABC):
         """``sum_k r_ik u_ik^2`` per player, ``[..., 2]``."""
         terms = []
         for i in range(2):
-            r = ops.as_like(self.effort_weights[i], controls[i])
+            r = self._layout[0][i][1] if not ops._is_torch(controls[i]) else \
+                ops.as_like(self.effort_weights[i], controls[i])
             terms.append((r * controls[i] ** 2).sum(-1))
         return ops.stack(terms, axis=-1)
 
@@ -285,18 +329,19 @@ class DifferentialGame(abc.ABC):
         """``V_i(T, x) = -c_i(x)``, ``[..., 2]``."""
         return -self.terminal_loss(x)
 
-    def costate_rate(self, x, costates, gamma=None, penalty_scale: float = 1.0):
+    def costate_rate(self, x, costates, gamma=None, penalty_scale: float = 1.0, cost_gradient=None):
         """Pontryagin's costate equation ``dp_i/dt = -dh_i/dx = -(da/dx)^T p_i + s dq_i/dx`` at fixed controls
         (``B`` is constant, so the controls drop out), ``[..., 2, n]`` for ``x[..., n]``, ``costates[..., 2, n]``.
 
         The one statement of it: the PMP solver integrates it (numpy, from the game's analytic
         ``drift_jacobian`` and ``state_cost_derivatives``), the Pontryagin-rollout learner integrates it
         backward along its own trajectories (torch, by autograd through ``drift`` and ``state_cost``, on any
-        device; the costates are held constant). A test checks that the two routes agree."""
+        device; the costates are held constant). A test checks that the two routes agree. numpy only:
+        ``cost_gradient``, the state cost's gradient at ``x`` if the caller has it (``state_cost_terms``)."""
         gamma = self._gamma(gamma)
         if not ops._is_torch(x):
-            gq, _ = self.state_cost_derivatives(x, gamma)
-            return -np.einsum("...kn,...ik->...in", self.drift_jacobian(x), costates) + penalty_scale * gq
+            gq = self.state_cost_terms(x, gamma)[1] if cost_gradient is None else cost_gradient
+            return -self.drift_vjp(x, costates) + penalty_scale * gq
         import torch
 
         with torch.enable_grad():

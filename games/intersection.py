@@ -20,6 +20,7 @@ is the exact slab test (positions move linearly within a semi-implicit Euler ste
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -105,19 +106,50 @@ class Intersection(DifferentialGame):
         return ops.stack([self.b * self._sigma(x[..., i], ti, g) * self._sigma(x[..., j], tj, g)
                           for (i, ti), (j, tj) in self._factors()], axis=-1)
 
-    def state_cost_derivatives(self, x, gamma=None):
+    @functools.cached_property
+    def _windows(self):
+        """The distinct windows of :meth:`_factors` (state index, lower, upper edge: index arrays), per player
+        which two of them it pays (player p's cost is ``b sigma[first[p]] sigma[second[p]]``), and the state
+        indices and edges twice over (lower edges, then upper)."""
+        keys = list(dict.fromkeys(k for pair in self._factors() for k in pair))
+        index = np.array([k[0] for k in keys])
+        lo, hi = (np.array([self.window(k[1])[e] for k in keys]) for e in (0, 1))
+        first, second = (np.array([keys.index(pair[e]) for pair in self._factors()]) for e in (0, 1))
+        return index, lo, hi, first, second, np.concatenate([index, index]), np.concatenate([lo, hi])
+
+    def state_cost_terms(self, x, gamma=None, hessian=False):
+        """:meth:`state_cost` and :meth:`state_cost_derivatives` at once, every window's sigmoids computed once
+        for all players (numpy, soft penalty); :meth:`state_cost_derivatives` is this."""
+        from scipy.special import expit
+
         g = self._gamma(gamma)
-        grad, hess = np.zeros(x.shape[:-1] + (2, 4)), np.zeros(x.shape[:-1] + (2, 4, 4))
-        memo = {}  # the shared penalty uses the same two windows for both players: compute them once
-        for p, ((i, ti), (j, tj)) in enumerate(self._factors()):
-            for key in ((i, ti), (j, tj)):
-                if key not in memo:
-                    memo[key] = self._sigma(x[..., key[0]], key[1], g, order=2)
-            (si, gi, hi), (sj, gj, hj) = memo[(i, ti)], memo[(j, tj)]
-            grad[..., p, i], grad[..., p, j] = self.b * gi * sj, self.b * si * gj
-            hess[..., p, i, i], hess[..., p, j, j] = self.b * hi * sj, self.b * si * hj
-            hess[..., p, i, j] = hess[..., p, j, i] = self.b * gi * gj
-        return grad, hess
+        index, lo, hi, first, second, index2, edges = self._windows
+        w = len(index)
+        # _sigma's two sigmoids sig(g (d - lo)) and sig(-g (d - hi)) of every window, in one call
+        sg = np.repeat([g, -g], w)
+        both = expit(sg * (x[..., index2] - edges))
+        dboth = sg * both * (1 - both)
+        s1, s2, g1, g2 = both[..., :w], both[..., w:], dboth[..., :w], dboth[..., w:]
+        sig, dsig = s1 * s2, g1 * s2 + s1 * g2
+        si, sj, gi, gj = sig[..., first], sig[..., second], dsig[..., first], dsig[..., second]
+        players, i, j = np.arange(2), index[first], index[second]
+        grad = np.zeros(x.shape[:-1] + (2, 4))
+        grad[..., players, i], grad[..., players, j] = self.b * gi * sj, self.b * si * gj
+        q = self.b * si * sj
+        if not hessian:
+            return q, grad
+        h1, h2 = g**2 * s1 * (1 - s1) * (1 - 2 * s1), g**2 * s2 * (1 - s2) * (1 - 2 * s2)
+        hsig = h1 * s2 + 2 * g1 * g2 + s1 * h2
+        hess = np.zeros(x.shape[:-1] + (2, 4, 4))
+        hess[..., players, i, i] = self.b * hsig[..., first] * sj
+        hess[..., players, j, j] = self.b * si * hsig[..., second]
+        hess[..., players, i, j] = hess[..., players, j, i] = self.b * gi * gj
+        return q, grad, hess
+
+    def state_cost_derivatives(self, x, gamma=None):
+        if math.isinf(self._gamma(gamma)):
+            raise ValueError("state_cost_derivatives: the hard penalty (gamma=inf) has no derivatives")
+        return self.state_cost_terms(np.asarray(x, dtype=float), gamma, hessian=True)[1:]
 
     def drift(self, x):
         zero = x[..., 1] * 0
@@ -127,6 +159,11 @@ class Intersection(DifferentialGame):
         jac = np.zeros(x.shape[:-1] + (4, 4))
         jac[..., 0, 1] = jac[..., 2, 3] = 1.0
         return jac
+
+    def drift_vjp(self, x, p):
+        out = np.zeros(np.broadcast_shapes(x.shape[:-1] + (1, 4), p.shape))
+        out[..., 1], out[..., 3] = p[..., 0], p[..., 2]  # d(d_i)/dt = v_i
+        return out
 
     def drift_curvature(self, x, p):
         return np.zeros(x.shape[:-1] + (4, 4))

@@ -69,18 +69,35 @@ class NarrowRoad(DifferentialGame):
         q = ops.indicator(delta <= self.eta, delta) if math.isinf(g) else ops.sigmoid(-g * (delta - self.eta))
         return ops.stack([self.b * q, self.b * q], axis=-1)
 
-    def state_cost_derivatives(self, x, gamma=None):
+    def state_cost_terms(self, x, gamma=None, hessian=False):
+        """:meth:`state_cost` and :meth:`state_cost_derivatives` at once (numpy, soft penalty; both players pay
+        the same); :meth:`state_cost_derivatives` is this."""
         g = self._gamma(gamma)
-        z = np.stack([self.R - x[..., 4] - x[..., 0], x[..., 5] - x[..., 1]], axis=-1)
-        delta = np.maximum(np.linalg.norm(z, axis=-1), 1e-12)[..., None]  # the cone tip delta = 0 is singular
+        z0, z1 = self.R - x[..., 4] - x[..., 0], x[..., 5] - x[..., 1]
+        delta = np.maximum((z0 * z0 + z1 * z1) ** 0.5, 1e-12)  # the cone tip delta = 0 is singular
         s = ops.sigmoid(-g * (delta - self.eta))
-        ds, dds = -g * s * (1 - s), g**2 * s * (1 - s) * (1 - 2 * s)  # d/d delta, d^2/d delta^2
-        grad_d = (z / delta) @ _DZ_DX
-        proj = (np.eye(2) - np.einsum("...a,...b->...ab", z, z) / delta[..., None] ** 2) / delta[..., None]
-        hess_d = _DZ_DX.T @ proj @ _DZ_DX
-        grad = self.b * ds * grad_d
-        hess = self.b * (dds[..., None] * np.einsum("...i,...j->...ij", grad_d, grad_d) + ds[..., None] * hess_d)
-        return np.stack([grad, grad], axis=-2), np.stack([hess, hess], axis=-3)
+        ds = -g * s * (1 - s)  # d/d delta
+        u0, u1 = z0 / delta, z1 / delta  # d delta / dz
+        grad = np.zeros(x.shape[:-1] + (2, 8))
+        bds = self.b * ds
+        grad[..., 0, [0, 4, 1, 5]] = np.stack([-bds * u0, -bds * u0, -bds * u1, bds * u1], axis=-1)
+        grad[..., 1, :] = grad[..., 0, :]
+        q = np.stack([self.b * s, self.b * s], axis=-1)
+        if not hessian:
+            return q, grad
+        dds = g**2 * s * (1 - s) * (1 - 2 * s)  # d^2/d delta^2
+        u = np.stack([u0, u1], axis=-1)
+        proj = (np.eye(2) - u[..., :, None] * u[..., None, :]) / delta[..., None, None]  # d^2 delta / dz^2
+        hz = self.b * (dds[..., None, None] * u[..., :, None] * u[..., None, :] + ds[..., None, None] * proj)
+        hess = np.zeros(x.shape[:-1] + (2, 8, 8))
+        hess[..., 0, :, :] = _DZ_DX.T @ hz @ _DZ_DX
+        hess[..., 1, :, :] = hess[..., 0, :, :]
+        return q, grad, hess
+
+    def state_cost_derivatives(self, x, gamma=None):
+        if math.isinf(self._gamma(gamma)):
+            raise ValueError("state_cost_derivatives: the hard penalty (gamma=inf) has no derivatives")
+        return self.state_cost_terms(np.asarray(x, dtype=float), gamma, hessian=True)[1:]
 
     def drift(self, x):
         xp, zero = ops.namespace(x), x[..., 3] * 0
@@ -93,6 +110,14 @@ class NarrowRoad(DifferentialGame):
             c, s, v = np.cos(x[..., o + 2]), np.sin(x[..., o + 2]), x[..., o + 3]
             jac[..., o, o + 2], jac[..., o, o + 3], jac[..., o + 1, o + 2], jac[..., o + 1, o + 3] = -v * s, c, v * c, s
         return jac
+
+    def drift_vjp(self, x, p):
+        out = np.zeros(np.broadcast_shapes(x.shape[:-1] + (1, 8), p.shape))
+        for o in (0, 4):
+            c, s, v = np.cos(x[..., None, o + 2]), np.sin(x[..., None, o + 2]), x[..., None, o + 3]
+            out[..., o + 2] = v * (p[..., o + 1] * c - p[..., o] * s)
+            out[..., o + 3] = p[..., o] * c + p[..., o + 1] * s
+        return out
 
     def drift_curvature(self, x, p):
         curv = np.zeros(x.shape[:-1] + (8, 8))

@@ -33,6 +33,8 @@ class PMPSystem:
         self.gamma = game.gamma if gamma is None else gamma
         self.n = game.state_dim
         self.size = 3 * self.n + 2
+        #: the boundary conditions are separated: the first ``n_left`` (``x(0) = x0``) hold at t = 0, the rest at T
+        self.n_left = self.n
         # per player: (full-state indices driven, effort weights, lower, upper)
         self._drive = [(np.array(game.driven_indices(i)), np.array(game.effort_weights[i], float),
                         np.array(game.control_lower[i], float), np.array(game.control_upper[i], float)) for i in (0, 1)]
@@ -60,10 +62,13 @@ class PMPSystem:
         x, P, _ = self.split(Y)
         game, s = self.game, self.scale
         u = game.controls(P)
-        f = game.dynamics(x, u)
-        pdot = game.costate_rate(x, P, self.gamma, s)
-        l = game.effort(u) + s * game.state_cost(x, self.gamma)
-        return np.concatenate([f, pdot.reshape(len(Y), -1), -l], axis=1).T
+        q, gq = game.state_cost_terms(x, self.gamma)
+        out = np.empty((len(Y), self.size))
+        n = self.n
+        out[:, :n] = game.dynamics(x, u)
+        out[:, n:3 * n] = game.costate_rate(x, P, self.gamma, s, cost_gradient=gq).reshape(len(Y), -1)
+        out[:, 3 * n:] = -(game.effort(u) + s * q)
+        return out.T
 
     def fun_jac(self, t: np.ndarray, y: np.ndarray) -> np.ndarray:
         Y = y.T
@@ -71,12 +76,13 @@ class PMPSystem:
         x, P, _ = self.split(Y)
         game, s = self.game, self.scale
         u = game.controls(P)
-        gq, Hq = game.state_cost_derivatives(x, self.gamma)
+        _, gq, Hq = game.state_cost_terms(x, self.gamma, hessian=True)
         ax = game.drift_jacobian(x)
         slopes = self._control_slopes(P)
         D = np.zeros((m, self.size, self.size))
         xs = slice(0, n)
         D[:, xs, xs] = ax
+        axT = -np.swapaxes(ax, 1, 2)
         for i in (0, 1):
             ps = slice(n + i * n, n + (i + 1) * n)
             idx, r = self._drive[i][0], self._drive[i][1]
@@ -84,7 +90,7 @@ class PMPSystem:
             D[:, idx, n + i * n + idx] = slopes[i]
             # p_i' = -(da/dx)^T p_i + s dq_i/dx
             D[:, ps, xs] = -game.drift_curvature(x, P[:, i]) + s * Hq[:, i]
-            D[:, ps, ps] = -np.swapaxes(ax, 1, 2)
+            D[:, ps, ps] = axT
             # J_i' = -(r u_i^2 + s q_i)
             D[:, 3 * n + i, xs] = -s * gq[:, i]
             D[:, 3 * n + i, n + i * n + idx] = -2 * r * u[i] * slopes[i]
@@ -120,13 +126,15 @@ class PMPSystem:
         xs = np.empty((len(t), n))
         xs[0] = self.x0
         mids = np.empty((len(t) - 1, S, 2, n))
+        bu = game.control_input([np.asarray(c, dtype=float) for c in controls])  # B u on every interval
+        drift = game.drift
         for k in range(len(t) - 1):
-            h, uk, z = (t[k + 1] - t[k]) / S, [c[k:k + 1] for c in controls], xs[k:k + 1]
-            for j in range(S):
-                k1 = game.dynamics(z, uk)
-                k2 = game.dynamics(z + h / 2 * k1, uk)
-                k3 = game.dynamics(z + h / 2 * k2, uk)
-                k4 = game.dynamics(z + h * k3, uk)
+            h, b, z = (t[k + 1] - t[k]) / S, bu[k:k + 1], xs[k:k + 1]
+            for j in range(S):  # dynamics(z, u_k) = drift(z) + B u_k
+                k1 = drift(z) + b
+                k2 = drift(z + h / 2 * k1) + b
+                k3 = drift(z + h / 2 * k2) + b
+                k4 = drift(z + h * k3) + b
                 mids[k, j, 0], mids[k, j, 1] = z[0], (z + h / 2 * k2)[0]
                 z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
             xs[k + 1] = z[0]

@@ -37,6 +37,7 @@ from scipy.integrate import solve_bvp
 from games.base import DifferentialGame
 from games.pmp.bvp import PMPSystem
 from games.pmp.choices import STRATEGIES
+from games.pmp.collocation import solve_bvp_separated
 
 
 @dataclass(frozen=True)
@@ -138,11 +139,13 @@ class Solver:
         s = self.settings
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore")
-            exact = s.analytic_jacobians
-            return solve_bvp(system.fun, system.bc, t, y, fun_jac=system.fun_jac if exact else None,
-                             bc_jac=system.bc_jac if exact else None,
-                             tol=s.tol, bc_tol=s.bc_tol if s.bc_tol is not None else s.tol,
-                             max_nodes=s.max_nodes, verbose=0)
+            bc_tol = s.bc_tol if s.bc_tol is not None else s.tol
+            if s.analytic_jacobians:  # scipy's solver with a banded Newton matrix (games.pmp.collocation)
+                return solve_bvp_separated(system.fun, system.bc, t, y, fun_jac=system.fun_jac,
+                                           bc_jac=system.bc_jac, n_left=system.n_left, tol=s.tol,
+                                           bc_tol=bc_tol, max_nodes=s.max_nodes)
+            return solve_bvp(system.fun, system.bc, t, y, tol=s.tol, bc_tol=bc_tol, max_nodes=s.max_nodes,
+                             verbose=0)
 
     def _accept(self, sol, result: StartResult, strategy: str) -> bool:
         result.attempts += 1

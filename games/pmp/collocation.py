@@ -1,0 +1,200 @@
+"""``scipy.integrate.solve_bvp`` for problems with separated boundary conditions, with a banded Newton solve.
+
+This is scipy's solver (version pinned in pyproject.toml; its helpers ``collocation_fun``, ``create_spline``,
+``estimate_rms_residuals`` and ``modify_mesh`` are reused as they are): the same 4th-order collocation,
+the same damped Newton iteration with the same constants, the same residual estimate and mesh
+refinement, the same termination statuses. Two things differ, neither of which changes an iterate beyond
+floating-point rounding:
+
+* the Newton matrix. scipy assembles it as a sparse matrix (collocation rows first, then all boundary
+  rows) and factors it with SuperLU. When the first ``n_left`` boundary conditions depend on ``y(a)``
+  only and the others on ``y(b)`` only (the Pontryagin problem: ``x(0) = x0``, then the transversality
+  conditions at ``T``), moving the left rows to the top makes the matrix banded, with ``n_left + K - 1``
+  sub- and ``2K - 1 - n_left`` super-diagonals for ``K`` unknowns per node; it is written straight into
+  LAPACK's band storage and factored by ``dgbtrf`` (partial pivoting), 2 to 5 times faster here;
+* the collocation residuals at the end of a Newton solve are the ones its last step computed (scipy
+  computes them a second time from the same ``y``).
+
+Only ``fun(x, y)``, ``bc(ya, yb)`` and their exact Jacobians are supported (no unknown parameters, no
+singular term). ``tests/test_pmp.py`` checks that it returns scipy's solution (mesh, iterations, status).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.integrate._bvp import (
+    TERMINATION_MESSAGES,
+    BVPResult,
+    collocation_fun,
+    create_spline,
+    estimate_rms_residuals,
+    modify_mesh,
+)
+from scipy.linalg import lapack
+
+
+class _BandedJacobian:
+    """Band-storage positions of the Newton matrix's blocks for ``m`` nodes of ``K`` unknowns."""
+
+    def __init__(self, K: int, m: int, n_left: int):
+        self.K, self.m, self.na = K, m, n_left
+        self.kl, self.ku = n_left + K - 1, 2 * K - 1 - n_left
+        self.ld = 2 * self.kl + self.ku + 1  # LAPACK's dgbtrf keeps kl extra rows for the fill-in
+        N = K * m
+        r, c = np.arange(K)[:, None], np.arange(K)[None, :]
+        i = np.arange(m - 1)[:, None, None]
+        rows = n_left + i * K + r  # the collocation residuals of interval i, below the left conditions
+        self._col0 = self._flat(rows, i * K + c)
+        self._col1 = self._flat(rows, (i + 1) * K + c)
+        self._left = self._flat(np.arange(n_left)[:, None], c)
+        self._right = self._flat(n_left + (m - 1) * K + np.arange(K - n_left)[:, None], (m - 1) * K + c)
+        self.N = N
+
+    def _flat(self, row, col):
+        """Flat index into the C-ordered transpose ``[N, ld]`` of the band storage ``ab[kl + ku + row - col, col]``."""
+        return (col * self.ld + self.kl + self.ku + row - col).ravel()
+
+    def order(self, col_res: np.ndarray, bc_res: np.ndarray) -> np.ndarray:
+        """The residual vector in this matrix's row order: left conditions, collocation, right conditions."""
+        return np.concatenate((bc_res[:self.na], col_res.ravel(order="F"), bc_res[self.na:]))
+
+    def factor(self, dphi_0, dphi_1, dbc_dya, dbc_dyb):
+        """LU factors (``None`` if singular) of the matrix with these blocks (see ``construct_global_jac``)."""
+        na = self.na
+        if np.any(dbc_dyb[:na]) or np.any(dbc_dya[na:]):
+            raise ValueError(f"the boundary conditions are not separated: the first {na} must depend on y(a) only, "
+                             "the others on y(b) only")
+        abT = np.zeros((self.N, self.ld))
+        flat = abT.reshape(-1)
+        flat[self._col0] = dphi_0.ravel()
+        flat[self._col1] = dphi_1.ravel()
+        flat[self._left] = dbc_dya[:na].ravel()
+        flat[self._right] = dbc_dyb[na:].ravel()
+        lu, piv, info = lapack.dgbtrf(abT.T, self.kl, self.ku, overwrite_ab=1)
+        if info > 0:
+            return None
+        if info < 0:
+            raise RuntimeError(f"dgbtrf: argument {-info} is invalid")
+        return lu, piv
+
+    def solve(self, factors, rhs: np.ndarray) -> np.ndarray:
+        lu, piv = factors
+        z, info = lapack.dgbtrs(lu, self.kl, self.ku, rhs, piv)
+        return z
+
+
+def _collocation_blocks(h, df_dy, df_dy_middle):
+    """scipy's ``construct_global_jac`` blocks: d(residual of interval i)/d y_i and / d y_{i+1} (its formulas;
+    the stacked products by ``matmul``, faster than its ``einsum`` at these sizes)."""
+    K = df_dy.shape[0]
+    df_dy = np.transpose(df_dy, (2, 0, 1))
+    df_dy_middle = np.transpose(df_dy_middle, (2, 0, 1))
+    h = h[:, None, None]
+    dphi_0 = np.empty((len(h), K, K))
+    dphi_0[:] = -np.identity(K)
+    dphi_0 -= h / 6 * (df_dy[:-1] + 2 * df_dy_middle)
+    dphi_0 -= h**2 / 12 * (df_dy_middle @ df_dy[:-1])
+    dphi_1 = np.empty((len(h), K, K))
+    dphi_1[:] = np.identity(K)
+    dphi_1 -= h / 6 * (df_dy[1:] + 2 * df_dy_middle)
+    dphi_1 += h**2 / 12 * (df_dy_middle @ df_dy[1:])
+    return dphi_0, dphi_1
+
+
+def _solve_newton(m, h, x, fun, bc, fun_jac, bc_jac, y, band, bvp_tol, bc_tol):
+    """scipy's ``solve_newton`` (its constants and logic), with the banded factorisation; also returns the
+    collocation quantities at the returned ``y``."""
+    K = y.shape[0]
+    tol_r = 2 / 3 * h * 5e-2 * bvp_tol
+    max_njev, max_iter, sigma, tau, n_trial = 4, 8, 0.2, 0.5, 4
+    x_middle = x[:-1] + 0.5 * h
+
+    def col_fun(y):
+        return collocation_fun(lambda t, z, _: fun(t, z), y, None, x, h)
+
+    col_res, y_middle, f, f_middle = col_fun(y)
+    bc_res = bc(y[:, 0], y[:, -1])
+    res = band.order(col_res, bc_res)
+    njev, singular, recompute_jac = 0, False, True
+    for _ in range(max_iter):
+        if recompute_jac:
+            dphi_0, dphi_1 = _collocation_blocks(h, fun_jac(x, y), fun_jac(x_middle, y_middle))
+            dbc_dya, dbc_dyb = bc_jac(y[:, 0], y[:, -1])
+            njev += 1
+            LU = band.factor(dphi_0, dphi_1, dbc_dya, dbc_dyb)
+            if LU is None:
+                singular = True
+                break
+            step = band.solve(LU, res)
+            cost = np.dot(step, step)
+        y_step = step.reshape((K, m), order="F")
+        alpha = 1
+        for trial in range(n_trial + 1):
+            y_new = y - alpha * y_step
+            col_res, y_middle, f, f_middle = col_fun(y_new)
+            bc_res = bc(y_new[:, 0], y_new[:, -1])
+            res = band.order(col_res, bc_res)
+            step_new = band.solve(LU, res)
+            cost_new = np.dot(step_new, step_new)
+            if cost_new < (1 - 2 * alpha * sigma) * cost:
+                break
+            if trial < n_trial:
+                alpha *= tau
+        y = y_new
+        if njev == max_njev:
+            break
+        if np.all(np.abs(col_res) < tol_r * (1 + np.abs(f_middle))) and np.all(np.abs(bc_res) < bc_tol):
+            break
+        if alpha == 1:
+            step, cost, recompute_jac = step_new, cost_new, False
+        else:
+            recompute_jac = True
+    return y, singular, (col_res, f, f_middle, bc_res)
+
+
+def solve_bvp_separated(fun, bc, x, y, *, fun_jac, bc_jac, n_left: int, tol: float = 1e-3,
+                        bc_tol: float | None = None, max_nodes: int = 1000) -> BVPResult:
+    """``scipy.integrate.solve_bvp(fun, bc, x, y, fun_jac=..., bc_jac=..., tol=..., bc_tol=..., max_nodes=...)``
+    for boundary conditions whose first ``n_left`` components depend on ``y(a)`` only and the rest on
+    ``y(b)`` only (checked at every Jacobian); returns the same result object."""
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    K = y.shape[0]
+    if not 0 <= n_left <= K:
+        raise ValueError(f"n_left: {n_left} must be between 0 and {K}")
+    if y.shape != (K, len(x)) or np.any(np.diff(x) <= 0):
+        raise ValueError("x must be strictly increasing and y of shape (K, len(x))")
+    bc_tol = tol if bc_tol is None else bc_tol
+    h = np.diff(x)
+    max_iteration, iteration, status = 10, 0, 0
+    while True:
+        m = x.shape[0]
+        band = _BandedJacobian(K, m, n_left)
+        y, singular, (col_res, f, f_middle, bc_res) = _solve_newton(m, h, x, fun, bc, fun_jac, bc_jac, y, band,
+                                                                    tol, bc_tol)
+        iteration += 1
+        max_bc_res = np.max(abs(bc_res))
+        r_middle = 1.5 * col_res / h
+        sol = create_spline(y, f, x, h)
+        rms_res = estimate_rms_residuals(lambda t, z, _: fun(t, z), sol, x, h, None, r_middle, f_middle)
+        if singular:
+            status = 2
+            break
+        insert_1, = np.nonzero((rms_res > tol) & (rms_res < 100 * tol))
+        insert_2, = np.nonzero(rms_res >= 100 * tol)
+        nodes_added = insert_1.shape[0] + 2 * insert_2.shape[0]
+        if m + nodes_added > max_nodes:
+            status = 1
+            break
+        if nodes_added > 0:
+            x = modify_mesh(x, insert_1, insert_2)
+            h = np.diff(x)
+            y = sol(x)
+        elif max_bc_res <= bc_tol:
+            status = 0
+            break
+        elif iteration >= max_iteration:
+            status = 3
+            break
+    return BVPResult(sol=sol, p=None, x=x, y=y, yp=f, rms_residuals=rms_res, niter=iteration, status=status,
+                     message=TERMINATION_MESSAGES[status], success=status == 0)
