@@ -3,17 +3,24 @@
 For Case 1 (a,a) and Case 2 it solves the same starts (a) with nashlab's solver as shipped and (b) with
 the same solver but scipy's finite-difference Jacobians (the reference's way), and prints the ratio;
 then it times `generate` with --jobs 1 and --jobs 2 on the same configuration and prints the speed-up.
-Machines here are noisy: only the ratios within one run are meaningful.
+Machines here are noisy: only the ratios within one run are meaningful. ``--against REV`` also times the
+solver of another commit (an export of it, in subprocesses alternating with this tree's, on the same
+starts) and prints new/old per case; ``--skip-jobs`` leaves out the --jobs test.
 
-    python bench/ground_truth.py [--n 24] [--n-fd 6]
+    python bench/ground_truth.py [--n 24] [--n-fd 6] [--against 9341e4c] [--skip-jobs]
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
+import os
+import subprocess
+import sys
 import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -28,15 +35,51 @@ def _solve_all(config: GenerationConfig, starts: np.ndarray, settings: SolverSet
     return (time.perf_counter() - t0) / len(starts), ok / len(starts)
 
 
+def _cases(n: int) -> list[GenerationConfig]:
+    return [GenerationConfig(game="intersection", game_params={"types": ("a", "a")}, n=n, seed=101),
+            GenerationConfig(game="narrow_road", n=n, seed=101)]
+
+
+def _timed_in(tree: str, case: int, n: int) -> float:
+    """Seconds per trajectory of case ``case`` solved by the code in ``tree`` (a subprocess, one thread)."""
+    env = dict(os.environ, PYTHONPATH=tree, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    out = subprocess.run([sys.executable, __file__, "--worker", str(case), "--n", str(n)], env=env, check=True,
+                         capture_output=True, text=True).stdout
+    return json.loads(out.splitlines()[-1])["seconds"]
+
+
+def _against(rev: str, n: int, rounds: int = 2) -> None:
+    root = Path(__file__).resolve().parent.parent
+    with tempfile.TemporaryDirectory() as old:
+        archive = subprocess.run(["git", "-C", str(root), "archive", rev], check=True, capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", old], input=archive, check=True)
+        for case, config in enumerate(_cases(n)):
+            times = {"old": [], "new": []}
+            for _ in range(rounds):  # alternate, so that both see the same load
+                times["old"].append(_timed_in(old, case, n))
+                times["new"].append(_timed_in(str(root), case, n))
+            t_old, t_new = (sum(times[k]) / rounds for k in ("old", "new"))
+            name = f"{config.game} {','.join(config.game_params.get('types', ()))}"
+            print(f"{name:24s} {rev}: {t_old:.3f} s/traj, this tree: {t_new:.3f} s/traj, new/old {t_new / t_old:.3f} "
+                  f"({n} starts, {rounds} alternating rounds)", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=24, help="starts per case for the shipped solver and the jobs test")
     ap.add_argument("--n-fd", type=int, default=6, help="starts per case for the finite-difference baseline")
     ap.add_argument("--n-jobs", type=int, default=64, help="starts per case for the --jobs scaling test "
                     "(worker start-up costs about 2 s, so small runs do not scale)")
+    ap.add_argument("--against", metavar="REV",
+                    help="also time the solver of this commit, alternating with this tree's")
+    ap.add_argument("--skip-jobs", action="store_true", help="leave out the generate --jobs 1/2 test")
+    ap.add_argument("--worker", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()
-    cases = [GenerationConfig(game="intersection", game_params={"types": ("a", "a")}, n=args.n, seed=101),
-             GenerationConfig(game="narrow_road", n=args.n, seed=101)]
+    cases = _cases(args.n)
+    if args.worker is not None:
+        config = cases[args.worker]
+        print(json.dumps({"seconds": _solve_all(config, config.starts(), config.solver)[0]}))
+        return
     print(f"{'case':24s} {'s/traj':>8s} {'conv':>6s} {'FD s/traj':>10s} {'FD conv':>8s} {'speed-up':>9s}")
     for config in cases:
         starts = config.starts()
@@ -44,8 +87,10 @@ def main() -> None:
         fd_settings = dataclasses.replace(config.solver, analytic_jacobians=False)
         fd, fd_conv = _solve_all(config, starts[:args.n_fd], fd_settings)
         name = f"{config.game} {','.join(config.game_params.get('types', ()))}"
-        print(f"{name:24s} {shipped:8.3f} {conv:6.0%} {fd:10.3f} {fd_conv:8.0%} {fd / shipped:8.1f}x")
-    for config in cases:
+        print(f"{name:24s} {shipped:8.3f} {conv:6.0%} {fd:10.3f} {fd_conv:8.0%} {fd / shipped:8.1f}x", flush=True)
+    if args.against:
+        _against(args.against, args.n)
+    for config in ([] if args.skip_jobs else cases):
         config = dataclasses.replace(config, n=args.n_jobs, shard_size=max(1, args.n_jobs // 16))
         times = {}
         for jobs in (1, 2):

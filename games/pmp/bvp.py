@@ -119,55 +119,60 @@ class PMPSystem:
 
     # ------------------------------------------------------- integration
     def propagate(self, t: np.ndarray, controls: list[np.ndarray], substeps: int = 2):
-        """States from ``x0`` under the controls ``u_i[len(t), m_i]`` (piecewise constant on the mesh ``t``,
-        RK4 with ``substeps`` steps per interval): ``x[len(t), n]`` and the states at every sub-step's start
-        and midpoint, ``[len(t) - 1, substeps, 2, n]``."""
+        """States from ``x0`` under the controls ``u_i[..., len(t), m_i]`` (piecewise constant on the mesh ``t``,
+        RK4 with ``substeps`` steps per interval; a leading axis holds several plans, integrated together):
+        ``x[..., len(t), n]`` and the states at every sub-step's start and midpoint,
+        ``[..., len(t) - 1, substeps, 2, n]``."""
         game, n, S = self.game, self.n, substeps
-        xs = np.empty((len(t), n))
-        xs[0] = self.x0
-        mids = np.empty((len(t) - 1, S, 2, n))
         bu = game.control_input([np.asarray(c, dtype=float) for c in controls])  # B u on every interval
+        lead = bu.shape[:-2]
+        xs = np.empty(lead + (len(t), n))
+        xs[..., 0, :] = self.x0
+        mids = np.empty(lead + (len(t) - 1, S, 2, n))
         drift = game.drift
+        z = xs[..., 0, :]
         for k in range(len(t) - 1):
-            h, b, z = (t[k + 1] - t[k]) / S, bu[k:k + 1], xs[k:k + 1]
+            h, b = (t[k + 1] - t[k]) / S, bu[..., k, :]
             for j in range(S):  # dynamics(z, u_k) = drift(z) + B u_k
                 k1 = drift(z) + b
                 k2 = drift(z + h / 2 * k1) + b
                 k3 = drift(z + h / 2 * k2) + b
                 k4 = drift(z + h * k3) + b
-                mids[k, j, 0], mids[k, j, 1] = z[0], (z + h / 2 * k2)[0]
+                mids[..., k, j, 0, :], mids[..., k, j, 1, :] = z, z + h / 2 * k2
                 z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-            xs[k + 1] = z[0]
+            xs[..., k + 1, :] = z
         return xs, mids
 
     def sweep(self, t: np.ndarray, controls: list[np.ndarray], substeps: int = 2) -> np.ndarray:
         """One forward-backward pass: states forward under the given controls (:meth:`propagate`), then
         costates and costs backward along that path.
 
-        Returns the augmented ``y[3n+2, len(t)]``: a guess whose costates and costs are consistent
-        with its states (only the controls implied by the costates may disagree with ``controls``).
+        Returns the augmented ``y[..., 3n+2, len(t)]`` (a leading axis of ``controls``: one per plan): a guess
+        whose costates and costs are consistent with its states (only the controls implied by the costates
+        may disagree with ``controls``).
         """
         game, n, s, S = self.game, self.n, self.scale, substeps
         xs, mids = self.propagate(t, controls, substeps)
+        lead = xs.shape[:-2]
         # the costate/cost ODE is linear along a fixed path: evaluate its coefficients in one batch
-        pts = np.concatenate([mids.reshape(-1, n), xs[-1:]])
-        gq, _ = game.state_cost_derivatives(pts, self.gamma)
-        q = game.state_cost(pts, self.gamma)
+        pts = np.concatenate([mids.reshape(lead + (-1, n)), xs[..., -1:, :]], axis=-2)
+        q, gq = game.state_cost_terms(pts, self.gamma)
         ax = game.drift_jacobian(pts)
         effort = game.effort(controls)
-        gc, _ = game.terminal_derivatives(xs[-1])
-        P, J = -gc, game.terminal_loss(xs[-1]).astype(float)
-        out = np.empty((len(t), 2 * n + 2))
-        out[-1] = np.concatenate([P.ravel(), J])
+        gc, _ = game.terminal_derivatives(xs[..., -1, :])
+        P, J = -gc, game.terminal_loss(xs[..., -1, :]).astype(float)
+        out = np.empty(lead + (len(t), 2 * n + 2))
+        out[..., -1, :2 * n], out[..., -1, 2 * n:] = P.reshape(lead + (2 * n,)), J
 
         def rhs(P, point, k):  # d/dt of (P, J) at sub-grid point ``point``
-            return -(P @ ax[point]) + s * gq[point], -(effort[k] + s * q[point])
+            return -(P @ ax[..., point, :, :]) + s * gq[..., point, :, :], -(effort[..., k, :] + s * q[..., point, :])
 
+        last = pts.shape[-2] - 1
         for k in range(len(t) - 2, -1, -1):
             h = (t[k + 1] - t[k]) / S
             for j in range(S - 1, -1, -1):
                 start, mid = (k * S + j + 1) * 2, (k * S + j) * 2 + 1  # flat indices into pts
-                start = start if (k * S + j + 1) < (len(t) - 1) * S else len(pts) - 1
+                start = start if (k * S + j + 1) < (len(t) - 1) * S else last
                 end = (k * S + j) * 2
                 a1, b1 = rhs(P, start, k)
                 a2, b2 = rhs(P - h / 2 * a1, mid, k)
@@ -175,5 +180,5 @@ class PMPSystem:
                 a4, b4 = rhs(P - h * a3, end, k)
                 P = P - h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
                 J = J - h / 6 * (b1 + 2 * b2 + 2 * b3 + b4)
-            out[k] = np.concatenate([P.ravel(), J])
-        return np.concatenate([xs, out], axis=1).T
+            out[..., k, :2 * n], out[..., k, 2 * n:] = P.reshape(lead + (2 * n,)), J
+        return np.swapaxes(np.concatenate([xs, out], axis=-1), -1, -2)

@@ -120,10 +120,12 @@ def _reference_guess(system: PMPSystem, t: np.ndarray, plan) -> np.ndarray:
     return y
 
 
-def _consistent_guess(system: PMPSystem, t: np.ndarray, plan, sweeps: int) -> np.ndarray:
-    y = system.sweep(t, list(plan))
+def _consistent_guesses(system: PMPSystem, t: np.ndarray, plans, sweeps: int) -> np.ndarray:
+    """The ``consistent`` guesses of all plans, ``[len(plans), 3n+2, len(t)]``: the plans are swept together."""
+    n = system.n
+    y = system.sweep(t, [np.stack([plan[i] for plan in plans]) for i in (0, 1)])
     for _ in range(sweeps):
-        _, P, _ = system.split(y.T)
+        P = np.swapaxes(y[:, n:3 * n], 1, 2).reshape(len(plans), len(t), 2, n)
         y = system.sweep(t, system.controls(P))
     return y
 
@@ -204,15 +206,17 @@ class Solver:
                 self._accept(self._bvp(system, psol.x, y), result, "neighbour")
             elif strategy in ("reference", "consistent"):
                 t = t_coarse if strategy == "reference" else t_guess
-                for k, plan in enumerate(game.plans(t, x0)):
+                plans = game.plans(t, x0)
+                if strategy == "consistent":
+                    guesses = _consistent_guesses(system, t_guess, plans, s.sweeps)
+                for k, plan in enumerate(plans):
                     if self._done(result):
                         break
                     if strategy == "reference":
                         y = _reference_guess(system, t_coarse, plan)
                         sol = self._bvp(system, t_coarse, y)
                     else:
-                        y = _consistent_guess(system, t_guess, plan, s.sweeps)
-                        sol = self._bvp(system, t_guess, y)
+                        sol = self._bvp(system, t_guess, guesses[k])
                     self._accept(sol, result, f"{strategy}:{k}")
             elif strategy == "planned":
                 for k, plan in enumerate(game.plans(t_guess, x0)):

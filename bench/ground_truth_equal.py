@@ -1,0 +1,98 @@
+"""Same equilibria as a recorded solver: per start, the chosen strategy, its (V1, V2) and every distinct
+equilibrium found, for Case 1 (a,a), (a,na), (na,a), (na,na) and Case 2.
+
+    python bench/ground_truth_equal.py --record FILE [--n 200]   # solve and write what was chosen
+    python bench/ground_truth_equal.py --check FILE [--n 200]    # solve again and compare
+
+``tests/data/pmp_equilibria.json`` was recorded with ``--n 200`` by the solver of commit 9341e4c (before the
+banded Newton solve and the fused game maths), run from an export of that commit with this script;
+``tests/test_pmp.py`` checks its first starts, this script all of them. Values must agree within
+``--rtol`` of ``1 + |V|`` (the solver's tolerance is 5e-3; the recorded and the new solutions agree to
+rounding). Prints seconds per trajectory per configuration (one core; compare only within one machine's run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from games.pmp.generate import GenerationConfig
+from games.pmp.solve import Solver
+
+CONFIGS = {"intersection-a-a": ("intersection", {"types": ("a", "a")}),
+           "intersection-a-na": ("intersection", {"types": ("a", "na")}),
+           "intersection-na-a": ("intersection", {"types": ("na", "a")}),
+           "intersection-na-na": ("intersection", {"types": ("na", "na")}),
+           "narrow_road": ("narrow_road", {})}
+SEED = 7
+
+
+def solve_sample(name: str, n: int) -> tuple[list[dict], float]:
+    game, params = CONFIGS[name]
+    config = GenerationConfig(game=game, game_params=params, n=n, seed=SEED)
+    solver = Solver(config.build_game(), config.solver)
+    rows, t0 = [], time.perf_counter()
+    for x0 in config.starts():
+        r = solver.solve(x0)
+        rows.append({"x0": x0.tolist(), "chosen": r.chosen.strategy if r.chosen else None,
+                     "values": r.chosen.values.tolist() if r.chosen else None,
+                     "equilibria": sorted([e.strategy, *e.values.tolist()] for e in r.equilibria)})
+    return rows, (time.perf_counter() - t0) / n
+
+
+def compare(recorded: list[dict], rows: list[dict], rtol: float) -> list[str]:
+    """Differences between two samples' outcomes, one line each (empty: the same equilibria)."""
+    problems = []
+    for k, (a, b) in enumerate(zip(recorded, rows)):
+        if not np.allclose(a["x0"], b["x0"], rtol=0, atol=1e-12):
+            problems.append(f"start {k}: a different initial state")
+            continue
+        if a["chosen"] != b["chosen"]:
+            problems.append(f"start {k}: chosen {b['chosen']}, recorded {a['chosen']}")
+            continue
+        if a["chosen"] is None:
+            continue
+        va, vb = np.array(a["values"]), np.array(b["values"])
+        if np.any(np.abs(va - vb) > rtol * (1 + np.abs(va))):
+            problems.append(f"start {k}: values {vb.tolist()}, recorded {va.tolist()}")
+        if [e[0] for e in a["equilibria"]] != [e[0] for e in b["equilibria"]]:
+            problems.append(f"start {k}: equilibria found by {[e[0] for e in b['equilibria']]}, recorded "
+                            f"{[e[0] for e in a['equilibria']]}")
+    return problems
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    mode = ap.add_mutually_exclusive_group(required=True)
+    mode.add_argument("--record", metavar="FILE")
+    mode.add_argument("--check", metavar="FILE")
+    ap.add_argument("--n", type=int, default=200, help="starts per configuration (the first N of the record)")
+    ap.add_argument("--rtol", type=float, default=1e-6)
+    ap.add_argument("--configs", nargs="*", default=list(CONFIGS), choices=list(CONFIGS))
+    args = ap.parse_args()
+    record = {} if args.record else json.load(open(args.check))
+    out, failed = {}, 0
+    for name in args.configs:
+        rows, seconds = solve_sample(name, args.n)
+        converged = sum(r["chosen"] is not None for r in rows)
+        line = f"{name:20s} {args.n} starts, {converged} converged, {seconds:.3f} s/traj"
+        if args.check:
+            problems = compare(record[name]["rows"][:args.n], rows, args.rtol)
+            failed += len(problems)
+            line += f", {args.n - len({p.split(':')[0] for p in problems})}/{args.n} the same as recorded " \
+                    f"(recorded at {record[name]['seconds_per_trajectory']:.3f} s/traj)"
+            for p in problems[:10]:
+                line += f"\n    {p}"
+        print(line, flush=True)
+        out[name] = {"seed": SEED, "seconds_per_trajectory": seconds, "rows": rows}
+    if args.record:
+        with open(args.record, "w") as f:
+            json.dump(out, f)
+    raise SystemExit(1 if failed else 0)
+
+
+if __name__ == "__main__":
+    main()
