@@ -368,3 +368,26 @@ def test_training_configs_refuse_them_too(override, field):
 
     with pytest.raises(ValueError, match=f"game \\(intersection\\): {field}: "):
         load_config("intersection/hl-reference", [override])
+
+
+# ---------------------------------------------------------------- the PMP solver's numpy specialisations
+@every_game
+def test_numpy_specialisations_equal_the_general_maths(game):
+    """state_cost_terms, drift_vjp, control_input and the numpy dynamics are the general formulas."""
+    x = states(game)
+    rng = np.random.default_rng(5)
+    p = rng.normal(scale=30.0, size=x.shape[:-1] + (2, game.state_dim))
+    for gamma in (None, 0.5):
+        q, g, h = game.state_cost_terms(x, gamma, hessian=True)
+        g_ref, h_ref = game.state_cost_derivatives(x, gamma)
+        close(q, game.state_cost(x, gamma), rtol=1e-12)
+        close(g, g_ref, rtol=1e-12)
+        close(h, h_ref, rtol=1e-12)
+        q1, g1 = game.state_cost_terms(x, gamma)
+        close(q1, q, rtol=1e-12)
+        close(g1, g, rtol=1e-12)
+    close(game.drift_vjp(x, p), np.einsum("...kn,...ik->...in", game.drift_jacobian(x), p), rtol=1e-12)
+    u = game.controls(p)
+    Bu = sum(u[i] @ game.input_matrix(i).T @ np.eye(game.state_dim)[game.block(i)] for i in (0, 1))
+    close(game.control_input(u), Bu, rtol=1e-12)
+    close(game.dynamics(x, u), game.drift(x) + Bu, rtol=1e-12)

@@ -199,3 +199,55 @@ def test_saved_controls_are_closed_form_of_saved_costates(name):
         lo, hi = np.array(game.control_lower[i]), np.array(game.control_upper[i])
         trial[i] = lo + rng.random(trial[i].shape) * (hi - lo)
         assert np.all(game.hamiltonian(out["x"], out["costate"], trial)[:, i] <= h[:, i] + 1e-9)
+
+
+# ---------------------------------------------------------------- the banded solver and the recorded equilibria
+@pytest.mark.parametrize("name", ["intersection", "narrow_road"])
+def test_banded_solver_returns_scipys_solution(name):
+    """games.pmp.collocation is scipy's solve_bvp with another linear solve: same mesh, iterations, status."""
+    from scipy.integrate import solve_bvp
+
+    from games.pmp.collocation import solve_bvp_separated
+    from games.pmp.solve import _consistent_guesses, _reference_guess
+
+    game = make_game(name)
+    x0 = game.sample("gt", 1, np.random.default_rng(11))[0]
+    system = PMPSystem(game, x0)
+    t = np.linspace(0.0, game.horizon, 16)
+    plans = game.plans(t, x0)
+    guesses = [_reference_guess(system, t, plans[0])] + list(_consistent_guesses(system, t, plans[:2], 1))
+    statuses = []
+    for y in guesses:
+        kw = dict(fun_jac=system.fun_jac, bc_jac=system.bc_jac, tol=5e-3, max_nodes=1500)
+        ours = solve_bvp_separated(system.fun, system.bc, t, y, n_left=system.n, **kw)
+        ref = solve_bvp(system.fun, system.bc, t, y, **kw)
+        assert (ours.status, ours.niter) == (ref.status, ref.niter)
+        np.testing.assert_array_equal(ours.x, ref.x)
+        if ref.status == 0:  # a failed solve's last iterate (1216 nodes, residuals 18 here) is noise
+            np.testing.assert_allclose(ours.y, ref.y, rtol=1e-9, atol=1e-9 * np.abs(ref.y).max())
+        statuses.append(ref.status)
+    assert statuses.count(0) >= 2
+
+
+def test_banded_solver_refuses_boundary_conditions_that_are_not_separated():
+    from games.pmp.collocation import solve_bvp_separated
+
+    game = make_game("intersection")
+    system = PMPSystem(game, game.sample("gt", 1, np.random.default_rng(0))[0])
+    t = np.linspace(0.0, game.horizon, 8)
+    y = np.zeros((system.size, len(t)))
+    with pytest.raises(ValueError, match="not separated"):  # the x(0) rows are not the last ones
+        solve_bvp_separated(system.fun, system.bc, t, y, fun_jac=system.fun_jac, bc_jac=system.bc_jac, n_left=2)
+
+
+def test_plans_swept_together_equal_plans_swept_one_by_one():
+    from games.pmp.solve import _consistent_guesses
+
+    game = make_game("intersection", types=("na", "a"))
+    x0 = game.sample("gt", 1, np.random.default_rng(3))[0]
+    system = PMPSystem(game, x0)
+    t = np.linspace(0.0, game.horizon, 16)
+    plans = game.plans(t, x0)
+    together = _consistent_guesses(system, t, plans, 1)
+    for k, plan in enumerate(plans):
+        np.testing.assert_allclose(together[k], _consistent_guesses(system, t, [plan], 1)[0], rtol=1e-12, atol=1e-12)
