@@ -4,9 +4,9 @@ equilibrium found, for Case 1 (a,a), (a,na), (na,a), (na,na) and Case 2.
     python bench/ground_truth_equal.py --record FILE [--n 200]   # solve and write what was chosen
     python bench/ground_truth_equal.py --check FILE [--n 200]    # solve again and compare
 
-``tests/data/pmp_equilibria.json`` was recorded with ``--n 200`` by the solver of commit 9341e4c (before the
-banded Newton solve and the fused game maths), run from an export of that commit with this script;
-``tests/test_pmp.py`` checks its first starts, this script all of them. Values must agree within
+Record with the old solver by running this script from an export of the old commit
+(``git archive 9341e4c | tar -x -C OLD; PYTHONPATH=OLD python bench/ground_truth_equal.py --record FILE``),
+then ``--check FILE`` in this tree. Values must agree within
 ``--rtol`` of ``1 + |V|`` (the solver's tolerance is 5e-3; the recorded and the new solutions agree to
 rounding). Prints seconds per trajectory per configuration (one core; compare only within one machine's run).
 """
