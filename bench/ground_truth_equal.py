@@ -30,7 +30,9 @@ CONFIGS = {"intersection-a-a": ("intersection", {"types": ("a", "a")}),
 SEED = 7
 
 
-def solve_sample(name: str, n: int) -> tuple[list[dict], float]:
+def solve_sample(name: str, n: int, progress: int = 0) -> tuple[list[dict], float]:
+    """Solve the first ``n`` starts of ``name``'s sample; every ``progress`` starts (0: never) print how many
+    converged so far."""
     game, params = CONFIGS[name]
     config = GenerationConfig(game=game, game_params=params, n=n, seed=SEED)
     solver = Solver(config.build_game(), config.solver)
@@ -40,6 +42,9 @@ def solve_sample(name: str, n: int) -> tuple[list[dict], float]:
         rows.append({"x0": x0.tolist(), "chosen": r.chosen.strategy if r.chosen else None,
                      "values": r.chosen.values.tolist() if r.chosen else None,
                      "equilibria": sorted([e.strategy, *e.values.tolist()] for e in r.equilibria)})
+        if progress and len(rows) % progress == 0 and len(rows) < n:
+            print(f"{name:20s} {sum(r['chosen'] is not None for r in rows)} of {len(rows)} converged so far",
+                  flush=True)
     return rows, (time.perf_counter() - t0) / n
 
 
@@ -72,11 +77,12 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=200, help="starts per configuration (the first N of the record)")
     ap.add_argument("--rtol", type=float, default=1e-6)
     ap.add_argument("--configs", nargs="*", default=list(CONFIGS), choices=list(CONFIGS))
+    ap.add_argument("--progress", type=int, default=0, metavar="K", help="print convergence every K starts")
     args = ap.parse_args()
     record = {} if args.record else json.load(open(args.check))
     out, failed = {}, 0
     for name in args.configs:
-        rows, seconds = solve_sample(name, args.n)
+        rows, seconds = solve_sample(name, args.n, args.progress)
         converged = sum(r["chosen"] is not None for r in rows)
         line = f"{name:20s} {args.n} starts, {converged} converged, {seconds:.3f} s/traj"
         if args.check:
@@ -88,9 +94,9 @@ def main() -> None:
                 line += f"\n    {p}"
         print(line, flush=True)
         out[name] = {"seed": SEED, "seconds_per_trajectory": seconds, "rows": rows}
-    if args.record:
-        with open(args.record, "w") as f:
-            json.dump(out, f)
+        if args.record:  # after every configuration, so that a stopped run keeps what it finished
+            with open(args.record, "w") as f:
+                json.dump(out, f)
     raise SystemExit(1 if failed else 0)
 
 
