@@ -7,7 +7,7 @@ Machines here are noisy: only the ratios within one run are meaningful. ``--agai
 solver of another commit (an export of it, in subprocesses alternating with this tree's, on the same
 starts) and prints new/old per case; ``--skip-jobs`` leaves out the --jobs test.
 
-    python bench/ground_truth.py [--n 24] [--n-fd 6] [--against 9341e4c] [--skip-jobs]
+    python bench/ground_truth.py [--n 24] [--n-fd 6] [--against 9341e4c [--all-types]] [--skip-jobs]
 """
 
 from __future__ import annotations
@@ -35,9 +35,12 @@ def _solve_all(config: GenerationConfig, starts: np.ndarray, settings: SolverSet
     return (time.perf_counter() - t0) / len(starts), ok / len(starts)
 
 
-def _cases(n: int) -> list[GenerationConfig]:
-    return [GenerationConfig(game="intersection", game_params={"types": ("a", "a")}, n=n, seed=101),
-            GenerationConfig(game="narrow_road", n=n, seed=101)]
+def _cases(n: int, all_types: bool = False) -> list[GenerationConfig]:
+    """Case 1 (a,a) and Case 2; with ``all_types`` also Case 1 (a,na), (na,a) and (na,na)."""
+    cases = [GenerationConfig(game="intersection", game_params={"types": ("a", "a")}, n=n, seed=101),
+             GenerationConfig(game="narrow_road", n=n, seed=101)]
+    return cases + ([GenerationConfig(game="intersection", game_params={"types": t}, n=n, seed=101)
+                     for t in (("a", "na"), ("na", "a"), ("na", "na"))] if all_types else [])
 
 
 def _timed_in(tree: str, case: int, n: int) -> float:
@@ -48,12 +51,12 @@ def _timed_in(tree: str, case: int, n: int) -> float:
     return json.loads(out.splitlines()[-1])["seconds"]
 
 
-def _against(rev: str, n: int, rounds: int = 2) -> None:
+def _against(rev: str, n: int, rounds: int = 2, all_types: bool = False) -> None:
     root = Path(__file__).resolve().parent.parent
     with tempfile.TemporaryDirectory() as old:
         archive = subprocess.run(["git", "-C", str(root), "archive", rev], check=True, capture_output=True).stdout
         subprocess.run(["tar", "-x", "-C", old], input=archive, check=True)
-        for case, config in enumerate(_cases(n)):
+        for case, config in enumerate(_cases(n, all_types)):
             times = {"old": [], "new": []}
             for _ in range(rounds):  # alternate, so that both see the same load
                 times["old"].append(_timed_in(old, case, n))
@@ -72,12 +75,14 @@ def main() -> None:
                     "(worker start-up costs about 2 s, so small runs do not scale)")
     ap.add_argument("--against", metavar="REV",
                     help="also time the solver of this commit, alternating with this tree's")
+    ap.add_argument("--all-types", action="store_true",
+                    help="--against also times Case 1 with types (a,na), (na,a) and (na,na)")
     ap.add_argument("--skip-jobs", action="store_true", help="leave out the generate --jobs 1/2 test")
     ap.add_argument("--worker", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()
     cases = _cases(args.n)
     if args.worker is not None:
-        config = cases[args.worker]
+        config = _cases(args.n, all_types=True)[args.worker]
         print(json.dumps({"seconds": _solve_all(config, config.starts(), config.solver)[0]}))
         return
     print(f"{'case':24s} {'s/traj':>8s} {'conv':>6s} {'FD s/traj':>10s} {'FD conv':>8s} {'speed-up':>9s}")
@@ -89,7 +94,7 @@ def main() -> None:
         name = f"{config.game} {','.join(config.game_params.get('types', ()))}"
         print(f"{name:24s} {shipped:8.3f} {conv:6.0%} {fd:10.3f} {fd_conv:8.0%} {fd / shipped:8.1f}x", flush=True)
     if args.against:
-        _against(args.against, args.n)
+        _against(args.against, args.n, all_types=args.all_types)
     for config in ([] if args.skip_jobs else cases):
         config = dataclasses.replace(config, n=args.n_jobs, shard_size=max(1, args.n_jobs // 16))
         times = {}

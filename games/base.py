@@ -185,6 +185,18 @@ class DifferentialGame(abc.ABC):
         grad, hess = self.state_cost_derivatives(x, gamma)
         return (q, grad, hess) if hessian else (q, grad)
 
+    def pmp_rates(self, y, gamma, scale):
+        """The Pontryagin right-hand side ``[3n+2, m]`` of :class:`games.pmp.bvp.PMPSystem` at its augmented
+        ``y[3n+2, m]`` (penalty sharpness ``gamma``, penalty scale ``scale``) written out for this game (numpy),
+        or ``None``: the system then evaluates its general formulas. A game that writes it out has a test
+        that it equals them (the solver calls this some 200 times per start, mostly on small meshes)."""
+        return None
+
+    def pmp_rates_jacobian(self, y, gamma, scale):
+        """``d pmp_rates / dy``, ``[m, 3n+2, 3n+2]``, written out for this game, or ``None`` (see
+        :meth:`pmp_rates`)."""
+        return None
+
     @abc.abstractmethod
     def terminal_loss(self, x):
         """``c_i(x)`` for both players, ``[..., 2]``."""

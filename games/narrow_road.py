@@ -16,6 +16,7 @@ expanded domain X_XP for this case, so there is none.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, fields
 
@@ -99,7 +100,107 @@ class NarrowRoad(DifferentialGame):
             raise ValueError("state_cost_derivatives: the hard penalty (gamma=inf) has no derivatives")
         return self.state_cost_terms(np.asarray(x, dtype=float), gamma, hessian=True)[1:]
 
+    # ------------------------------------------------ the Pontryagin system written out (numpy, soft penalty)
+    def _pmp_penalty(self, y, g):
+        """The penalty's pieces along ``y[26, m]``, as :meth:`state_cost_terms` computes them: ``z``, ``delta``,
+        the sigmoid, its derivative in delta and ``b`` times that, ``d delta / dz``."""
+        z0, z1 = self.R - y[4] - y[0], y[5] - y[1]
+        delta = np.maximum((z0 * z0 + z1 * z1) ** 0.5, 1e-12)
+        sig = ops.sigmoid(-g * (delta - self.eta))
+        ds = -g * sig * (1 - sig)
+        return delta, sig, ds, self.b * ds, z0 / delta, z1 / delta
+
+    @functools.cached_property
+    def _pmp_constants(self):
+        """``2 r`` and the bounds of the controls ``[omega1, u1, omega2, u2]`` (columns) and the effort weights."""
+        col = lambda a: np.array(a, dtype=float)[:, None]  # noqa: E731
+        return col([2.0 * self.k, 2.0] * 2), col([-1.0, -5.0] * 2), col([1.0, 10.0] * 2), col([self.k, 1.0] * 2)
+
+    def _pmp_controls(self, y):
+        """Both players' controls ``[omega1, u1, omega2, u2]`` (``[4, m]``) from the costates in ``y`` as
+        :meth:`controls` computes them, and the raw (unclipped) values."""
+        two_r, lo, hi, _ = self._pmp_constants
+        raw = y[[10, 11, 22, 23]] / two_r
+        return raw, np.minimum(np.maximum(raw, lo), hi)
+
+    def pmp_rates(self, y, gamma, scale):
+        """:meth:`games.pmp.bvp.PMPSystem.general_fun`'s operations on the rows of ``y`` (the same numbers,
+        without the general path's stacking and reshaping)."""
+        g, s, m = self._gamma(gamma), scale, y.shape[1]
+        _, sig, _, bds, u0, u1 = self._pmp_penalty(y, g)
+        _, u = self._pmp_controls(y)
+        out = np.empty((26, m))
+        # views [car, component] of the states and [player, car, component] of the costates
+        X, P = y[:8].reshape(2, 4, m), y[8:24].reshape(2, 2, 4, m)
+        dX, dP = out[:8].reshape(2, 4, m), out[8:24].reshape(2, 2, 4, m)
+        psi, v = X[:, 2], X[:, 3]
+        c, sn = np.cos(psi), np.sin(psi)
+        dX[:, 0], dX[:, 1], dX[:, 2:] = v * c, v * sn, u.reshape(2, 2, m)
+        # both players' costates: -p da/dx + s dq/dx (both pay q; dq/dx is nonzero at states 0, 1, 4, 5)
+        p0, p1 = P[:, :, 0], P[:, :, 1]
+        dP[:, :, 2] = -(v * (p1 * c - p0 * sn))
+        dP[:, :, 3] = -(p0 * c + p1 * sn)
+        nb = -bds
+        dP[:, 0, 0], dP[:, 0, 1], dP[:, 1, 0], dP[:, 1, 1] = s * (nb * u0), s * (nb * u1), s * (nb * u0), s * (bds * u1)
+        effort = self._pmp_constants[3] * u**2
+        out[24:] = -(effort[0::2] + effort[1::2] + s * (self.b * sig))
+        return out
+
+    @functools.cached_property
+    def _pmp_jacobian_entries(self):
+        """Flat indices into ``[26, 26]`` of the entries :meth:`pmp_rates_jacobian` fills, in its order."""
+        drift = ((0, 2), (0, 3), (1, 2), (1, 3))  # d(px, py)/d(psi, v) of each car, [entry, car]
+        rc = [(o + a, o + b) for a, b in drift for o in (0, 4)]
+        rc += [(2, 10), (3, 11), (6, 22), (7, 23)]  # the controls' slopes
+        pen = (0, 1, 4, 5)
+        rc += [(base + a, b) for base in (8, 16) for a in pen for b in pen]  # s d^2q/dx^2, both players
+        # minus the drift's curvature, [player, car]: (psi, psi), then (psi, v) and (v, psi)
+        rc += [(base + o + 2, o + 2) for base in (8, 16) for o in (0, 4)]
+        rc += [(base + o + 2, o + 3) for base in (8, 16) for o in (0, 4)]
+        rc += [(base + o + 3, o + 2) for base in (8, 16) for o in (0, 4)]
+        rc += [(base + o + b, base + o + a) for base in (8, 16) for a, b in drift for o in (0, 4)]  # -(da/dx)^T
+        rc += [(24 + i, b) for i in (0, 1) for b in pen]  # -s dq/dx
+        rc += [(24, 10), (24, 11), (25, 22), (25, 23)]  # the efforts' derivatives through the controls
+        return np.array([r * 26 + c for r, c in rc])
+
+    def pmp_rates_jacobian(self, y, gamma, scale):
+        """:meth:`games.pmp.bvp.PMPSystem.general_fun_jac`'s entries (its operations in their order)."""
+        g, s, m = self._gamma(gamma), scale, y.shape[1]
+        delta, sig, ds, bds, u0, u1 = self._pmp_penalty(y, g)
+        raw, u = self._pmp_controls(y)
+        two_r, lo, hi, r = self._pmp_constants
+        slopes = ((raw > lo) & (raw < hi)) / two_r
+        dds = g**2 * sig * (1 - sig) * (1 - 2 * sig)
+        # the Hessian of q in z, then in the states 0, 1, 4, 5 (d z / dx: -1 -1 / -1 +1 on z0 / z1)
+        h00 = self.b * (dds * u0 * u0 + ds * ((1.0 - u0 * u0) / delta))
+        h01 = self.b * (dds * u0 * u1 + ds * ((0.0 - u0 * u1) / delta))
+        h10 = self.b * (dds * u1 * u0 + ds * ((0.0 - u1 * u0) / delta))  # h01 to rounding: as the general path
+        h11 = self.b * (dds * u1 * u1 + ds * ((1.0 - u1 * u1) / delta))
+        sh00, sh01, sh10, sh11 = s * h00, s * h01, s * h10, s * h11
+        nsh01, nsh10, nsh11 = -sh01, -sh10, -sh11
+        hq = np.array([sh00, sh01, sh00, nsh01, sh10, sh11, sh10, nsh11, sh00, sh01, sh00, nsh01,
+                       nsh10, nsh11, nsh10, sh11])
+        nb = -bds
+        jq = np.array([-s * (nb * u0), -s * (nb * u1), -s * (nb * u0), -s * (bds * u1)])
+        X, P = y[:8].reshape(2, 4, m), y[8:24].reshape(2, 2, 4, m)
+        psi, v = X[:, 2], X[:, 3]
+        c, sn = np.cos(psi), np.sin(psi)
+        ax = np.array([-v * sn, c, v * c, sn]).reshape(8, m)
+        p0, p1 = P[:, :, 0], P[:, :, 1]
+        cross = (-(-p0 * sn + p1 * c)).reshape(4, m)
+        V = np.concatenate([ax, slopes, hq, hq, (-(-v * (p0 * c + p1 * sn))).reshape(4, m), cross, cross, -ax, -ax,
+                            jq, jq, -2 * r * u * slopes])
+        D = np.zeros((m, 26 * 26))
+        D[:, self._pmp_jacobian_entries] = V.T
+        return D.reshape(m, 26, 26)
+
     def drift(self, x):
+        if isinstance(x, np.ndarray):  # the same formulas written into one array (the PMP guesses call this a lot)
+            out = np.zeros(x.shape, dtype=np.result_type(x, float))
+            for o in (0, 4):
+                v, psi = x[..., o + 3], x[..., o + 2]
+                out[..., o], out[..., o + 1] = v * np.cos(psi), v * np.sin(psi)
+            return out
         xp, zero = ops.namespace(x), x[..., 3] * 0
         return ops.stack([f for o in (0, 4) for f in (x[..., o + 3] * xp.cos(x[..., o + 2]),
                                                         x[..., o + 3] * xp.sin(x[..., o + 2]), zero, zero)], axis=-1)
@@ -135,7 +236,8 @@ class NarrowRoad(DifferentialGame):
         grad, hess = np.zeros(x.shape[:-1] + (2, 8)), np.zeros(x.shape[:-1] + (2, 8, 8))
         for p, o in enumerate((0, 4)):
             grad[..., p, o], grad[..., p, o + 1] = -self.alpha, 2 * (x[..., o + 1] - self.pybar)
-            grad[..., p, o + 3], hess[..., p, [o + 1, o + 3], [o + 1, o + 3]] = 2 * (x[..., o + 3] - self.vbar), 2.0
+            grad[..., p, o + 3] = 2 * (x[..., o + 3] - self.vbar)
+            hess[..., p, o + 1, o + 1] = hess[..., p, o + 3, o + 3] = 2.0
         return grad, hess
 
     def plans(self, t, x0):

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.integrate import simpson
@@ -251,3 +254,60 @@ def test_plans_swept_together_equal_plans_swept_one_by_one():
     together = _consistent_guesses(system, t, plans, 1)
     for k, plan in enumerate(plans):
         np.testing.assert_allclose(together[k], _consistent_guesses(system, t, [plan], 1)[0], rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("scale", [1.0, 0.3])
+def test_written_out_pmp_system_equals_the_general_maths(scale):
+    """Case 2's pmp_rates and pmp_rates_jacobian (the solver's fast path) are PMPSystem's general formulas."""
+    game = make_game("narrow_road")
+    rng = np.random.default_rng(4)
+    x0 = game.sample("gt", 1, rng)[0]
+    system = PMPSystem(game, x0, penalty_scale=scale)
+    for m in (5, 40):
+        y = rng.normal(size=(system.size, m)) * 3
+        y[:8] += x0[:, None]
+        y[[10, 22]] *= 100  # the steering costates on both sides of the control bounds
+        y[[11, 23]] *= 4
+        y[4] = game.R - y[0] - rng.normal(size=m) * 1.5  # the cars within and around the penalty's reach
+        assert game.pmp_rates(y, None, scale) is not None
+        np.testing.assert_allclose(system.fun(None, y), system.general_fun(None, y), rtol=1e-12, atol=0)
+        np.testing.assert_allclose(system.fun_jac(None, y), system.general_fun_jac(None, y), rtol=1e-12, atol=0)
+    assert make_game("intersection").pmp_rates(y[:14], None, 1.0) is None  # the general formulas
+
+
+@pytest.mark.parametrize("name", ["intersection", "narrow_road"])
+def test_reference_guesses_of_all_plans_equal_each_plan_propagated(name):
+    from games.pmp.solve import _reference_guess, _reference_guesses
+
+    game = make_game(name)
+    x0 = game.sample("gt", 1, np.random.default_rng(8))[0]
+    system = PMPSystem(game, x0)
+    t = np.linspace(0.0, game.horizon, 16)
+    plans = game.plans(t, x0)
+    together = _reference_guesses(system, t, plans)
+    assert together.shape == (len(plans), system.size, len(t))
+    for k, plan in enumerate(plans):
+        np.testing.assert_allclose(together[k, :game.state_dim], system.propagate(t, list(plan))[0].T,
+                                   rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(together[0], _reference_guess(system, t, plans[0]))
+
+
+RECORDED = Path(__file__).parent / "data" / "pmp_equilibria.json"
+
+
+@pytest.mark.parametrize("config", ["intersection-a-a", "intersection-a-na", "intersection-na-a",
+                                    "intersection-na-na", "narrow_road"])
+def test_same_equilibria_as_the_recorded_solver(config):
+    """The first starts of a record of the solver of commit 9341e4c (bench/ground_truth_equal.py, which checks
+    200 per configuration; 20 are kept here): its chosen strategy, values and equilibria, reproduced."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("gt_equal", Path(__file__).parent.parent / "bench" /
+                                                  "ground_truth_equal.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    recorded = json.loads(RECORDED.read_text())[config]
+    n = 6
+    rows, _ = bench.solve_sample(config, n, sample=recorded["sample"])
+    assert recorded["seed"] == bench.SEED
+    assert bench.compare(recorded["rows"][:n], rows, rtol=1e-6) == []

@@ -58,6 +58,15 @@ class PMPSystem:
 
     # -------------------------------------------------------------- the ODE
     def fun(self, t: np.ndarray, y: np.ndarray) -> np.ndarray:
+        out = self.game.pmp_rates(y, self.gamma, self.scale)
+        return self.general_fun(t, y) if out is None else out
+
+    def fun_jac(self, t: np.ndarray, y: np.ndarray) -> np.ndarray:
+        D = self.game.pmp_rates_jacobian(y, self.gamma, self.scale)
+        return self.general_fun_jac(t, y) if D is None else np.moveaxis(D, 0, -1)
+
+    def general_fun(self, t: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """:meth:`fun` from the game's general maths (what a game's ``pmp_rates`` must equal)."""
         Y = y.T
         x, P, _ = self.split(Y)
         game, s = self.game, self.scale
@@ -70,7 +79,8 @@ class PMPSystem:
         out[:, 3 * n:] = -(game.effort(u) + s * q)
         return out.T
 
-    def fun_jac(self, t: np.ndarray, y: np.ndarray) -> np.ndarray:
+    def general_fun_jac(self, t: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """:meth:`fun_jac` from the game's general maths."""
         Y = y.T
         m, n = len(Y), self.n
         x, P, _ = self.split(Y)

@@ -1,10 +1,9 @@
 """``scipy.integrate.solve_bvp`` for problems with separated boundary conditions, with a banded Newton solve.
 
-This is scipy's solver (version pinned in pyproject.toml; its helpers ``collocation_fun``, ``create_spline``,
-``estimate_rms_residuals`` and ``modify_mesh`` are reused as they are): the same 4th-order collocation,
-the same damped Newton iteration with the same constants, the same residual estimate and mesh
-refinement, the same termination statuses. Two things differ, neither of which changes an iterate beyond
-floating-point rounding:
+This is scipy's solver (version pinned in pyproject.toml; its helpers ``collocation_fun``, ``create_spline``
+and ``modify_mesh`` are reused as they are): the same 4th-order collocation, the same damped Newton
+iteration with the same constants, the same residual estimate and mesh refinement, the same termination
+statuses. Three things differ, none of which changes an iterate beyond floating-point rounding:
 
 * the Newton matrix. scipy assembles it as a sparse matrix (collocation rows first, then all boundary
   rows) and factors it with SuperLU. When the first ``n_left`` boundary conditions depend on ``y(a)``
@@ -13,7 +12,8 @@ floating-point rounding:
   sub- and ``2K - 1 - n_left`` super-diagonals for ``K`` unknowns per node; it is written straight into
   LAPACK's band storage and factored by ``dgbtrf`` (partial pivoting), 2 to 5 times faster here;
 * the collocation residuals at the end of a Newton solve are the ones its last step computed (scipy
-  computes them a second time from the same ``y``).
+  computes them a second time from the same ``y``);
+* the residual estimate evaluates ``fun`` once at both Lobatto points of every interval (scipy: twice).
 
 Only ``fun(x, y)``, ``bc(ya, yb)`` and their exact Jacobians are supported (no unknown parameters, no
 singular term). ``tests/test_pmp.py`` checks that it returns scipy's solution (mesh, iterations, status).
@@ -21,13 +21,14 @@ singular term). ``tests/test_pmp.py`` checks that it returns scipy's solution (m
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from scipy.integrate._bvp import (
     TERMINATION_MESSAGES,
     BVPResult,
     collocation_fun,
     create_spline,
-    estimate_rms_residuals,
     modify_mesh,
 )
 from scipy.linalg import lapack
@@ -81,6 +82,13 @@ class _BandedJacobian:
         lu, piv = factors
         z, info = lapack.dgbtrs(lu, self.kl, self.ku, rhs, piv)
         return z
+
+
+@functools.lru_cache(maxsize=32)
+def _banded(K: int, m: int, n_left: int) -> _BandedJacobian:
+    """The band positions for a mesh of ``m`` nodes, kept for the next solve on a mesh of that size (every
+    start's first solves share the guess mesh; the index arrays are only read)."""
+    return _BandedJacobian(K, m, n_left)
 
 
 def _collocation_blocks(h, df_dy, df_dy_middle):
@@ -152,6 +160,23 @@ def _solve_newton(m, h, x, fun, bc, fun_jac, bc_jac, y, band, bvp_tol, bc_tol):
     return y, singular, (col_res, f, f_middle, bc_res)
 
 
+def _rms_residuals(fun, sol, x, h, r_middle, f_middle):
+    """scipy's ``estimate_rms_residuals`` (5-point Lobatto quadrature of the relative residuals), its two
+    Lobatto points of every interval evaluated together (one call of ``fun`` and of the spline each for
+    values and slopes instead of two: the same numbers, every column is computed on its own)."""
+    x_middle = x[:-1] + 0.5 * h
+    s = 0.5 * h * (3 / 7) ** 0.5
+    k = len(x_middle)
+    xs = np.concatenate((x_middle + s, x_middle - s))
+    f = fun(xs, sol(xs))
+    r = sol(xs, 1) - f
+    r /= 1 + np.abs(f)
+    r = np.sum(r * r, axis=0)
+    r_middle = r_middle / (1 + np.abs(f_middle))
+    r_middle = np.sum(r_middle * r_middle, axis=0)
+    return (0.5 * (32 / 45 * r_middle + 49 / 90 * (r[:k] + r[k:]))) ** 0.5
+
+
 def solve_bvp_separated(fun, bc, x, y, *, fun_jac, bc_jac, n_left: int, tol: float = 1e-3,
                         bc_tol: float | None = None, max_nodes: int = 1000) -> BVPResult:
     """``scipy.integrate.solve_bvp(fun, bc, x, y, fun_jac=..., bc_jac=..., tol=..., bc_tol=..., max_nodes=...)``
@@ -169,14 +194,14 @@ def solve_bvp_separated(fun, bc, x, y, *, fun_jac, bc_jac, n_left: int, tol: flo
     max_iteration, iteration, status = 10, 0, 0
     while True:
         m = x.shape[0]
-        band = _BandedJacobian(K, m, n_left)
+        band = _banded(K, m, n_left)
         y, singular, (col_res, f, f_middle, bc_res) = _solve_newton(m, h, x, fun, bc, fun_jac, bc_jac, y, band,
                                                                     tol, bc_tol)
         iteration += 1
         max_bc_res = np.max(abs(bc_res))
         r_middle = 1.5 * col_res / h
         sol = create_spline(y, f, x, h)
-        rms_res = estimate_rms_residuals(lambda t, z, _: fun(t, z), sol, x, h, None, r_middle, f_middle)
+        rms_res = _rms_residuals(fun, sol, x, h, r_middle, f_middle)
         if singular:
             status = 2
             break

@@ -106,18 +106,24 @@ def _resting_actions(game: DifferentialGame):
                  for i in (0, 1))
 
 
-def _reference_guess(system: PMPSystem, t: np.ndarray, plan) -> np.ndarray:
+def _reference_guesses(system: PMPSystem, t: np.ndarray, plans) -> np.ndarray:
+    """The reference code's guesses of all plans, ``[len(plans), 3n+2, len(t)]`` (the plans propagated together):
+    states along the plan, costates ~ alpha, costs 0."""
     game, n = system.game, system.n
-    y = np.zeros((system.size, len(t)))
-    xs = system.propagate(t, list(plan))[0].T  # states only: the costates are set to ~alpha below
-    y[:n] = xs
+    y = np.zeros((len(plans), system.size, len(t)))
+    # states only: the costates are set to ~alpha below
+    y[:, :n] = np.swapaxes(system.propagate(t, [np.stack([plan[i] for plan in plans]) for i in (0, 1)])[0], 1, 2)
     alpha = 1e-6
     for i in (0, 1):
         own = range(game.block(i).start, game.block(i).stop)
         driven = set(game.driven_indices(i))
         for j in own:
-            y[n + i * n + j] = alpha * (game.horizon - t) if j in driven else alpha
+            y[:, n + i * n + j] = alpha * (game.horizon - t) if j in driven else alpha
     return y
+
+
+def _reference_guess(system: PMPSystem, t: np.ndarray, plan) -> np.ndarray:
+    return _reference_guesses(system, t, [plan])[0]
 
 
 def _consistent_guesses(system: PMPSystem, t: np.ndarray, plans, sweeps: int) -> np.ndarray:
@@ -160,7 +166,9 @@ class Solver:
         tol = self.settings.distinct_tol
         for other in result.equilibria:
             if np.all(np.abs(other.values - values) <= tol * (1 + np.abs(values))):
-                if eq.welfare > other.welfare:  # same equilibrium; keep the better solution and its finder
+                # same equilibrium; keep the better solution and its finder (two plans that reached one
+                # solution differ by rounding: which of them is named can change with it)
+                if eq.welfare > other.welfare:
                     other.sol, other.values, other.strategy = sol, values, strategy
                 return True
         result.equilibria.append(eq)
@@ -218,12 +226,13 @@ class Solver:
                     else:
                         sol = self._bvp(system, t_guess, guesses[k])
                     self._accept(sol, result, f"{strategy}:{k}")
-            elif strategy == "planned":
-                for k, plan in enumerate(game.plans(t_guess, x0)):
+            elif strategy == "planned":  # the guesses' states do not depend on the penalty: all plans at once
+                guesses = _reference_guesses(system, t_guess, game.plans(t_guess, x0))
+                for k, guess in enumerate(guesses):
                     if self._done(result):
                         break
                     self._continue(result, f"planned:{k}", x0, s.continuation_scales,
-                                   lambda stage, plan=plan: (t_guess, _reference_guess(stage, t_guess, plan)))
+                                   lambda stage, guess=guess: (t_guess, guess))
             elif strategy == "homotopy":
                 rest = [np.tile(a, (len(t_guess), 1)) for a in _resting_actions(game)]
                 self._continue(result, "homotopy", x0, s.homotopy_scales,
