@@ -37,6 +37,7 @@ from scipy.integrate import solve_bvp
 from games.base import DifferentialGame
 from games.pmp.bvp import PMPSystem
 from games.pmp.choices import STRATEGIES
+from games.pmp.collocation import solve_bvp_separated
 
 
 @dataclass(frozen=True)
@@ -105,24 +106,32 @@ def _resting_actions(game: DifferentialGame):
                  for i in (0, 1))
 
 
-def _reference_guess(system: PMPSystem, t: np.ndarray, plan) -> np.ndarray:
+def _reference_guesses(system: PMPSystem, t: np.ndarray, plans) -> np.ndarray:
+    """The reference code's guesses of all plans, ``[len(plans), 3n+2, len(t)]`` (the plans propagated together):
+    states along the plan, costates ~ alpha, costs 0."""
     game, n = system.game, system.n
-    y = np.zeros((system.size, len(t)))
-    xs = system.propagate(t, list(plan))[0].T  # states only: the costates are set to ~alpha below
-    y[:n] = xs
+    y = np.zeros((len(plans), system.size, len(t)))
+    # states only: the costates are set to ~alpha below
+    y[:, :n] = np.swapaxes(system.propagate(t, [np.stack([plan[i] for plan in plans]) for i in (0, 1)])[0], 1, 2)
     alpha = 1e-6
     for i in (0, 1):
         own = range(game.block(i).start, game.block(i).stop)
         driven = set(game.driven_indices(i))
         for j in own:
-            y[n + i * n + j] = alpha * (game.horizon - t) if j in driven else alpha
+            y[:, n + i * n + j] = alpha * (game.horizon - t) if j in driven else alpha
     return y
 
 
-def _consistent_guess(system: PMPSystem, t: np.ndarray, plan, sweeps: int) -> np.ndarray:
-    y = system.sweep(t, list(plan))
+def _reference_guess(system: PMPSystem, t: np.ndarray, plan) -> np.ndarray:
+    return _reference_guesses(system, t, [plan])[0]
+
+
+def _consistent_guesses(system: PMPSystem, t: np.ndarray, plans, sweeps: int) -> np.ndarray:
+    """The ``consistent`` guesses of all plans, ``[len(plans), 3n+2, len(t)]``: the plans are swept together."""
+    n = system.n
+    y = system.sweep(t, [np.stack([plan[i] for plan in plans]) for i in (0, 1)])
     for _ in range(sweeps):
-        _, P, _ = system.split(y.T)
+        P = np.swapaxes(y[:, n:3 * n], 1, 2).reshape(len(plans), len(t), 2, n)
         y = system.sweep(t, system.controls(P))
     return y
 
@@ -138,11 +147,13 @@ class Solver:
         s = self.settings
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore")
-            exact = s.analytic_jacobians
-            return solve_bvp(system.fun, system.bc, t, y, fun_jac=system.fun_jac if exact else None,
-                             bc_jac=system.bc_jac if exact else None,
-                             tol=s.tol, bc_tol=s.bc_tol if s.bc_tol is not None else s.tol,
-                             max_nodes=s.max_nodes, verbose=0)
+            bc_tol = s.bc_tol if s.bc_tol is not None else s.tol
+            if s.analytic_jacobians:  # scipy's solver with a banded Newton matrix (games.pmp.collocation)
+                return solve_bvp_separated(system.fun, system.bc, t, y, fun_jac=system.fun_jac,
+                                           bc_jac=system.bc_jac, n_left=system.n_left, tol=s.tol,
+                                           bc_tol=bc_tol, max_nodes=s.max_nodes)
+            return solve_bvp(system.fun, system.bc, t, y, tol=s.tol, bc_tol=bc_tol, max_nodes=s.max_nodes,
+                             verbose=0)
 
     def _accept(self, sol, result: StartResult, strategy: str) -> bool:
         result.attempts += 1
@@ -155,7 +166,9 @@ class Solver:
         tol = self.settings.distinct_tol
         for other in result.equilibria:
             if np.all(np.abs(other.values - values) <= tol * (1 + np.abs(values))):
-                if eq.welfare > other.welfare:  # same equilibrium; keep the better solution and its finder
+                # same equilibrium; keep the better solution and its finder (two plans that reached one
+                # solution differ by rounding: which of them is named can change with it)
+                if eq.welfare > other.welfare:
                     other.sol, other.values, other.strategy = sol, values, strategy
                 return True
         result.equilibria.append(eq)
@@ -201,22 +214,25 @@ class Solver:
                 self._accept(self._bvp(system, psol.x, y), result, "neighbour")
             elif strategy in ("reference", "consistent"):
                 t = t_coarse if strategy == "reference" else t_guess
-                for k, plan in enumerate(game.plans(t, x0)):
+                plans = game.plans(t, x0)
+                if strategy == "consistent":
+                    guesses = _consistent_guesses(system, t_guess, plans, s.sweeps)
+                for k, plan in enumerate(plans):
                     if self._done(result):
                         break
                     if strategy == "reference":
                         y = _reference_guess(system, t_coarse, plan)
                         sol = self._bvp(system, t_coarse, y)
                     else:
-                        y = _consistent_guess(system, t_guess, plan, s.sweeps)
-                        sol = self._bvp(system, t_guess, y)
+                        sol = self._bvp(system, t_guess, guesses[k])
                     self._accept(sol, result, f"{strategy}:{k}")
-            elif strategy == "planned":
-                for k, plan in enumerate(game.plans(t_guess, x0)):
+            elif strategy == "planned":  # the guesses' states do not depend on the penalty: all plans at once
+                guesses = _reference_guesses(system, t_guess, game.plans(t_guess, x0))
+                for k, guess in enumerate(guesses):
                     if self._done(result):
                         break
                     self._continue(result, f"planned:{k}", x0, s.continuation_scales,
-                                   lambda stage, plan=plan: (t_guess, _reference_guess(stage, t_guess, plan)))
+                                   lambda stage, guess=guess: (t_guess, guess))
             elif strategy == "homotopy":
                 rest = [np.tile(a, (len(t_guess), 1)) for a in _resting_actions(game)]
                 self._continue(result, "homotopy", x0, s.homotopy_scales,
