@@ -236,7 +236,9 @@ def _fail_run(tracking_uri: str, run_id: str, why: str) -> None:
 
     try:
         client = MlflowClient(tracking_uri=tracking_uri)
-        if client.get_run(run_id).info.status == "RUNNING":
+        # FINISHED too: a trial killed while evaluating has a finished training run, and the UI must not show
+        # a failed attempt as a finished run beside its retry
+        if client.get_run(run_id).info.status != "FAILED":
             client.set_tag(run_id, FAILED_REASON, why)
             client.set_terminated(run_id, "FAILED")
     except Exception as exc:  # the trial is failed and retried either way; the run is reaped by its owner check

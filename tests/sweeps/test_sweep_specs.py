@@ -193,6 +193,13 @@ def test_fail_and_retry_wins_once_retries_the_cell_and_fails_its_mlflow_run(tmp_
     assert len(retried) == 1 and retried[0].user_attrs["slot"] == trial.user_attrs["slot"]
     assert retried[0].user_attrs["attempt"] == 2
     assert client.get_run(run_id).info.status == "FAILED"
+    # killed while evaluating: its training run had already finished; it is failed all the same
+    finished = client.create_run(client.get_experiment_by_name("x").experiment_id).info.run_id
+    client.set_terminated(finished, "FINISHED")
+    second = study.ask()
+    second.set_user_attr("mlflow_run_id", finished)
+    assert st.fail_and_retry(study, storage, storage.get_trial(second._trial_id), "killed in evaluation", uri)
+    assert client.get_run(finished).info.status == "FAILED"
 
 
 def test_storage_urls():
