@@ -205,6 +205,15 @@ def test_saved_controls_are_closed_form_of_saved_costates(name):
 
 
 # ---------------------------------------------------------------- the banded solver and the recorded equilibria
+def _problem(name, seed, nodes=16, **params):
+    """A game, one X_GT start's Pontryagin system, a uniform time grid and the game's plans from that start."""
+    game = make_game(name, **params)
+    x0 = game.sample("gt", 1, np.random.default_rng(seed))[0]
+    system = PMPSystem(game, x0)
+    t = np.linspace(0.0, game.horizon, nodes)
+    return game, system, t, game.plans(t, x0)
+
+
 @pytest.mark.parametrize("name", ["intersection", "narrow_road"])
 def test_banded_solver_returns_scipys_solution(name):
     """games.pmp.collocation is scipy's solve_bvp with another linear solve: same mesh, iterations, status."""
@@ -213,11 +222,7 @@ def test_banded_solver_returns_scipys_solution(name):
     from games.pmp.collocation import solve_bvp_separated
     from games.pmp.solve import _consistent_guesses, _reference_guess
 
-    game = make_game(name)
-    x0 = game.sample("gt", 1, np.random.default_rng(11))[0]
-    system = PMPSystem(game, x0)
-    t = np.linspace(0.0, game.horizon, 16)
-    plans = game.plans(t, x0)
+    _, system, t, plans = _problem(name, 11)
     guesses = [_reference_guess(system, t, plans[0])] + list(_consistent_guesses(system, t, plans[:2], 1))
     statuses = []
     for y in guesses:
@@ -246,11 +251,7 @@ def test_banded_solver_refuses_boundary_conditions_that_are_not_separated():
 def test_plans_swept_together_equal_plans_swept_one_by_one():
     from games.pmp.solve import _consistent_guesses
 
-    game = make_game("intersection", types=("na", "a"))
-    x0 = game.sample("gt", 1, np.random.default_rng(3))[0]
-    system = PMPSystem(game, x0)
-    t = np.linspace(0.0, game.horizon, 16)
-    plans = game.plans(t, x0)
+    _, system, t, plans = _problem("intersection", 3, types=("na", "a"))
     together = _consistent_guesses(system, t, plans, 1)
     for k, plan in enumerate(plans):
         np.testing.assert_allclose(together[k], _consistent_guesses(system, t, [plan], 1)[0], rtol=1e-12, atol=1e-12)
@@ -279,11 +280,7 @@ def test_written_out_pmp_system_equals_the_general_maths(scale):
 def test_reference_guesses_of_all_plans_equal_each_plan_propagated(name):
     from games.pmp.solve import _reference_guess, _reference_guesses
 
-    game = make_game(name)
-    x0 = game.sample("gt", 1, np.random.default_rng(8))[0]
-    system = PMPSystem(game, x0)
-    t = np.linspace(0.0, game.horizon, 16)
-    plans = game.plans(t, x0)
+    game, system, t, plans = _problem(name, 8)
     together = _reference_guesses(system, t, plans)
     assert together.shape == (len(plans), system.size, len(t))
     for k, plan in enumerate(plans):
