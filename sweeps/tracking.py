@@ -77,7 +77,28 @@ def _log_datasets(client, run_id: str, summary: dict) -> None:
                           profile=json.dumps({"content_hash": info["content_hash"], "trajectories": roles}))
         inputs.append(DatasetInput(dataset, tags=[InputTag("mlflow.data.context", ",".join(roles))]))
     if inputs:
-        client.log_inputs(run_id, datasets=inputs)
+        log_once_created(lambda: client.log_inputs(run_id, datasets=inputs))
+
+
+# What a tracking store answers when two runs create the same dataset row at once (PostgreSQL, SQLite).
+_CREATED_TWICE = ("UniqueViolation", "UNIQUE constraint failed", "duplicate key value")
+
+
+def log_once_created(call, attempts: int = 3):
+    """``call()``, retried when it lost a race to create a row another process created at the same moment:
+    MLflow's ``log_inputs`` looks a dataset up and inserts it if missing, not atomically, so two workers
+    starting trials on the same data at once can both insert it and one gets a unique violation. On retry
+    the row exists and is only linked to the run."""
+    from mlflow.exceptions import MlflowException
+
+    for attempt in range(attempts):
+        try:
+            return call()
+        except MlflowException as exc:
+            if attempt == attempts - 1 or not any(word in str(exc) for word in _CREATED_TWICE):
+                raise
+            log.info("dataset created by another run at the same moment; linking it (%s)", type(exc).__name__)
+            time.sleep(0.2 * (attempt + 1))
 
 
 def _artifact_location(tracking_uri: str, workdir: Path) -> str | None:

@@ -233,3 +233,41 @@ def test_evaluate_and_report_mark_a_killed_trainings_run_failed(intersection_dat
     for spec in ("0" * 32, "models:/nashlab-intersection-a_a-sl/1"):  # nor does looking for a run there
         assert main(["evaluate", "--model", spec, "--initial-states", str(starts_csv), "--workdir", str(fresh)]) == 2
         assert not (fresh / "mlflow.db").exists()
+
+
+def test_a_dataset_another_worker_created_at_the_same_moment_is_linked_on_retry(tmp_path):
+    """Two workers starting trials on the same data at once: MLflow's log_inputs is look-up-then-insert, so
+    one of them can lose the insert with a unique violation (seen with a PostgreSQL-backed server); the
+    retry finds the row and only links it to its run. Any other error is raised at once."""
+    from mlflow.entities import Dataset, DatasetInput
+    from mlflow.exceptions import MlflowException
+    from mlflow.tracking import MlflowClient
+
+    from sweeps.tracking import log_once_created
+
+    client = MlflowClient(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}")
+    experiment = client.create_experiment("x")
+    winner, loser = (client.create_run(experiment).info.run_id for _ in range(2))
+    data = [DatasetInput(Dataset(name="pool", digest="d" * 32, source_type="local", source="{}"), tags=[])]
+    client.log_inputs(winner, datasets=data)  # the other worker's insert, a moment earlier
+    calls = []
+
+    def racing():
+        calls.append(1)
+        if len(calls) == 1:  # what the server answered the loser (its look-up ran before the winner's insert)
+            raise MlflowException('BAD_REQUEST: (psycopg.errors.UniqueViolation) duplicate key value violates '
+                                  'unique constraint "dataset_pk"')
+        client.log_inputs(loser, datasets=data)
+
+    log_once_created(racing)
+    assert len(calls) == 2
+    assert [d.dataset.name for d in client.get_run(loser).inputs.dataset_inputs] == ["pool"]
+    other = []
+
+    def failing():
+        other.append(1)
+        raise MlflowException("RESOURCE_DOES_NOT_EXIST: run gone")
+
+    with pytest.raises(MlflowException, match="RESOURCE_DOES_NOT_EXIST"):
+        log_once_created(failing)
+    assert len(other) == 1
