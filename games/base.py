@@ -185,6 +185,13 @@ class DifferentialGame(abc.ABC):
         grad, hess = self.state_cost_derivatives(x, gamma)
         return (q, grad, hess) if hessian else (q, grad)
 
+    def state_cost_derivatives_from_terms(self, x, gamma=None):
+        """:meth:`state_cost_derivatives` of a game that computes them in :meth:`state_cost_terms` (it sets
+        ``state_cost_derivatives = DifferentialGame.state_cost_derivatives_from_terms``)."""
+        if math.isinf(self._gamma(gamma)):
+            raise ValueError("state_cost_derivatives: the hard penalty (gamma=inf) has no derivatives")
+        return self.state_cost_terms(np.asarray(x, dtype=float), gamma, hessian=True)[1:]
+
     def pmp_rates(self, y, gamma, scale):
         """The Pontryagin right-hand side ``[3n+2, m]`` of :class:`games.pmp.bvp.PMPSystem` at its augmented
         ``y[3n+2, m]`` (penalty sharpness ``gamma``, penalty scale ``scale``) written out for this game (numpy),

@@ -146,10 +146,7 @@ class Intersection(DifferentialGame):
         hess[..., players, i, j] = hess[..., players, j, i] = self.b * gi * gj
         return q, grad, hess
 
-    def state_cost_derivatives(self, x, gamma=None):
-        if math.isinf(self._gamma(gamma)):
-            raise ValueError("state_cost_derivatives: the hard penalty (gamma=inf) has no derivatives")
-        return self.state_cost_terms(np.asarray(x, dtype=float), gamma, hessian=True)[1:]
+    state_cost_derivatives = DifferentialGame.state_cost_derivatives_from_terms
 
     def drift(self, x):
         zero = x[..., 1] * 0

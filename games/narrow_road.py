@@ -95,10 +95,7 @@ class NarrowRoad(DifferentialGame):
         hess[..., 1, :, :] = hess[..., 0, :, :]
         return q, grad, hess
 
-    def state_cost_derivatives(self, x, gamma=None):
-        if math.isinf(self._gamma(gamma)):
-            raise ValueError("state_cost_derivatives: the hard penalty (gamma=inf) has no derivatives")
-        return self.state_cost_terms(np.asarray(x, dtype=float), gamma, hessian=True)[1:]
+    state_cost_derivatives = DifferentialGame.state_cost_derivatives_from_terms
 
     # ------------------------------------------------ the Pontryagin system written out (numpy, soft penalty)
     def _pmp_penalty(self, y, g):
@@ -112,15 +109,19 @@ class NarrowRoad(DifferentialGame):
 
     @functools.cached_property
     def _pmp_constants(self):
-        """``2 r`` and the bounds of the controls ``[omega1, u1, omega2, u2]`` (columns) and the effort weights."""
-        col = lambda a: np.array(a, dtype=float)[:, None]  # noqa: E731
-        return col([2.0 * self.k, 2.0] * 2), col([-1.0, -5.0] * 2), col([1.0, 10.0] * 2), col([self.k, 1.0] * 2)
+        """The rows of ``y`` holding each player's costate of its driven states, ``2 r``, the controls' bounds and
+        the effort weights, for the controls ``[omega1, u1, omega2, u2]`` (columns; from :meth:`controls`'s
+        constants, so the two cannot drift apart)."""
+        per, n = self._layout[0], self.state_dim
+        rows = np.concatenate([n + i * n + idx for i, (idx, *_) in enumerate(per)])
+        r, lo, hi = (np.concatenate([p[k] for p in per])[:, None] for k in (1, 2, 3))
+        return rows, 2.0 * r, lo, hi, r
 
     def _pmp_controls(self, y):
         """Both players' controls ``[omega1, u1, omega2, u2]`` (``[4, m]``) from the costates in ``y`` as
         :meth:`controls` computes them, and the raw (unclipped) values."""
-        two_r, lo, hi, _ = self._pmp_constants
-        raw = y[[10, 11, 22, 23]] / two_r
+        rows, two_r, lo, hi, _ = self._pmp_constants
+        raw = y[rows] / two_r
         return raw, np.minimum(np.maximum(raw, lo), hi)
 
     def pmp_rates(self, y, gamma, scale):
@@ -142,7 +143,7 @@ class NarrowRoad(DifferentialGame):
         dP[:, :, 3] = -(p0 * c + p1 * sn)
         nb = -bds
         dP[:, 0, 0], dP[:, 0, 1], dP[:, 1, 0], dP[:, 1, 1] = s * (nb * u0), s * (nb * u1), s * (nb * u0), s * (bds * u1)
-        effort = self._pmp_constants[3] * u**2
+        effort = self._pmp_constants[4] * u**2
         out[24:] = -(effort[0::2] + effort[1::2] + s * (self.b * sig))
         return out
 
@@ -168,7 +169,7 @@ class NarrowRoad(DifferentialGame):
         g, s, m = self._gamma(gamma), scale, y.shape[1]
         delta, sig, ds, bds, u0, u1 = self._pmp_penalty(y, g)
         raw, u = self._pmp_controls(y)
-        two_r, lo, hi, r = self._pmp_constants
+        _, two_r, lo, hi, r = self._pmp_constants
         slopes = ((raw > lo) & (raw < hi)) / two_r
         dds = g**2 * sig * (1 - sig) * (1 - 2 * sig)
         # the Hessian of q in z, then in the states 0, 1, 4, 5 (d z / dx: -1 -1 / -1 +1 on z0 / z1)
