@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 
 import numpy as np
@@ -125,8 +126,10 @@ def main() -> None:
         print(line, flush=True)
         out[name] = {"seed": SEED, "sample": sample, "seconds_per_trajectory": seconds, "rows": rows}
         if args.record or args.out:  # after every configuration, so that a stopped run keeps what it finished
-            with open(args.record or args.out, "w") as f:
+            target = args.record or args.out
+            with open(f"{target}.partial", "w") as f:  # renamed whole: a stopped run never leaves half a file
                 json.dump(out, f)
+            os.replace(f"{target}.partial", target)
     raise SystemExit(1 if failed else 0)
 
 
