@@ -1,0 +1,139 @@
+"""Benchmark: one parametric model against one model per type configuration (Case 1, Pontryagin rollouts).
+
+    python bench/parametric.py --workdir DIR [--steps 12000] [--n 600] [--parallel 2]
+
+Trains ``intersection_types/pr-fast`` once (the player types in the state, drawn anywhere in [1, 5]) and
+``intersection/pr-fast``, ``pr-fast-a-na``, ``pr-fast-na-a``, ``pr-fast-na-na`` once each (the same network,
+normalisers and schedule at fixed types), every one with ``nashlab train --steps STEPS`` (the schedule
+rescaled, never cut), ``--parallel`` at a time, one torch thread each. Then it evaluates the parametric model
+on an X_GT test set of each fixed type pair (``intersection_types`` domain ``gt-T1-T2``) and each
+per-configuration model on the X_GT test set of its own pair (``intersection --types T1,T2``), both ``--n``
+starts of seed 1000 at dt 0.02, and prints per pair the avoidable collisions with their Wilson intervals and
+the ratio parametric / per-configuration (the target: at most 1.5), with the training wall-clock of each.
+
+Resumable: rerun the same command. Test sets resume like ``nashlab generate``; a finished training or
+evaluation is recorded in ``DIR/bench-parametric/*.json`` (written to a ``.partial`` file and renamed) and never
+redone; a training that was killed starts again. Results: ``DIR/bench-parametric/results.json`` and a
+Markdown table on stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+CLI = [sys.executable, "-m", "service.cli"]
+PAIRS = ("a-a", "a-na", "na-a", "na-na")
+PARAMETRIC = "intersection_types/pr-fast"
+
+
+def per_config_preset(pair: str) -> str:
+    return "intersection/pr-fast" if pair == "a-a" else f"intersection/pr-fast-{pair}"
+
+
+def _write(path: Path, record: dict) -> None:
+    partial = path.with_suffix(".partial")
+    partial.write_text(json.dumps(record, indent=2))
+    partial.replace(path)
+
+
+def _run(cmd: list[str], env: dict, log_path: Path) -> tuple[float, str]:
+    t0 = time.perf_counter()
+    with open(log_path, "w") as log:
+        out = subprocess.run(cmd, env=env, stdout=subprocess.PIPE, stderr=log, text=True, check=False)
+    if out.returncode != 0:
+        raise SystemExit(f"bench/parametric: {' '.join(cmd)} exited {out.returncode}; see {log_path}")
+    return time.perf_counter() - t0, out.stdout
+
+
+def test_sets(work: Path, n: int, env: dict, logs: Path) -> dict[tuple[str, str], Path]:
+    """``(game, pair) -> directory`` of the X_GT test sets (``nashlab generate`` resumes an unfinished one)."""
+    out = {}
+    for pair in PAIRS:
+        for game, args in (("intersection", ["--types", pair.replace("-", ","), "--domain", "gt"]),
+                           ("intersection_types", ["--domain", f"gt-{pair}"])):
+            target = work / "data" / f"test-{game}-{pair}-n{n}"
+            if not (target / "manifest.json").exists():
+                _run([*CLI, "generate", game, *args, "--n", str(n), "--seed", "1000", "--dt", "0.02", "--jobs", "2",
+                      "--out", str(target), "--no-progress"], env, logs / f"generate-{game}-{pair}.log")
+            out[game, pair] = target
+    return out
+
+
+def train(preset: str, steps: int, env: dict, logs: Path) -> dict:
+    stem = preset.replace("/", "_")
+    record = logs / f"train-{stem}.json"
+    if record.exists():
+        return json.loads(record.read_text())
+    seconds, stdout = _run([*CLI, "train", preset, "--steps", str(steps)], env, logs / f"train-{stem}.log")
+    result = {"preset": preset, "steps": steps, "train_seconds": seconds,
+              "run_id": re.findall(r"^mlflow_run_id=(\S+)$", stdout, flags=re.M)[-1]}
+    _write(record, result)
+    return result
+
+
+def evaluate(run_id: str, test: Path, name: str, env: dict, logs: Path) -> dict:
+    record = logs / f"eval-{name}.json"
+    if record.exists():
+        return json.loads(record.read_text())
+    out = logs / f"eval-{name}"
+    _run([*CLI, "evaluate", "--model", run_id, "--test", str(test), "--threads", "1", "--no-figure", "--force",
+          "--out", str(out)], env, logs / f"eval-{name}.log")
+    metrics = json.loads((out / "summary.json").read_text())["metrics"]
+    _write(record, metrics)
+    return metrics
+
+
+def _cell(m: dict) -> str:
+    return (f"{100 * m['avoidable_collision_rate']:.2f}% [{100 * m['avoidable_collision_rate_lo']:.2f}, "
+            f"{100 * m['avoidable_collision_rate_hi']:.2f}]")
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--workdir", required=True, help="work directory (its own MLflow store); rerun to resume")
+    p.add_argument("--steps", type=int, default=12000, help="training steps of every model (default 12000)")
+    p.add_argument("--n", type=int, default=600, help="X_GT test starts per type pair (default 600)")
+    p.add_argument("--parallel", type=int, default=2, help="trainings at a time (default 2: one per core)")
+    args = p.parse_args(argv)
+    work = Path(args.workdir).resolve()
+    logs = work / "bench-parametric"
+    logs.mkdir(parents=True, exist_ok=True)
+    env = {**os.environ, "NASHLAB_WORKDIR": str(work), "OMP_NUM_THREADS": "1"}
+    env.pop("MLFLOW_TRACKING_URI", None)
+
+    tests = test_sets(work, args.n, env, logs)
+    presets = [PARAMETRIC] + [per_config_preset(pair) for pair in PAIRS]
+    with ThreadPoolExecutor(max_workers=max(1, args.parallel)) as pool:
+        trained = dict(zip(presets, pool.map(lambda preset: train(preset, args.steps, env, logs), presets)))
+    rows = []
+    for pair in PAIRS:
+        single = trained[per_config_preset(pair)]
+        m_par = evaluate(trained[PARAMETRIC]["run_id"], tests["intersection_types", pair], f"parametric-{pair}", env,
+                         logs)
+        m_one = evaluate(single["run_id"], tests["intersection", pair], f"per-config-{pair}", env, logs)
+        base = m_one["avoidable_collision_rate"]
+        ratio = m_par["avoidable_collision_rate"] / base if base else float("nan")
+        rows.append({"pair": pair, "parametric": m_par, "per_config": m_one, "ratio": ratio})
+    _write(logs / "results.json", {"steps": args.steps, "n": args.n, "trained": trained, "rows": rows})
+
+    total = sum(t["train_seconds"] for t in trained.values())
+    print("| types | parametric (one model): avoidable [95% Wilson] | value MAE | per-configuration model | "
+          "value MAE | parametric / per-config |\n|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| ({r['pair'].replace('-', ',')}) | {_cell(r['parametric'])} | {r['parametric']['value_mae']:.2f} | "
+              f"{_cell(r['per_config'])} | {r['per_config']['value_mae']:.2f} | {r['ratio']:.2f} |")
+    print(f"training wall-clock: parametric {trained[PARAMETRIC]['train_seconds']:.0f} s (one training); "
+          f"per-configuration {total - trained[PARAMETRIC]['train_seconds']:.0f} s (four); {args.steps} steps each")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
