@@ -23,13 +23,12 @@ import argparse
 import json
 import os
 import re
-import subprocess
 import sys
-import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-CLI = [sys.executable, "-m", "service.cli"]
+from cli_steps import CLI, run_step
+
 PAIRS = ("a-a", "a-na", "na-a", "na-na")
 PARAMETRIC = "intersection_types/pr-fast"
 
@@ -44,14 +43,6 @@ def _write(path: Path, record: dict) -> None:
     partial.replace(path)
 
 
-def _run(cmd: list[str], env: dict, log_path: Path) -> tuple[float, str]:
-    t0 = time.perf_counter()
-    with open(log_path, "w") as log:
-        out = subprocess.run(cmd, env=env, stdout=subprocess.PIPE, stderr=log, text=True, check=False)
-    if out.returncode != 0:
-        raise SystemExit(f"bench/parametric: {' '.join(cmd)} exited {out.returncode}; see {log_path}")
-    return time.perf_counter() - t0, out.stdout
-
 
 def test_sets(work: Path, n: int, env: dict, logs: Path) -> dict[tuple[str, str], Path]:
     """``(game, pair) -> directory`` of the X_GT test sets (``nashlab generate`` resumes an unfinished one)."""
@@ -61,7 +52,7 @@ def test_sets(work: Path, n: int, env: dict, logs: Path) -> dict[tuple[str, str]
                            ("intersection_types", ["--domain", f"gt-{pair}"])):
             target = work / "data" / f"test-{game}-{pair}-n{n}"
             if not (target / "manifest.json").exists():
-                _run([*CLI, "generate", game, *args, "--n", str(n), "--seed", "1000", "--dt", "0.02", "--jobs", "2",
+                run_step([*CLI, "generate", game, *args, "--n", str(n), "--seed", "1000", "--dt", "0.02", "--jobs", "2",
                       "--out", str(target), "--no-progress"], env, logs / f"generate-{game}-{pair}.log")
             out[game, pair] = target
     return out
@@ -72,7 +63,7 @@ def train(preset: str, steps: int, env: dict, logs: Path) -> dict:
     record = logs / f"train-{stem}.json"
     if record.exists():
         return json.loads(record.read_text())
-    seconds, stdout = _run([*CLI, "train", preset, "--steps", str(steps)], env, logs / f"train-{stem}.log")
+    seconds, stdout = run_step([*CLI, "train", preset, "--steps", str(steps)], env, logs / f"train-{stem}.log")
     result = {"preset": preset, "steps": steps, "train_seconds": seconds,
               "run_id": re.findall(r"^mlflow_run_id=(\S+)$", stdout, flags=re.M)[-1]}
     _write(record, result)
@@ -84,7 +75,7 @@ def evaluate(run_id: str, test: Path, name: str, env: dict, logs: Path) -> dict:
     if record.exists():
         return json.loads(record.read_text())
     out = logs / f"eval-{name}"
-    _run([*CLI, "evaluate", "--model", run_id, "--test", str(test), "--threads", "1", "--no-figure", "--force",
+    run_step([*CLI, "evaluate", "--model", run_id, "--test", str(test), "--threads", "1", "--no-figure", "--force",
           "--out", str(out)], env, logs / f"eval-{name}.log")
     metrics = json.loads((out / "summary.json").read_text())["metrics"]
     _write(record, metrics)
@@ -137,3 +128,4 @@ def main(argv=None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+

@@ -22,30 +22,22 @@ import argparse
 import json
 import os
 import re
-import subprocess
 import sys
 import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from cli_steps import CLI, run_step
+
 from evaluation.testset import sanitise_label
 
 RESULTS = Path(__file__).resolve().parent / "results"
-CLI = [sys.executable, "-m", "service.cli"]
 
-
-def _run(cmd: list[str], env: dict, log_path: Path) -> tuple[float, str]:
-    t0 = time.perf_counter()
-    with open(log_path, "w") as log:
-        out = subprocess.run(cmd, env=env, stdout=subprocess.PIPE, stderr=log, text=True, check=False)
-    if out.returncode != 0:
-        raise SystemExit(f"bench/safety: {' '.join(cmd)} exited {out.returncode}; see {log_path}")
-    return time.perf_counter() - t0, out.stdout
 
 
 def generate(n: int, out: Path, env: dict, logs: Path) -> float:
-    seconds, _ = _run([*CLI, "generate", "intersection", "--types", "a,a", "--n", str(n), "--domain", "gt",
+    seconds, _ = run_step([*CLI, "generate", "intersection", "--types", "a,a", "--n", str(n), "--domain", "gt",
                        "--seed", "0", "--jobs", "2", "--out", str(out), "--no-progress"], env, logs / "generate.log")
     return seconds
 
@@ -53,10 +45,10 @@ def generate(n: int, out: Path, env: dict, logs: Path) -> float:
 def train_and_evaluate(preset: str, overrides: list[str], data: Path, test: Path, env: dict, logs: Path) -> dict:
     stem = sanitise_label(preset)
     cmd = [*CLI, "train", preset, "--data", str(data)] + (["--set", *overrides] if overrides else [])
-    train_s, stdout = _run(cmd, env, logs / f"train-{stem}.log")
+    train_s, stdout = run_step(cmd, env, logs / f"train-{stem}.log")
     run_id = re.findall(r"^mlflow_run_id=(\S+)$", stdout, flags=re.M)[-1]
     out = logs / f"eval-{stem}"
-    _run([*CLI, "evaluate", "--model", run_id, "--test", str(test), "--threads", "1", "--no-figure",
+    run_step([*CLI, "evaluate", "--model", run_id, "--test", str(test), "--threads", "1", "--no-figure",
           "--out", str(out)], env, logs / f"eval-{stem}.log")
     summary = json.loads((out / "summary.json").read_text())
     return {"preset": preset, "overrides": overrides, "run_id": run_id, "train_seconds": train_s,
@@ -111,3 +103,4 @@ def main(argv=None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
