@@ -204,6 +204,23 @@ class DifferentialGame(abc.ABC):
         :meth:`pmp_rates`)."""
         return None
 
+    @functools.cached_property
+    def _pmp_constants(self):
+        """For a written-out :meth:`pmp_rates`: the rows of ``y`` holding each player's costate of its driven
+        states, ``2 r``, the controls' bounds and the effort weights, one row per control (player 1's, then
+        player 2's; columns ``[k, 1]``, from :meth:`controls`'s constants, so the two cannot drift apart)."""
+        per, n = self._layout[0], self.state_dim
+        rows = np.concatenate([n + i * n + idx for i, (idx, *_) in enumerate(per)])
+        r, lo, hi = (np.concatenate([p[k] for p in per])[:, None] for k in (1, 2, 3))
+        return rows, 2.0 * r, lo, hi, r
+
+    def _pmp_controls(self, y):
+        """Both players' controls (``[k, m]``, rows as :attr:`_pmp_constants`) from the costates in
+        ``y[3n+2, m]`` as :meth:`controls` computes them, and the raw (unclipped) values."""
+        rows, two_r, lo, hi, _ = self._pmp_constants
+        raw = y[rows] / two_r
+        return raw, np.minimum(np.maximum(raw, lo), hi)
+
     @abc.abstractmethod
     def terminal_loss(self, x):
         """``c_i(x)`` for both players, ``[..., 2]``."""

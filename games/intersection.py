@@ -148,6 +148,76 @@ class Intersection(DifferentialGame):
 
     state_cost_derivatives = DifferentialGame.state_cost_derivatives_from_terms
 
+    # ------------------------------------------------ the Pontryagin system written out (numpy, soft penalty)
+    def _pmp_penalty(self, y, g):
+        """Every window's two sigmoids and their d-derivatives (``[w, m]`` each) along ``y[14, m]``, and per
+        player (``[2, m]``) its two windows and their derivatives, as :meth:`state_cost_terms` computes them."""
+        from scipy.special import expit
+
+        index, _, _, first, second, index2, edges = self._windows
+        w = len(index)
+        sg = np.repeat([g, -g], w)[:, None]
+        both = expit(sg * (y[index2] - edges[:, None]))
+        dboth = sg * both * (1 - both)
+        s1, s2, g1, g2 = both[:w], both[w:], dboth[:w], dboth[w:]
+        sig, dsig = s1 * s2, g1 * s2 + s1 * g2
+        return (s1, s2, g1, g2), (sig[first], sig[second], dsig[first], dsig[second])
+
+    def pmp_rates(self, y, gamma, scale):
+        """:meth:`games.pmp.bvp.PMPSystem.general_fun`'s operations on the rows of ``y[14, m]`` (the same numbers,
+        without the general path's stacking and reshaping), ``[14, m]``; ``None`` for the hard penalty."""
+        g, s, b = self._gamma(gamma), scale, self.b
+        if not math.isfinite(g):
+            return None
+        index, _, _, first, second, *_ = self._windows
+        _, (si, sj, gi, gj) = self._pmp_penalty(y, g)
+        _, u = self._pmp_controls(y)
+        out = np.empty((14, y.shape[1]))
+        out[[0, 2]], out[[1, 3]] = y[[1, 3]], u  # d' = v, v' = u
+        P, dP = y[4:12].reshape(2, 4, -1), out[4:12].reshape(2, 4, -1)  # [player, state, node]
+        # -(da/dx)^T p (d' = v moves p_d into the v rows) + s dq/dx (nonzero at each player's two windows' d)
+        dP[:, 1], dP[:, 3] = -P[:, 0], -P[:, 2]
+        players = np.arange(2)
+        dP[players, index[first]], dP[players, index[second]] = s * (b * gi * sj), s * (b * si * gj)
+        out[12:] = -(self._pmp_constants[4] * u**2 + s * (b * si * sj))
+        return out
+
+    @functools.cached_property
+    def _pmp_jacobian_entries(self):
+        """Flat indices into ``[14, 14]`` of the entries :meth:`pmp_rates_jacobian` fills (in its order, rows
+        ``[2]`` per kind: one per player), and of the constant ones with their values."""
+        index, _, _, first, second, *_ = self._windows
+        n, rows = self.state_dim, self._pmp_constants[0]
+        v, d = np.concatenate([p[0] for p in self._layout[0]]), np.array(self.distances)  # [player]
+        i, j, p, J = index[first], index[second], n + n * np.arange(2), 3 * n + np.arange(2)
+        # v' on p (the control's slope), s d^2q/dx^2 (ii, jj, ij, ji), -s dq/dx (i, j), the effort through u
+        r = np.concatenate([v, p + i, p + j, p + i, p + j, J, J, J])
+        c = np.concatenate([rows, i, j, j, i, i, j, rows])
+        # d' = v, and -(da/dx)^T: p_v' = -p_d
+        const = np.concatenate([d * (3 * n + 2) + v, ((p[:, None] + v) * (3 * n + 2) + p[:, None] + d).ravel()])
+        return r * (3 * n + 2) + c, const, np.repeat([1.0, -1.0], [2, 4])
+
+    def pmp_rates_jacobian(self, y, gamma, scale):
+        """:meth:`games.pmp.bvp.PMPSystem.general_fun_jac`'s entries (its operations in their order),
+        ``[m, 14, 14]``; ``None`` for the hard penalty."""
+        g, s, b, m = self._gamma(gamma), scale, self.b, y.shape[1]
+        if not math.isfinite(g):
+            return None
+        (s1, s2, g1, g2), (si, sj, gi, gj) = self._pmp_penalty(y, g)
+        raw, u = self._pmp_controls(y)
+        _, two_r, lo, hi, r = self._pmp_constants
+        first, second = self._windows[3:5]
+        slopes = ((raw > lo) & (raw < hi)) / two_r
+        h1, h2 = g**2 * s1 * (1 - s1) * (1 - 2 * s1), g**2 * s2 * (1 - s2) * (1 - 2 * s2)
+        hsig = h1 * s2 + 2 * g1 * g2 + s1 * h2
+        hij = s * (b * gi * gj)
+        V = np.concatenate([slopes, s * (b * hsig[first] * sj), s * (b * si * hsig[second]), hij, hij,
+                            -s * (b * gi * sj), -s * (b * si * gj), -2 * r * u * slopes])
+        entries, const, values = self._pmp_jacobian_entries
+        D = np.zeros((m, 14 * 14))
+        D[:, entries], D[:, const] = V.T, values
+        return D.reshape(m, 14, 14)
+
     def drift(self, x):
         zero = x[..., 1] * 0
         return ops.stack([x[..., 1], zero, x[..., 3], zero], axis=-1)

@@ -107,23 +107,6 @@ class NarrowRoad(DifferentialGame):
         ds = -g * sig * (1 - sig)
         return delta, sig, ds, self.b * ds, z0 / delta, z1 / delta
 
-    @functools.cached_property
-    def _pmp_constants(self):
-        """The rows of ``y`` holding each player's costate of its driven states, ``2 r``, the controls' bounds and
-        the effort weights, for the controls ``[omega1, u1, omega2, u2]`` (columns; from :meth:`controls`'s
-        constants, so the two cannot drift apart)."""
-        per, n = self._layout[0], self.state_dim
-        rows = np.concatenate([n + i * n + idx for i, (idx, *_) in enumerate(per)])
-        r, lo, hi = (np.concatenate([p[k] for p in per])[:, None] for k in (1, 2, 3))
-        return rows, 2.0 * r, lo, hi, r
-
-    def _pmp_controls(self, y):
-        """Both players' controls ``[omega1, u1, omega2, u2]`` (``[4, m]``) from the costates in ``y`` as
-        :meth:`controls` computes them, and the raw (unclipped) values."""
-        rows, two_r, lo, hi, _ = self._pmp_constants
-        raw = y[rows] / two_r
-        return raw, np.minimum(np.maximum(raw, lo), hi)
-
     def pmp_rates(self, y, gamma, scale):
         """:meth:`games.pmp.bvp.PMPSystem.general_fun`'s operations on the rows of ``y`` (the same numbers,
         without the general path's stacking and reshaping)."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -257,23 +258,45 @@ def test_plans_swept_together_equal_plans_swept_one_by_one():
         np.testing.assert_allclose(together[k], _consistent_guesses(system, t, [plan], 1)[0], rtol=1e-12, atol=1e-12)
 
 
-@pytest.mark.parametrize("scale", [1.0, 0.3])
-def test_written_out_pmp_system_equals_the_general_maths(scale):
-    """Case 2's pmp_rates and pmp_rates_jacobian (the solver's fast path) are PMPSystem's general formulas."""
-    game = make_game("narrow_road")
-    rng = np.random.default_rng(4)
+def _near_the_penalty(game, rng, m):
+    """An augmented ``y[3n+2, m]`` around an X_GT start: states within and around the penalty's reach, the
+    controls' costates on both sides of their bounds, everything else of the costates' size."""
     x0 = game.sample("gt", 1, rng)[0]
-    system = PMPSystem(game, x0, penalty_scale=scale)
-    for m in (5, 40):
-        y = rng.normal(size=(system.size, m)) * 3
-        y[:8] += x0[:, None]
-        y[[10, 22]] *= 100  # the steering costates on both sides of the control bounds
+    y = rng.normal(size=(3 * game.state_dim + 2, m)) * 3
+    y[:game.state_dim] += x0[:, None]
+    if game.name == "narrow_road":
+        y[[10, 22]] *= 100  # the steering costates
         y[[11, 23]] *= 4
         y[4] = game.R - y[0] - rng.normal(size=m) * 1.5  # the cars within and around the penalty's reach
-        assert game.pmp_rates(y, None, scale) is not None
-        np.testing.assert_allclose(system.fun(None, y), system.general_fun(None, y), rtol=1e-12, atol=0)
-        np.testing.assert_allclose(system.fun_jac(None, y), system.general_fun_jac(None, y), rtol=1e-12, atol=0)
-    assert make_game("intersection").pmp_rates(y[:14], None, 1.0) is None  # the general formulas
+    else:
+        y[[0, 2]] = rng.uniform(28.0, 42.0, size=(2, m))  # every type's window (31.25 or 34.25 to 38.75) and beyond
+        y[[0, 2], :2] = x0[[0, 2], None]  # two nodes at the start, far from the windows
+        y[[5, 11]] = rng.normal(size=(2, m)) * 15 + 5  # u = p_v / 2 below -5, inside, above 10
+    return y
+
+
+GAMES_WRITTEN_OUT = [pytest.param("narrow_road", {}, id="narrow_road")] + [
+    pytest.param("intersection", {"types": (t1, t2), "penalty": p}, id=f"intersection-{t1}-{t2}-{p}")
+    for t1 in ("a", "na") for t2 in ("a", "na") for p in ("shared", "per_player")]
+
+
+@pytest.mark.parametrize("name, params", GAMES_WRITTEN_OUT)
+def test_written_out_pmp_system_equals_the_general_maths(name, params):
+    """Case 1's and Case 2's pmp_rates and pmp_rates_jacobian (the solver's fast path) are PMPSystem's general
+    formulas, at the full penalty and continuation's scaled ones; the hard penalty takes the general path."""
+    game = make_game(name, **params)
+    rng = np.random.default_rng(4)
+    for scale in (1.0, 0.3, 0.01, 0.0):  # the game, continuation and homotopy stages
+        system = PMPSystem(game, game.sample("gt", 1, rng)[0], penalty_scale=scale)
+        for m in (5, 40):
+            y = _near_the_penalty(game, rng, m)
+            assert game.pmp_rates(y, None, scale) is not None
+            np.testing.assert_allclose(system.fun(None, y), system.general_fun(None, y), rtol=1e-12, atol=0)
+            np.testing.assert_allclose(system.fun_jac(None, y), system.general_fun_jac(None, y), rtol=1e-12, atol=0)
+    if name == "intersection":
+        assert game.pmp_rates(y, math.inf, 1.0) is None and game.pmp_rates_jacobian(y, math.inf, 1.0) is None
+    # parametric Case 1 is not an Intersection (theta is in its state): the general formulas
+    assert make_game("intersection_types").pmp_rates(np.zeros((20, 3)), None, 1.0) is None
 
 
 @pytest.mark.parametrize("name", ["intersection", "narrow_road"])
