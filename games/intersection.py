@@ -149,15 +149,25 @@ class Intersection(DifferentialGame):
     state_cost_derivatives = DifferentialGame.state_cost_derivatives_from_terms
 
     # ------------------------------------------------ the Pontryagin system written out (numpy, soft penalty)
+    @functools.cached_property
+    def _pmp_windows(self):
+        """:attr:`_windows` as :meth:`_pmp_penalty` uses them: the state rows twice, the sigmoids' signs (``g`` times
+        them is ``state_cost_terms``'s ``[g, -g]`` repeated, exactly) and edges as columns, each player's windows;
+        and the rows of ``pmp_rates`` that hold ``s dq/dx`` (each player's costate of its windows' two ``d``)."""
+        index, _, _, first, second, index2, edges = self._windows
+        signs = np.repeat([1.0, -1.0], len(index))[:, None]
+        costate = self.state_dim * (1 + np.arange(2))
+        return index2, signs, edges[:, None], first, second, costate + index[first], costate + index[second]
+
     def _pmp_penalty(self, y, g):
         """Every window's two sigmoids and their d-derivatives (``[w, m]`` each) along ``y[14, m]``, and per
         player (``[2, m]``) its two windows and their derivatives, as :meth:`state_cost_terms` computes them."""
         from scipy.special import expit
 
-        index, _, _, first, second, index2, edges = self._windows
-        w = len(index)
-        sg = np.repeat([g, -g], w)[:, None]
-        both = expit(sg * (y[index2] - edges[:, None]))
+        index2, signs, edges, first, second, *_ = self._pmp_windows
+        w = len(signs) // 2
+        sg = g * signs
+        both = expit(sg * (y[index2] - edges))
         dboth = sg * both * (1 - both)
         s1, s2, g1, g2 = both[:w], both[w:], dboth[:w], dboth[w:]
         sig, dsig = s1 * s2, g1 * s2 + s1 * g2
@@ -169,16 +179,14 @@ class Intersection(DifferentialGame):
         g, s, b = self._gamma(gamma), scale, self.b
         if not math.isfinite(g):
             return None
-        index, _, _, first, second, *_ = self._windows
         _, (si, sj, gi, gj) = self._pmp_penalty(y, g)
         _, u = self._pmp_controls(y)
         out = np.empty((14, y.shape[1]))
-        out[[0, 2]], out[[1, 3]] = y[[1, 3]], u  # d' = v, v' = u
-        P, dP = y[4:12].reshape(2, 4, -1), out[4:12].reshape(2, 4, -1)  # [player, state, node]
-        # -(da/dx)^T p (d' = v moves p_d into the v rows) + s dq/dx (nonzero at each player's two windows' d)
-        dP[:, 1], dP[:, 3] = -P[:, 0], -P[:, 2]
-        players = np.arange(2)
-        dP[players, index[first]], dP[players, index[second]] = s * (b * gi * sj), s * (b * si * gj)
+        out[0:4:2], out[1:4:2] = y[1:4:2], u  # d' = v, v' = u
+        # -(da/dx)^T p (d' = v moves each p_d into the p_v row), then s dq/dx at each player's windows' d
+        out[5:12:2] = -y[4:12:2]
+        rows_i, rows_j = self._pmp_windows[5:]
+        out[rows_i], out[rows_j] = s * (b * gi * sj), s * (b * si * gj)
         out[12:] = -(self._pmp_constants[4] * u**2 + s * (b * si * sj))
         return out
 
@@ -219,6 +227,10 @@ class Intersection(DifferentialGame):
         return D.reshape(m, 14, 14)
 
     def drift(self, x):
+        if isinstance(x, np.ndarray):  # the same formulas written into one array (the PMP guesses call this a lot)
+            out = np.zeros(x.shape, dtype=np.result_type(x, float))
+            out[..., 0::2] = x[..., 1::2]
+            return out
         zero = x[..., 1] * 0
         return ops.stack([x[..., 1], zero, x[..., 3], zero], axis=-1)
 

@@ -13,7 +13,8 @@ statuses. Three things differ, none of which changes an iterate beyond floating-
   LAPACK's band storage and factored by ``dgbtrf`` (partial pivoting), 2 to 5 times faster here;
 * the collocation residuals at the end of a Newton solve are the ones its last step computed (scipy
   computes them a second time from the same ``y``);
-* the residual estimate evaluates ``fun`` once at both Lobatto points of every interval (scipy: twice).
+* the residual estimate evaluates ``fun`` once at both Lobatto points of every interval (scipy: twice), and
+  the Newton matrix ``fun_jac`` once at the nodes and the midpoints together (scipy: once each).
 
 Only ``fun(x, y)``, ``bc(ya, yb)`` and their exact Jacobians are supported (no unknown parameters, no
 singular term). ``tests/test_pmp.py`` checks that it returns scipy's solution (mesh, iterations, status).
@@ -126,7 +127,9 @@ def _solve_newton(m, h, x, fun, bc, fun_jac, bc_jac, y, band, bvp_tol, bc_tol):
     njev, singular, recompute_jac = 0, False, True
     for _ in range(max_iter):
         if recompute_jac:
-            dphi_0, dphi_1 = _collocation_blocks(h, fun_jac(x, y), fun_jac(x_middle, y_middle))
+            # the nodes and the midpoints in one call (every column is computed on its own: the same numbers)
+            df_dy = fun_jac(np.concatenate((x, x_middle)), np.concatenate((y, y_middle), axis=1))
+            dphi_0, dphi_1 = _collocation_blocks(h, df_dy[..., :m], df_dy[..., m:])
             dbc_dya, dbc_dyb = bc_jac(y[:, 0], y[:, -1])
             njev += 1
             LU = band.factor(dphi_0, dphi_1, dbc_dya, dbc_dyb)
