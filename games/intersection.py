@@ -148,7 +148,89 @@ class Intersection(DifferentialGame):
 
     state_cost_derivatives = DifferentialGame.state_cost_derivatives_from_terms
 
+    # ------------------------------------------------ the Pontryagin system written out (numpy, soft penalty)
+    @functools.cached_property
+    def _pmp_windows(self):
+        """:attr:`_windows` as :meth:`_pmp_penalty` uses them: the state rows twice, the sigmoids' signs (``g`` times
+        them is ``state_cost_terms``'s ``[g, -g]`` repeated, exactly) and edges as columns, each player's windows;
+        and the rows of ``pmp_rates`` that hold ``s dq/dx`` (each player's costate of its windows' two ``d``)."""
+        index, _, _, first, second, index2, edges = self._windows
+        signs = np.repeat([1.0, -1.0], len(index))[:, None]
+        costate = self.state_dim * (1 + np.arange(2))
+        return index2, signs, edges[:, None], first, second, costate + index[first], costate + index[second]
+
+    def _pmp_penalty(self, y, g):
+        """Every window's two sigmoids and their d-derivatives (``[w, m]`` each) along ``y[14, m]``, and per
+        player (``[2, m]``) its two windows and their derivatives, as :meth:`state_cost_terms` computes them."""
+        from scipy.special import expit
+
+        index2, signs, edges, first, second, *_ = self._pmp_windows
+        w = len(signs) // 2
+        sg = g * signs
+        both = expit(sg * (y[index2] - edges))
+        dboth = sg * both * (1 - both)
+        s1, s2, g1, g2 = both[:w], both[w:], dboth[:w], dboth[w:]
+        sig, dsig = s1 * s2, g1 * s2 + s1 * g2
+        return (s1, s2, g1, g2), (sig[first], sig[second], dsig[first], dsig[second])
+
+    def pmp_rates(self, y, gamma, scale):
+        """:meth:`games.pmp.bvp.PMPSystem.general_fun`'s operations on the rows of ``y[14, m]`` (the same numbers,
+        without the general path's stacking and reshaping), ``[14, m]``; ``None`` for the hard penalty."""
+        g, s, b = self._gamma(gamma), scale, self.b
+        if not math.isfinite(g):
+            return None
+        _, (si, sj, gi, gj) = self._pmp_penalty(y, g)
+        _, u = self._pmp_controls(y)
+        out = np.empty((14, y.shape[1]))
+        out[0:4:2], out[1:4:2] = y[1:4:2], u  # d' = v, v' = u
+        # -(da/dx)^T p (d' = v moves each p_d into the p_v row), then s dq/dx at each player's windows' d
+        out[5:12:2] = -y[4:12:2]
+        rows_i, rows_j = self._pmp_windows[5:]
+        out[rows_i], out[rows_j] = s * (b * gi * sj), s * (b * si * gj)
+        out[12:] = -(self._pmp_constants[4] * u**2 + s * (b * si * sj))
+        return out
+
+    @functools.cached_property
+    def _pmp_jacobian_entries(self):
+        """Flat indices into ``[14, 14]`` of the entries :meth:`pmp_rates_jacobian` fills (in its order, rows
+        ``[2]`` per kind: one per player), and of the constant ones with their values."""
+        index, _, _, first, second, *_ = self._windows
+        n, rows = self.state_dim, self._pmp_constants[0]
+        v, d = np.concatenate([p[0] for p in self._layout[0]]), np.array(self.distances)  # [player]
+        i, j, p, J = index[first], index[second], n + n * np.arange(2), 3 * n + np.arange(2)
+        # v' on p (the control's slope), s d^2q/dx^2 (ii, jj, ij, ji), -s dq/dx (i, j), the effort through u
+        r = np.concatenate([v, p + i, p + j, p + i, p + j, J, J, J])
+        c = np.concatenate([rows, i, j, j, i, i, j, rows])
+        # d' = v, and -(da/dx)^T: p_v' = -p_d
+        const = np.concatenate([d * (3 * n + 2) + v, ((p[:, None] + v) * (3 * n + 2) + p[:, None] + d).ravel()])
+        return r * (3 * n + 2) + c, const, np.repeat([1.0, -1.0], [2, 4])
+
+    def pmp_rates_jacobian(self, y, gamma, scale):
+        """:meth:`games.pmp.bvp.PMPSystem.general_fun_jac`'s entries (its operations in their order),
+        ``[m, 14, 14]``; ``None`` for the hard penalty."""
+        g, s, b, m = self._gamma(gamma), scale, self.b, y.shape[1]
+        if not math.isfinite(g):
+            return None
+        (s1, s2, g1, g2), (si, sj, gi, gj) = self._pmp_penalty(y, g)
+        raw, u = self._pmp_controls(y)
+        _, two_r, lo, hi, r = self._pmp_constants
+        first, second = self._windows[3:5]
+        slopes = ((raw > lo) & (raw < hi)) / two_r
+        h1, h2 = g**2 * s1 * (1 - s1) * (1 - 2 * s1), g**2 * s2 * (1 - s2) * (1 - 2 * s2)
+        hsig = h1 * s2 + 2 * g1 * g2 + s1 * h2
+        hij = s * (b * gi * gj)
+        V = np.concatenate([slopes, s * (b * hsig[first] * sj), s * (b * si * hsig[second]), hij, hij,
+                            -s * (b * gi * sj), -s * (b * si * gj), -2 * r * u * slopes])
+        entries, const, values = self._pmp_jacobian_entries
+        D = np.zeros((m, 14 * 14))
+        D[:, entries], D[:, const] = V.T, values
+        return D.reshape(m, 14, 14)
+
     def drift(self, x):
+        if isinstance(x, np.ndarray):  # the same formulas written into one array (the PMP guesses call this a lot)
+            out = np.zeros(x.shape, dtype=np.result_type(x, float))
+            out[..., 0::2] = x[..., 1::2]
+            return out
         zero = x[..., 1] * 0
         return ops.stack([x[..., 1], zero, x[..., 3], zero], axis=-1)
 
