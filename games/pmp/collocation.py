@@ -22,8 +22,6 @@ singular term). ``tests/test_pmp.py`` checks that it returns scipy's solution (m
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 from scipy.integrate._bvp import (
     TERMINATION_MESSAGES,
@@ -42,19 +40,11 @@ class _BandedJacobian:
         self.K, self.m, self.na = K, m, n_left
         self.kl, self.ku = n_left + K - 1, 2 * K - 1 - n_left
         self.ld = 2 * self.kl + self.ku + 1  # LAPACK's dgbtrf keeps kl extra rows for the fill-in
-        N = K * m
-        r, c = np.arange(K)[:, None], np.arange(K)[None, :]
-        i = np.arange(m - 1)[:, None, None]
-        rows = n_left + i * K + r  # the collocation residuals of interval i, below the left conditions
-        self._col0 = self._flat(rows, i * K + c)
-        self._col1 = self._flat(rows, (i + 1) * K + c)
-        self._left = self._flat(np.arange(n_left)[:, None], c)
-        self._right = self._flat(n_left + (m - 1) * K + np.arange(K - n_left)[:, None], (m - 1) * K + c)
-        self.N = N
-
-    def _flat(self, row, col):
-        """Flat index into the C-ordered transpose ``[N, ld]`` of the band storage ``ab[kl + ku + row - col, col]``."""
-        return (col * self.ld + self.kl + self.ku + row - col).ravel()
+        self.N = K * m
+        # the collocation blocks' positions for m nodes are the first (m - 1) K^2 of those for any larger mesh
+        col0, col1, left, right = _band_pattern(K, n_left, m)
+        self._col0, self._col1 = col0[:(m - 1) * K * K], col1[:(m - 1) * K * K]
+        self._left, self._right = left, right + (m - 1) * K * self.ld
 
     def order(self, col_res: np.ndarray, bc_res: np.ndarray) -> np.ndarray:
         """The residual vector in this matrix's row order: left conditions, collocation, right conditions."""
@@ -85,10 +75,34 @@ class _BandedJacobian:
         return z
 
 
-@functools.lru_cache(maxsize=32)
+_PATTERNS: dict[tuple[int, int], tuple[int, tuple]] = {}
+
+
+def _band_pattern(K: int, n_left: int, m: int):
+    """Flat indices (into the C-ordered transpose ``[N, ld]`` of the band storage ``ab[kl + ku + row - col, col]``)
+    of the collocation blocks of interval 0, 1, ... (d/d y_i, then d/d y_{i+1}; for at least ``m`` nodes), of the
+    left conditions and of the right conditions on a 1-node mesh (add ``(m - 1) K ld`` for ``m`` nodes); built
+    once for the largest mesh seen (meshes of every size share them; the arrays are only read)."""
+    capacity, pattern = _PATTERNS.get((K, n_left), (0, None))
+    if m > capacity:
+        capacity = max(m, 2 * capacity, 64)
+        kl, ku = n_left + K - 1, 2 * K - 1 - n_left
+        ld = 2 * kl + ku + 1
+
+        def flat(row, col):
+            return (col * ld + kl + ku + row - col).ravel()
+
+        r, c = np.arange(K)[:, None], np.arange(K)[None, :]
+        i = np.arange(capacity - 1)[:, None, None]
+        rows = n_left + i * K + r  # the collocation residuals of interval i, below the left conditions
+        pattern = (flat(rows, i * K + c), flat(rows, (i + 1) * K + c), flat(np.arange(n_left)[:, None], c),
+                   flat(n_left + np.arange(K - n_left)[:, None], c))
+        _PATTERNS[(K, n_left)] = capacity, pattern
+    return pattern
+
+
 def _banded(K: int, m: int, n_left: int) -> _BandedJacobian:
-    """The band positions for a mesh of ``m`` nodes, kept for the next solve on a mesh of that size (every
-    start's first solves share the guess mesh; the index arrays are only read)."""
+    """The band positions for a mesh of ``m`` nodes (views of :func:`_band_pattern`'s arrays)."""
     return _BandedJacobian(K, m, n_left)
 
 
