@@ -18,6 +18,8 @@ study treats them as the HJI characteristics. ``fun_jac`` and ``bc_jac`` are the
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from games.base import DifferentialGame
@@ -112,19 +114,28 @@ class PMPSystem:
         xT = yb[:n]
         gc, _ = self.game.terminal_derivatives(xT)
         c = self.game.terminal_loss(xT)
-        return np.concatenate([ya[:n] - self.x0, yb[n:2 * n] + gc[0], yb[2 * n:3 * n] + gc[1], yb[3 * n:] - c])
+        out = np.empty(self.size)  # x(0) - x0, p_i(T) + dc_i/dx, J_i(T) - c_i (written in place, no concatenation)
+        np.subtract(ya[:n], self.x0, out=out[:n])
+        np.add(yb[n:3 * n], gc.reshape(2 * n), out=out[n:3 * n])
+        np.subtract(yb[3 * n:], c, out=out[3 * n:])
+        return out
 
-    def bc_jac(self, ya: np.ndarray, yb: np.ndarray):
+    @functools.cached_property
+    def _bc_jac_constants(self):
+        """``bc_jac``'s entries that do not depend on ``y``: d/d y(a), and d/d y(b)'s identity blocks."""
         n, k = self.n, self.size
-        gc, Hc = self.game.terminal_derivatives(yb[:n])
         dya, dyb = np.zeros((k, k)), np.zeros((k, k))
         dya[:n, :n] = np.eye(n)
-        for i in (0, 1):
-            rows = slice(n + i * n, n + (i + 1) * n)
-            dyb[rows, :n] = Hc[i]
-            dyb[rows, rows] = np.eye(n)
-            dyb[3 * n + i, :n] = -gc[i]
-            dyb[3 * n + i, 3 * n + i] = 1.0
+        dyb[n:3 * n, n:3 * n] = np.eye(2 * n)
+        dyb[3 * n:, 3 * n:] = np.eye(2)
+        return dya, dyb
+
+    def bc_jac(self, ya: np.ndarray, yb: np.ndarray):
+        n = self.n
+        gc, Hc = self.game.terminal_derivatives(yb[:n])
+        dya, dyb = (a.copy() for a in self._bc_jac_constants)
+        dyb[n:3 * n, :n] = Hc.reshape(2 * n, n)  # p_i(T) + dc_i/dx
+        dyb[3 * n:, :n] = -gc  # J_i(T) - c_i
         return dya, dyb
 
     # ------------------------------------------------------- integration
