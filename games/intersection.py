@@ -173,21 +173,57 @@ class Intersection(DifferentialGame):
         sig, dsig = s1 * s2, g1 * s2 + s1 * g2
         return (s1, s2, g1, g2), (sig[first], sig[second], dsig[first], dsig[second])
 
+    @functools.cached_property
+    def _pmp_rate_products(self):
+        """For :meth:`pmp_rates`: rows of ``[sigma; dsigma]`` (``[2w, m]``, every window) whose products ``b A B`` are
+        per player ``dsigma_i sigma_j``, ``sigma_i dsigma_j`` and ``sigma_i sigma_j`` (``[6]`` each, in that order),
+        and the rows of ``pmp_rates`` that the first four go to (``s dq/dx`` at each player's windows' two ``d``)."""
+        index2, _, _, first, second, rows_i, rows_j = self._pmp_windows
+        w = len(index2) // 2
+        return (np.concatenate([w + first, first, first]), np.concatenate([second, w + second, second]),
+                np.concatenate([rows_i, rows_j]))
+
     def pmp_rates(self, y, gamma, scale):
         """:meth:`games.pmp.bvp.PMPSystem.general_fun`'s operations on the rows of ``y[14, m]`` (the same numbers,
-        without the general path's stacking and reshaping), ``[14, m]``; ``None`` for the hard penalty."""
+        without the general path's stacking and reshaping; the products of all players' windows in one array
+        each), ``[14, m]``; ``None`` for the hard penalty."""
+        from scipy.special import expit
+
         g, s, b = self._gamma(gamma), scale, self.b
         if not math.isfinite(g):
             return None
-        _, (si, sj, gi, gj) = self._pmp_penalty(y, g)
-        _, u = self._pmp_controls(y)
-        out = np.empty((14, y.shape[1]))
-        out[0:4:2], out[1:4:2] = y[1:4:2], u  # d' = v, v' = u
+        index2, signs, edges, *_ = self._pmp_windows
+        A, B, rows = self._pmp_rate_products
+        w, m = len(signs) // 2, y.shape[1]
+        # _pmp_penalty's sigmoids sg (d - edge) and their slopes sg s (1 - s), written into fewer arrays
+        sg = g * signs
+        both = y[index2]
+        both -= edges
+        both *= sg
+        expit(both, out=both)
+        dboth = sg * both
+        dboth *= 1 - both
+        s1, s2, g1, g2 = both[:w], both[w:], dboth[:w], dboth[w:]
+        sd = np.empty((2 * w, m))  # [sigma; dsigma] of every window: s1 s2, g1 s2 + s1 g2
+        np.multiply(s1, s2, out=sd[:w])
+        np.multiply(s1, g2, out=sd[w:])
+        sd[w:] += g1 * s2
+        sbp = sd[A]  # s (b A B): s dq_i/dd_i, s dq_i/dd_j, s q_i
+        sbp *= b
+        sbp *= sd[B]
+        if s != 1.0:  # times 1.0 is exact
+            sbp *= s
+        rows_u, two_r, lo, hi, r = self._pmp_constants
+        out = np.empty((14, m))
+        out[0:4:2] = y[1:4:2]  # d' = v, v' = u (_pmp_controls's u, written into its rows)
+        u = np.minimum(np.maximum(y[rows_u] / two_r, lo), hi, out=out[1:4:2])
         # -(da/dx)^T p (d' = v moves each p_d into the p_v row), then s dq/dx at each player's windows' d
-        out[5:12:2] = -y[4:12:2]
-        rows_i, rows_j = self._pmp_windows[5:]
-        out[rows_i], out[rows_j] = s * (b * gi * sj), s * (b * si * gj)
-        out[12:] = -(self._pmp_constants[4] * u**2 + s * (b * si * sj))
+        np.negative(y[4:12:2], out=out[5:12:2])
+        out[rows] = sbp[:4]
+        u2 = u * u
+        u2 *= r
+        u2 += sbp[4:]
+        np.negative(u2, out=out[12:])
         return out
 
     @functools.cached_property
