@@ -108,19 +108,30 @@ def _banded(K: int, m: int, n_left: int) -> _BandedJacobian:
 
 def _collocation_blocks(h, df_dy, df_dy_middle):
     """scipy's ``construct_global_jac`` blocks: d(residual of interval i)/d y_i and / d y_{i+1} (its formulas;
-    the stacked products by ``matmul``, faster than its ``einsum`` at these sizes)."""
+    the stacked products by ``matmul``, faster than its ``einsum`` at these sizes; the terms both blocks share
+    computed once, each product's temporaries reused in place)."""
     K = df_dy.shape[0]
     df_dy = np.transpose(df_dy, (2, 0, 1))
     df_dy_middle = np.transpose(df_dy_middle, (2, 0, 1))
     h = h[:, None, None]
+    h_6, h2_12 = h / 6, h**2 / 12
+    middle_2 = 2 * df_dy_middle
     dphi_0 = np.empty((len(h), K, K))
     dphi_0[:] = -np.identity(K)
-    dphi_0 -= h / 6 * (df_dy[:-1] + 2 * df_dy_middle)
-    dphi_0 -= h**2 / 12 * (df_dy_middle @ df_dy[:-1])
+    term = df_dy[:-1] + middle_2
+    term *= h_6
+    dphi_0 -= term
+    term = df_dy_middle @ df_dy[:-1]
+    term *= h2_12
+    dphi_0 -= term
     dphi_1 = np.empty((len(h), K, K))
     dphi_1[:] = np.identity(K)
-    dphi_1 -= h / 6 * (df_dy[1:] + 2 * df_dy_middle)
-    dphi_1 += h**2 / 12 * (df_dy_middle @ df_dy[1:])
+    term = df_dy[1:] + middle_2
+    term *= h_6
+    dphi_1 -= term
+    term = df_dy_middle @ df_dy[1:]
+    term *= h2_12
+    dphi_1 += term
     return dphi_0, dphi_1
 
 
