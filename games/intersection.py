@@ -120,8 +120,7 @@ class Intersection(DifferentialGame):
     def state_cost_terms(self, x, gamma=None, hessian=False):
         """:meth:`state_cost` and :meth:`state_cost_derivatives` at once, every window's sigmoids computed once
         for all players (numpy, soft penalty); :meth:`state_cost_derivatives` is this."""
-        from scipy.special import expit
-
+        expit = ops.expit()
         g = self._gamma(gamma)
         index, lo, hi, first, second, index2, edges = self._windows
         w = len(index)
@@ -162,8 +161,7 @@ class Intersection(DifferentialGame):
     def _pmp_penalty(self, y, g):
         """Every window's two sigmoids and their d-derivatives (``[w, m]`` each) along ``y[14, m]``, and per
         player (``[2, m]``) its two windows and their derivatives, as :meth:`state_cost_terms` computes them."""
-        from scipy.special import expit
-
+        expit = ops.expit()
         index2, signs, edges, first, second, *_ = self._pmp_windows
         w = len(signs) // 2
         sg = g * signs
@@ -187,8 +185,7 @@ class Intersection(DifferentialGame):
         """:meth:`games.pmp.bvp.PMPSystem.general_fun`'s operations on the rows of ``y[14, m]`` (the same numbers,
         without the general path's stacking and reshaping; the products of all players' windows in one array
         each), ``[14, m]``; ``None`` for the hard penalty."""
-        from scipy.special import expit
-
+        expit = ops.expit()
         g, s, b = self._gamma(gamma), scale, self.b
         if not math.isfinite(g):
             return None

@@ -23,14 +23,25 @@ def namespace(a):
     return np
 
 
+_EXPIT = []
+
+
+def expit():
+    """scipy's ``expit`` (the numpy sigmoid), imported on first use and kept (an import statement in a function
+    called per collocation pass costs a module look-up every time)."""
+    if not _EXPIT:
+        from scipy.special import expit
+
+        _EXPIT.append(expit)
+    return _EXPIT[0]
+
+
 def sigmoid(z):
     if _is_torch(z):
         import torch
 
         return torch.sigmoid(z)
-    from scipy.special import expit
-
-    return expit(z)
+    return expit()(z)
 
 
 def clip(a, lo, hi):
@@ -46,6 +57,8 @@ def stack(arrays, axis=-1):
         import torch
 
         return torch.stack(list(arrays), dim=axis)
+    if all(type(a) is np.float64 for a in arrays):  # scalars (a game's terms at one state): the same array, sooner
+        return np.array(arrays, dtype=np.float64)
     return np.stack(arrays, axis=axis)
 
 
