@@ -125,7 +125,8 @@ class NarrowRoad(DifferentialGame):
         dP[:, :, 2] = -(v * (p1 * c - p0 * sn))
         dP[:, :, 3] = -(p0 * c + p1 * sn)
         nb = -bds
-        dP[:, 0, 0], dP[:, 0, 1], dP[:, 1, 0], dP[:, 1, 1] = s * (nb * u0), s * (nb * u1), s * (nb * u0), s * (bds * u1)
+        dP[:, 0, 0] = dP[:, 1, 0] = s * (nb * u0)  # the same product twice: computed once
+        dP[:, 0, 1], dP[:, 1, 1] = s * (nb * u1), s * (bds * u1)
         effort = self._pmp_constants[4] * u**2
         out[24:] = -(effort[0::2] + effort[1::2] + s * (self.b * sig))
         return out
