@@ -53,7 +53,7 @@ class _BandedJacobian:
     def factor(self, dphi_0, dphi_1, dbc_dya, dbc_dyb):
         """LU factors (``None`` if singular) of the matrix with these blocks (see ``construct_global_jac``)."""
         na = self.na
-        if np.any(dbc_dyb[:na]) or np.any(dbc_dya[na:]):
+        if dbc_dyb[:na].any() or dbc_dya[na:].any():
             raise ValueError(f"the boundary conditions are not separated: the first {na} must depend on y(a) only, "
                              "the others on y(b) only")
         abT = np.zeros((self.N, self.ld))
@@ -179,7 +179,7 @@ def _solve_newton(m, h, x, fun, bc, fun_jac, bc_jac, y, band, bvp_tol, bc_tol):
         y = y_new
         if njev == max_njev:
             break
-        if np.all(np.abs(col_res) < tol_r * (1 + np.abs(f_middle))) and np.all(np.abs(bc_res) < bc_tol):
+        if (np.abs(col_res) < tol_r * (1 + np.abs(f_middle))).all() and (np.abs(bc_res) < bc_tol).all():
             break
         if alpha == 1:
             step, cost, recompute_jac = step_new, cost_new, False
