@@ -122,13 +122,14 @@ class NarrowRoad(DifferentialGame):
         dX[:, 0], dX[:, 1], dX[:, 2:] = v * c, v * sn, u.reshape(2, 2, m)
         # both players' costates: -p da/dx + s dq/dx (both pay q; dq/dx is nonzero at states 0, 1, 4, 5)
         p0, p1 = P[:, :, 0], P[:, :, 1]
-        dP[:, :, 2] = -(v * (p1 * c - p0 * sn))
-        dP[:, :, 3] = -(p0 * c + p1 * sn)
+        np.negative(v * (p1 * c - p0 * sn), out=dP[:, :, 2])
+        np.negative(p0 * c + p1 * sn, out=dP[:, :, 3])
         nb = -bds
-        dP[:, 0, 0] = dP[:, 1, 0] = s * (nb * u0)  # the same product twice: computed once
-        dP[:, 0, 1], dP[:, 1, 1] = s * (nb * u1), s * (bds * u1)
+        scaled = (lambda a: a) if s == 1.0 else (lambda a: s * a)  # times 1.0 is exact: skipped
+        dP[:, 0, 0] = dP[:, 1, 0] = scaled(nb * u0)  # the same product twice: computed once
+        dP[:, 0, 1], dP[:, 1, 1] = scaled(nb * u1), scaled(bds * u1)
         effort = self._pmp_constants[4] * u**2
-        out[24:] = -(effort[0::2] + effort[1::2] + s * (self.b * sig))
+        np.negative(effort[0::2] + effort[1::2] + scaled(self.b * sig), out=out[24:])
         return out
 
     @functools.cached_property
