@@ -7,6 +7,8 @@ any device). torch is imported lazily: the ground-truth workers never pay for it
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 
@@ -23,17 +25,13 @@ def namespace(a):
     return np
 
 
-_EXPIT = []
-
-
+@functools.cache
 def expit():
-    """scipy's ``expit`` (the numpy sigmoid), imported on first use and kept (an import statement in a function
-    called per collocation pass costs a module look-up every time)."""
-    if not _EXPIT:
-        from scipy.special import expit
+    """scipy's ``expit`` (the numpy sigmoid), imported on first use (scipy stays out of ``import games``) and
+    then returned from the cache (an import statement per collocation pass costs a module look-up each time)."""
+    from scipy.special import expit
 
-        _EXPIT.append(expit)
-    return _EXPIT[0]
+    return expit
 
 
 def sigmoid(z):
