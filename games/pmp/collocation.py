@@ -101,11 +101,6 @@ def _band_pattern(K: int, n_left: int, m: int):
     return pattern
 
 
-def _banded(K: int, m: int, n_left: int) -> _BandedJacobian:
-    """The band positions for a mesh of ``m`` nodes (views of :func:`_band_pattern`'s arrays)."""
-    return _BandedJacobian(K, m, n_left)
-
-
 def _collocation_blocks(h, df_dy, df_dy_middle):
     """scipy's ``construct_global_jac`` blocks: d(residual of interval i)/d y_i and / d y_{i+1} (its formulas;
     the stacked products by ``matmul``, faster than its ``einsum`` at these sizes; the terms both blocks share
@@ -222,7 +217,7 @@ def solve_bvp_separated(fun, bc, x, y, *, fun_jac, bc_jac, n_left: int, tol: flo
     max_iteration, iteration, status = 10, 0, 0
     while True:
         m = x.shape[0]
-        band = _banded(K, m, n_left)
+        band = _BandedJacobian(K, m, n_left)  # views of _band_pattern's cached index arrays
         y, singular, (col_res, f, f_middle, bc_res) = _solve_newton(m, h, x, fun, bc, fun_jac, bc_jac, y, band,
                                                                     tol, bc_tol)
         iteration += 1
