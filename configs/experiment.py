@@ -245,6 +245,9 @@ class TrainerConfig(Frozen):
     #: intra-op CPU threads for the run (torch.set_num_threads); None = torch's default (all cores). On a
     #: shared or small machine 1 can be much faster than 2: idle OpenMP threads spin against other work
     cpu_threads: int | None = Field(default=None, gt=0)
+    #: keep every periodic checkpoint (``step-N.ckpt``), not only the newest: to evaluate a run along its
+    #: schedule (VH at the end of each gamma level: ``bench/vh_levels.py``); each is a full checkpoint
+    keep_checkpoints: bool = False
 
 
 # ---------------------------------------------------------------------------- experiment

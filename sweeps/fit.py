@@ -45,7 +45,8 @@ def build_trainer(config, *, logger, checkpoint_dir: Path, max_time: timedelta |
     if stop_after_steps is not None:
         max_steps = min(stop_after_steps, max_steps)
     periodic = ModelCheckpoint(dirpath=checkpoint_dir, filename="step-{step}", monitor="step", mode="max",
-                               every_n_train_steps=trainer_config.checkpoint_every_steps, save_top_k=1,
+                               every_n_train_steps=trainer_config.checkpoint_every_steps,
+                               save_top_k=-1 if trainer_config.keep_checkpoints else 1,
                                save_last=True, auto_insert_metric_name=False)
     bar = [TQDMProgressBar(refresh_rate=max(1, min(50, trainer_config.log_every_steps)))] if progress else []
     return pl.Trainer(
