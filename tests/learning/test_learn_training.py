@@ -177,12 +177,15 @@ def test_a_checkpoint_of_any_name_loads_with_what_it_was_trained_on(quick_config
         assert [item["path"] for item in loaded.info.training_data] == [intersection_data]
 
 
-@pytest.mark.parametrize("keep, expected", [(False, ["step-9.ckpt"]), (True, ["step-3.ckpt", "step-6.ckpt", "step-9.ckpt"])])
-def test_keep_checkpoints_keeps_every_periodic_checkpoint_with_its_own_weights(keep, expected, quick_config, tmp_path):
+@pytest.mark.parametrize("keep, expected", [(False, ["step-9.ckpt"]),
+                                            (True, ["step-3.ckpt", "step-6.ckpt", "step-9.ckpt"])])
+def test_keep_checkpoints_keeps_every_periodic_checkpoint_with_its_own_weights(keep, expected, quick_config,
+                                                                               tmp_path):
     """``trainer.keep_checkpoints`` (what evaluating VH at each gamma level needs) keeps step-3/6/9, each at its
     own step with its own weights; by default only the newest periodic checkpoint is kept."""
     config = quick_config("narrow_road/vh-reference", extra=[
-        "data.time_window={start_step: 1, growth_steps: 2}", "trainer.max_steps=10", "trainer.checkpoint_every_steps=3",
+        "data.time_window={start_step: 1, growth_steps: 2}", "trainer.max_steps=10",
+        "trainer.checkpoint_every_steps=3",
         "method.hardening_gamma={kind: linear, start: 0.01, end: 5, n_values: 5, steps_per_value: 2}",
         f"trainer.keep_checkpoints={str(keep).lower()}"])
     result = fit(config, workdir=tmp_path, track=False, progress=False, export=False)
