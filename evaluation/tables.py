@@ -24,6 +24,11 @@ the Markdown/LaTeX the formatted cells):
 * **table_<game>**: a game that fills none of the paper's tables (its ``paper_tables`` is empty) gets its own,
   in Table I's layout where its test sets have ground truth, else in Table IV's (:func:`game_tables`).
 
+The paper's own tables carry its published numbers beside the measured ones (:mod:`evaluation.published`):
+Table I three ``paper`` columns, Table II a ``(paper)`` row under each method, Table III a ``(paper)`` column per
+method (its decisions are the empathetic ones), Table IV a ``(paper)`` row; the CSVs the same numbers in
+``paper_*`` columns; ``-`` where the paper has no such cell (a method or norm it did not run, a game's own table).
+
 Which records a paper table reads is the games' business (``DifferentialGame.paper_tables``), never a name here.
 """
 
@@ -36,6 +41,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from evaluation import published
 from evaluation.metrics import Rate
 from evaluation.records import Record
 
@@ -43,7 +49,7 @@ METHOD_ORDER = ("SL", "SSL", "HL", "VH")  # Tables I and II
 PAPER_ORDER = ("HL", "SL", "SSL", "VH")  # Tables III and IV
 METHOD_NAMES = {"SL": "Supervised", "SSL": "Self-supervised", "HL": "Hybrid", "VH": "Value hardening"}
 TYPE_ORDER = ("a,a", "a,na", "na,na")
-ACTIVATION_ORDER = ("tanh", "relu", "sin", "gelu")
+ACTIVATION_ORDER = ("tanh", "relu", "sine", "gelu")
 
 
 # --------------------------------------------------------------------------- formatting
@@ -238,10 +244,15 @@ def table1(records: list[Record], game: str | None = None) -> Table | None:
         domain = {"gt": "X_GT", "xp": "X_XP"}.get(label, label)
         control = "n/a" if c["control_mae"] is None else \
             f"{_num(c['control_mae'])} ± {_num(c['control_abs_error_variance'])}"
+        # the paper's cell of the same method whatever its boundary norm (the reference's HL uses L2 itself)
+        paper = published.TABLE1.get((label, types, method.split(" ")[0])) if game is None else None
         display.append({"Test domain": domain, "Player types": f"({types})", "Method": method,
                         "|V - V̂|": _num(c["value_mae"]), "median |V - V̂|": _num(c["value_median_ae"], 3),
                         "|u - û| ± variance": control, "Col.% (avoidable) [95% CI]": _pct(c["avoidable"]),
                         "Col.% continuous [95% CI]": _pct(c["avoidable_continuous"]),
+                        "paper |V - V̂|": _num(paper.value_mae) if paper else "-",
+                        "paper |u - û| ± variance": f"{paper.control_mae:.2f} ± {paper.control_var:.2f}"
+                        if paper else "-", "paper Col.%": published.pct(paper.collisions_pct if paper else None),
                         "per-run Col.% (min-max)": _spread(c), "seeds": c["seeds"], "runs": c["runs"]})
         numbers.append({"domain": label, "types": types, "method": method,
                         **{k: c[k] for k in ("value_mae", "value_mae_sd", "value_median_ae", "control_mae",
@@ -249,7 +260,8 @@ def table1(records: list[Record], game: str | None = None) -> Table | None:
                         **_rate_columns("avoidable", c["avoidable"]),
                         **_rate_columns("avoidable_continuous", c["avoidable_continuous"]),
                         **_rate_columns("collision", c["collision"]), "avoidable_min": c["avoidable_min"],
-                        "avoidable_max": c["avoidable_max"], "seeds": c["seeds"], "runs": c["runs"]})
+                        "avoidable_max": c["avoidable_max"], "seeds": c["seeds"], "runs": c["runs"],
+                        **{f"paper_{k}": getattr(paper, k) if paper else None for k in published.Table1Cell._fields}})
         if with_gap:
             g, row = _nash_gap_numbers(groups[(label, types, method)]), display[-1]
             tail = {k: row.pop(k) for k in ("per-run Col.% (min-max)", "seeds", "runs")}  # the gap before these
@@ -294,7 +306,12 @@ def table2(records: list[Record]) -> Table | None:
             d[f"Boundary norm {norm}"] = _pct(rate)
             nrow.update(_rate_columns(f"norm_{norm}", rate))
         display.append(d)
+        ours = {f"activation_{act}": published.TABLE2_ACTIVATION.get((method, act)) for act in acts}
+        ours.update({f"norm_{norm}": published.TABLE2_NORM.get(norm) if method == "HL" else None for norm in norms})
+        nrow.update({f"paper_{k}_pct": v for k, v in ours.items()})
         numbers.append(nrow)
+        display.append({"Method": f"{METHOD_NAMES.get(method, method)} (paper)",
+                        **{col: published.pct(ours[key]) for col, key in zip(list(d)[1:], ours)}})
     return Table("table2", "Safety performance (avoidable Col.%) with different activation functions (L1) and "
                  "boundary norms (tanh); Case 1 (a,a), X_GT", pd.DataFrame(display), pd.DataFrame(numbers))
 
@@ -315,8 +332,12 @@ def table3_from_long(long: pd.DataFrame) -> Table | None:
                 rate = Rate.from_counts(int(cell["collisions"].iloc[0]), int(cell["n"].iloc[0]))
                 name = METHOD_NAMES.get(method, method) + (" (NE)" if decision == "non_empathetic" else "")
                 d[name] = _pct(rate)
+        for method in methods:  # the paper's decisions are the empathetic ones
+            d[METHOD_NAMES.get(method, method) + " (paper)"] = published.pct(published.TABLE3.get((types, p, method)))
         display.append(d)
     numbers = long.copy()
+    numbers["paper_pct"] = [published.TABLE3.get((t, p, m)) if d == "empathetic" else None
+                            for t, p, m, d in zip(long["true_types"], long["p"], long["method"], long["decision"])]
     return Table("table3", "Safety performance (Col.%) in uncontrolled intersections with incomplete information",
                  pd.DataFrame(display), numbers)
 
@@ -338,8 +359,11 @@ def table4(records: list[Record], game: str | None = None) -> Table | None:
             d[method] = _pct(rate) if cell else "n/a"
             numbers.append({"domain": label, "method": method, **_rate_columns("collision", rate),
                             "seeds": ",".join(sorted({r.seed for r in cell if r.seed is not None})) or "n/a",
-                            "runs": len(cell)})
+                            "runs": len(cell),
+                            "paper_pct": published.TABLE4.get(method) if game is None and label == "gt" else None})
         display.append(d)
+    if game is None and "gt" in labels:
+        display.append({"": "Col.% (paper, X_GT)", **{m: published.pct(published.TABLE4.get(m)) for m in methods}})
     return Table(*_named(game, "table4", "Safety performance (Col.%) on the narrow road (Case 2), tanh",
                          "Safety performance (Col.%)"), pd.DataFrame(display), pd.DataFrame(numbers))
 

@@ -105,6 +105,9 @@ def test_table3_for_two_methods_has_every_cell():
     assert len(long) == 4 * 2 * 2 and set(long["n"]) == {6}
     table = table3_from_long(long)
     assert list(table.display.columns) == ["True types", "Initial common belief (p1, p2)", "Hybrid", "Supervised",
-                                           "Hybrid (NE)", "Supervised (NE)"]
+                                           "Hybrid (NE)", "Supervised (NE)", "Hybrid (paper)", "Supervised (paper)"]
     assert len(table.display) == 4
     assert not table.display.isin(["n/a", ""]).any().any() and not table.display.isna().any().any()
+    assert table.display["Supervised (paper)"].tolist() == ["0.00%", "8.00%", "2.67%", "6.67%"]
+    paper = table.numbers.dropna(subset=["paper_pct"])  # the published numbers are the empathetic decisions'
+    assert set(paper["decision"]) == {"empathetic"} and len(paper) == 8

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import re
 
 import pandas as pd
@@ -129,6 +130,8 @@ def test_table4_and_distance_figure(tmp_path):
     assert list(table.display.columns) == ["", "HL", "SL", "VH"]
     assert table.display.iloc[0].tolist()[1:] == ["1.67% [0.91, 3.04]", "2.17% [1.27, 3.67]",
                                                   "95.67% [93.73, 97.03]"]
+    assert table.display.iloc[1].tolist() == ["Col.% (paper, X_GT)", "1.67%", "2.17%", "95.70%"]
+    assert table.numbers.set_index("method")["paper_pct"].to_dict() == {"HL": 1.67, "SL": 2.17, "VH": 95.7}
     game = make_game("narrow_road")
     roll = rollout(game, autograd_costates(tiny_model(game)), game.sample("gt", 2, np.random.default_rng(0)))
     path = distance_panels(game, [("tiny", roll.numpy())], tmp_path / "distance_gt.png")
@@ -171,8 +174,44 @@ def test_report_builds_table3_from_runs_of_all_four_type_pairs(tracking_uri, tmp
         records.append(Record(run_id=run.info.run_id, label="gt", game="intersection", types=types, method="HL",
                               activation="tanh", boundary_norm="L1", seed="0", metrics={}))
     table = _belief_table(client, records, ReportSettings(belief_n=4), tmp_path / "scratch")
-    assert list(table.display.columns) == ["True types", "Initial common belief (p1, p2)", "Hybrid", "Hybrid (NE)"]
+    assert list(table.display.columns) == ["True types", "Initial common belief (p1, p2)", "Hybrid", "Hybrid (NE)",
+                                           "Hybrid (paper)"]
     assert table.display["Initial common belief (p1, p2)"].tolist() == ["(0.8, 0.8)", "(0.2, 0.2)"] * 2
+    assert table.display["Hybrid (paper)"].tolist() == ["0.00%", "2.00%", "2.00%", "0.67%"]
     assert not table.display.isin(["n/a", ""]).any().any()
     assert set(table.numbers["n"]) == {4}
     assert _belief_table(client, records[:3], ReportSettings(belief_n=4), tmp_path / "scratch2") is None
+
+
+def test_tables_one_and_two_print_the_published_number_beside_each_measured_cell():
+    from evaluation.records import Record
+    from evaluation.tables import table1, table2
+
+    def record(method, types, label="gt", activation="tanh", norm="L1", avoidable=3, seed="0"):
+        return Record(run_id=f"{method}-{types}-{label}-{activation}-{norm}-{seed}", label=label, game="intersection",
+                      types=tuple(types.split(",")), method=method, activation=activation, boundary_norm=norm,
+                      seed=seed, metrics={"n_starts": 600, "collisions": avoidable, "avoidable_collisions": avoidable,
+                                          "value_mae": 1.0, "value_median_ae": 0.5, "control_mae": 0.1,
+                                          "control_abs_error_variance": 0.2})
+
+    records = [record("HL", "a,a"), record("VH", "na,a", label="xp"), record("PR", "a,a"),
+               record("HL", "a,a", norm="L2"), record("SL", "a,a", activation="relu"),
+               record("HL", "a,a", activation="sine")]
+    t1 = table1(records).display.set_index(["Test domain", "Player types", "Method"])
+    assert t1.loc[("X_GT", "(a,a)", "HL"), ["paper |V - V̂|", "paper |u - û| ± variance", "paper Col.%"]].tolist() \
+        == ["0.46", "0.09 ± 0.10", "0.00%"]
+    # (na,a) is pooled into the paper's (a,na) row; a method the paper did not run has no paper cell
+    assert t1.loc[("X_XP", "(a,na)", "VH"), "paper Col.%"] == "0.20%"
+    assert t1.loc[("X_GT", "(a,a)", "PR"), "paper Col.%"] == "-"
+    assert t1.loc[("X_GT", "(a,a)", "HL (L2)"), "paper |V - V̂|"] == "0.46"  # the paper's HL, whatever the norm
+    numbers = table1(records).numbers.set_index(["domain", "types", "method"])
+    assert numbers.loc[("gt", "a,a", "HL"), "paper_collisions_pct"] == 0.0
+    assert numbers.loc[("xp", "a,na", "VH"), "paper_value_mae"] == 32.64
+    assert math.isnan(numbers.loc[("gt", "a,a", "PR"), "paper_value_mae"])
+
+    t2 = table2(records).display.set_index("Method")
+    assert list(t2.columns) == ["Activation tanh", "Activation relu", "Activation sine", "Boundary norm L1",
+                                "Boundary norm L2"]
+    assert t2.loc["Hybrid (paper)"].tolist() == ["0.00%", "19.80%", "28.70%", "0.00%", "0.40%"]
+    assert t2.loc["Supervised (paper)"].tolist() == ["1.67%", "2.50%", "19.50%", "-", "-"]
+    assert t2.loc["Hybrid", "Activation tanh"].startswith("0.50% [")  # measured: 3 of 600
