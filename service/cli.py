@@ -15,7 +15,8 @@ import sys
 
 #: subcommand modules, in the order ``nashlab --help`` lists them
 COMMANDS = ("service.generate_cmd", "service.train_cmd", "service.evaluate_cmd", "service.report_cmd",
-            "service.sweep_cmd", "service.compare_cmd", "service.worker_cmd", "service.serve_cmd")
+            "service.sweep_cmd", "service.compare_cmd", "service.paper_cmd", "service.worker_cmd",
+            "service.serve_cmd")
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:

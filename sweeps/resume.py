@@ -18,7 +18,8 @@ import pytorch_lightning as pl
 
 #: config fields a resumed run may change: they decide what is logged, validated and saved when, not the
 #: batches, the loss or the optimiser (validation never touches the sampling generator)
-RESUME_MAY_CHANGE = ("trainer.log_every_steps", "trainer.validate_every_steps", "trainer.checkpoint_every_steps")
+RESUME_MAY_CHANGE = ("trainer.log_every_steps", "trainer.validate_every_steps", "trainer.checkpoint_every_steps",
+                     "trainer.keep_checkpoints")
 RUN_KEY = "nashlab_run"
 _RUN_ID = re.compile(r"^[0-9a-f]{32}$")
 
