@@ -139,3 +139,22 @@ def test_flatten_lists_every_leaf_field():
 def test_the_activation_choices_are_the_registry():
     literal = NetworkConfig.model_fields["activation"].annotation
     assert set(typing.get_args(literal)) == set(ACTIVATION_NAMES) == set(ACTIVATIONS)
+
+
+def test_vh_fast_is_its_former_12000_step_schedule_rescaled_to_48000_steps():
+    """``intersection/vh-fast`` went from 240 to 960 steps a gamma level (docs/results/value-hardening.md): it must
+    be exactly the former preset under ``--steps 48000``, and ``--steps 12000`` must give the former preset back,
+    so the measurements of either schedule reproduce from the one preset."""
+    from configs.budget import scale_to_steps
+
+    former = load_config("intersection/vh-reference", [
+        "method.hardening_gamma={kind: linear, start: 0.001, end: 5.0, n_values: 50, steps_per_value: 240}",
+        "data.collocation_points=2048", "data.terminal_points=33",
+        "data.time_window={start_step: 50, growth_steps: 190}",
+        "optimiser.learning_rate={kind: cosine, start: 1.0e-3, end: 1.0e-5, steps: 12000}", "trainer.max_steps=12000",
+        "trainer.validate_every_steps=500", "trainer.checkpoint_every_steps=1000", "trainer.cpu_threads=1"])
+    now = load_config("intersection/vh-fast")
+    assert now.method.hardening_gamma.steps_per_value == 960 and now.trainer.max_steps == 48_000
+    strip = lambda c: c.model_dump(exclude={"name", "description"})  # noqa: E731
+    assert strip(scale_to_steps(former, 48_000)) == strip(now)
+    assert strip(scale_to_steps(now, 12_000)) == strip(former)

@@ -1,5 +1,6 @@
-# Value hardening on the parametric Case 1 (types in the state): intersection/vh-fast's schedule (50 gamma
-# values 0.001 -> 5, 240 steps each) with collocation over every type pair (theta in [1, 5]). No ground truth.
+# Value hardening on the parametric Case 1 (types in the state): intersection/vh-fast's former schedule (50
+# gamma values 0.001 -> 5, 240 steps each; Case 1 needed 960 a level, `--steps 48000`, not measured here) with
+# collocation over every type pair (theta in [1, 5]). No ground truth.
 description: VH, parametric intersection (types in the state), fast schedule for a 2-core CPU
 game: {name: intersection_types}
 network: {width: 64, depth: 4, activation: tanh, output_scale: 0.1, players: swap}

@@ -1,6 +1,6 @@
-# Value hardening, Case 2, with the changes of intersection/vh-fast (50 gamma levels 0.001 -> 5 of 240 steps,
-# 2 048 collocation points, 33 at t = T; cosine learning rate 1e-3 -> 1e-5; 12 000 steps; one CPU thread).
-# Not tuned on Case 2.
+# Value hardening, Case 2, with the changes intersection/vh-fast had at 12 000 steps (50 gamma levels 0.001 -> 5
+# of 240 steps, 2 048 collocation points, 33 at t = T; cosine learning rate 1e-3 -> 1e-5; one CPU thread).
+# Not tuned on Case 2; Case 1 needed 960 steps a level (`--steps 48000` here gives that; not measured on Case 2).
 extends: narrow_road/vh-reference
 description: VH, narrow road, fast schedule for a 2-core CPU
 method:
