@@ -1,6 +1,7 @@
 # Table IV of the paper: Case 2 (the narrow road), SL, SSL, HL and VH, each on its full `fast` schedule
 # (budget: preset, the paper's protocol), with Pontryagin rollouts (PR) beside them, three seeds, evaluated
-# on 600 X_GT starts (Case 2 has no expanded domain). 15 cells; rerunning resumes.
+# as the paper did on 600 X_GT starts whose ground truth is collision-free (the first 600 such of 700; Case 2
+# has no expanded domain). 15 cells; rerunning resumes.
 kind: comparison
 name: paper-table4
 description: Table IV, Case 2, each method on its full fast schedule, PR beside
@@ -15,4 +16,4 @@ seeds: [0, 1, 2]
 budget: {preset: true}
 data: {n: 1000, domain: gt, seed: 0}
 tests:
-  - {label: gt, n: 600, domain: gt, seed: 1000, dt: 0.02}
+  - {label: gt, n: 700, domain: gt, seed: 1000, dt: 0.02, collision_free: true, limit: 600}
