@@ -54,6 +54,8 @@ def shrink(name: str, *, steps: int = 60, trials: int = 2, seeds=None, budget=No
         raw["data"]["n"] = 6
         for test in raw["tests"]:
             test.update(n=4, dt=0.1)
+            if test.get("limit"):  # paper-table4: the first 600 collision-free of 700, here 2 of 4
+                test["limit"] = 2
         if seeds is not None:
             raw["seeds"] = seeds
     return parse_spec(raw)
