@@ -348,8 +348,9 @@ def table4(records: list[Record], game: str | None = None) -> Table | None:
     if not rows:
         return None
     labels = sorted({r.label for r in rows}, key=lambda lab: (lab != "gt", lab))
+    base = lambda m: m.split(" ")[0]  # noqa: E731  "HL (L2)" in HL's place
     methods = sorted({method_label(r) for r in rows},
-                     key=lambda m: (PAPER_ORDER.index(m) if m in PAPER_ORDER else len(PAPER_ORDER), m))
+                     key=lambda m: (PAPER_ORDER.index(base(m)) if base(m) in PAPER_ORDER else len(PAPER_ORDER), m))
     display, numbers = [], []
     for label in labels:
         d = {"": f"Col.% ({ {'gt': 'X_GT'}.get(label, label) })"}
@@ -360,10 +361,12 @@ def table4(records: list[Record], game: str | None = None) -> Table | None:
             numbers.append({"domain": label, "method": method, **_rate_columns("collision", rate),
                             "seeds": ",".join(sorted({r.seed for r in cell if r.seed is not None})) or "n/a",
                             "runs": len(cell),
-                            "paper_pct": published.TABLE4.get(method) if game is None and label == "gt" else None})
+                            "paper_pct": published.TABLE4.get(method.split(" ")[0]) if game is None and label == "gt"
+                            else None})
         display.append(d)
-    if game is None and "gt" in labels:
-        display.append({"": "Col.% (paper, X_GT)", **{m: published.pct(published.TABLE4.get(m)) for m in methods}})
+    if game is None and "gt" in labels:  # the paper's cell of the same method, whatever its boundary norm
+        display.append({"": "Col.% (paper, X_GT)",
+                        **{m: published.pct(published.TABLE4.get(m.split(" ")[0])) for m in methods}})
     return Table(*_named(game, "table4", "Safety performance (Col.%) on the narrow road (Case 2), tanh",
                          "Safety performance (Col.%)"), pd.DataFrame(display), pd.DataFrame(numbers))
 

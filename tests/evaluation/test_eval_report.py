@@ -121,11 +121,13 @@ def test_table4_and_distance_figure(tmp_path):
     from evaluation.records import Record
     from evaluation.tables import table4
 
-    def record(method, collisions):
+    def record(method, collisions, norm=None):
         return Record(run_id=method, label="gt", game="narrow_road", types=None, method=method, activation="tanh",
-                      boundary_norm=None, seed="0",
+                      boundary_norm=norm, seed="0",
                       metrics={"n_starts": 600, "collisions": collisions, "avoidable_collisions": collisions})
 
+    l2 = table4([record("HL", 0, norm="L2")])  # the paper's HL beside ours whatever the norm (hl-fast uses L2)
+    assert l2.display.iloc[1].tolist() == ["Col.% (paper, X_GT)", "1.67%"]
     table = table4([record("HL", 10), record("SL", 13), record("VH", 574)])
     assert list(table.display.columns) == ["", "HL", "SL", "VH"]
     assert table.display.iloc[0].tolist()[1:] == ["1.67% [0.91, 3.04]", "2.17% [1.27, 3.67]",
