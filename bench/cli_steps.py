@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import time
@@ -20,3 +21,10 @@ def run_step(cmd: list[str], env: dict, log_path: Path) -> tuple[float, str]:
     if out.returncode != 0:
         raise SystemExit(f"bench/{Path(sys.argv[0]).stem}: {' '.join(cmd)} exited {out.returncode}; see {log_path}")
     return time.perf_counter() - t0, out.stdout
+
+
+def write_json(path: Path, record) -> None:
+    """``record`` as JSON at ``path``, written to a ``.partial`` file and renamed: never read half-written."""
+    partial = path.with_suffix(".partial")
+    partial.write_text(json.dumps(record, indent=2))
+    partial.replace(path)

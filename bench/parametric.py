@@ -27,7 +27,7 @@ import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from cli_steps import CLI, run_step
+from cli_steps import CLI, run_step, write_json
 
 PAIRS = ("a-a", "a-na", "na-a", "na-na")
 PARAMETRIC = "intersection_types/pr-fast"
@@ -37,10 +37,6 @@ def per_config_preset(pair: str) -> str:
     return "intersection/pr-fast" if pair == "a-a" else f"intersection/pr-fast-{pair}"
 
 
-def _write(path: Path, record: dict) -> None:
-    partial = path.with_suffix(".partial")
-    partial.write_text(json.dumps(record, indent=2))
-    partial.replace(path)
 
 
 
@@ -66,7 +62,7 @@ def train(preset: str, steps: int, env: dict, logs: Path) -> dict:
     seconds, stdout = run_step([*CLI, "train", preset, "--steps", str(steps)], env, logs / f"train-{stem}.log")
     result = {"preset": preset, "steps": steps, "train_seconds": seconds,
               "run_id": re.findall(r"^mlflow_run_id=(\S+)$", stdout, flags=re.M)[-1]}
-    _write(record, result)
+    write_json(record, result)
     return result
 
 
@@ -78,7 +74,7 @@ def evaluate(run_id: str, test: Path, name: str, env: dict, logs: Path) -> dict:
     run_step([*CLI, "evaluate", "--model", run_id, "--test", str(test), "--threads", "1", "--no-figure", "--force",
           "--out", str(out)], env, logs / f"eval-{name}.log")
     metrics = json.loads((out / "summary.json").read_text())["metrics"]
-    _write(record, metrics)
+    write_json(record, metrics)
     return metrics
 
 
@@ -113,7 +109,7 @@ def main(argv=None) -> int:
         base = m_one["avoidable_collision_rate"]
         ratio = m_par["avoidable_collision_rate"] / base if base else float("nan")
         rows.append({"pair": pair, "parametric": m_par, "per_config": m_one, "ratio": ratio})
-    _write(logs / "results.json", {"steps": args.steps, "n": args.n, "trained": trained, "rows": rows})
+    write_json(logs / "results.json", {"steps": args.steps, "n": args.n, "trained": trained, "rows": rows})
 
     total = sum(t["train_seconds"] for t in trained.values())
     print("| types | parametric (one model): avoidable [95% Wilson] | value MAE | per-configuration model | "

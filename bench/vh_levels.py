@@ -28,13 +28,7 @@ import re
 import sys
 from pathlib import Path
 
-from cli_steps import CLI, run_step
-
-
-def _write(path: Path, record: dict) -> None:
-    partial = path.with_suffix(".partial")
-    partial.write_text(json.dumps(record, indent=2))
-    partial.replace(path)
+from cli_steps import CLI, run_step, write_json
 
 
 def level_geometry(preset: str, sets: list[str], steps: int | None, every: int) -> tuple[list[str], dict]:
@@ -98,7 +92,7 @@ def main(argv=None) -> int:
         seconds, stdout = run_step(cmd, env, logs / "train.log")
         trained = {"preset": args.preset, "sets": args.sets, "steps": geometry["max_steps"], "train_seconds": seconds,
                    "run_id": re.findall(r"^mlflow_run_id=(\S+)$", stdout, flags=re.M)[-1]}
-        _write(record, trained)
+        write_json(record, trained)
 
     directory = work / "checkpoints" / trained["run_id"]
     kept = {int(m.group(1)): path for path in directory.glob("step-*.ckpt")
@@ -115,9 +109,9 @@ def main(argv=None) -> int:
             run_step([*CLI, "evaluate", "--model", str(kept[step]), "--test", str(test), "--threads", "1",
                       "--no-figure", "--no-log", "--force", "--out", str(out)], env, logs / f"eval-step-{step}.log")
             metrics = json.loads((out / "summary.json").read_text())["metrics"]
-            _write(out_json, metrics)
+            write_json(out_json, metrics)
         rows.append({"step": step, "level": level + 1, "gamma": geometry["levels"][level], "metrics": metrics})
-    _write(logs / "results.json", {"label": label, "geometry": geometry, "trained": trained, "rows": rows})
+    write_json(logs / "results.json", {"label": label, "geometry": geometry, "trained": trained, "rows": rows})
 
     print(f"VH along its staircase: {label}; {geometry['max_steps']} steps, {len(geometry['levels'])} levels of "
           f"{geometry['steps_per_level']} steps; training {trained['train_seconds']:.0f} s; {args.n} X_GT starts")

@@ -78,8 +78,13 @@ def _sd(values) -> float | None:
     return float(np.std(values, ddof=1)) if len(values) > 1 else None
 
 
+def base_method(label) -> str:
+    """``"HL (L2)"`` -> ``"HL"``: the method without the qualifiers a label adds."""
+    return (label or "").split(" ")[0]
+
+
 def method_key(method) -> tuple:
-    base = (method or "").split(" ")[0]
+    base = base_method(method)
     return (METHOD_ORDER.index(base) if base in METHOD_ORDER else len(METHOD_ORDER), method or "")
 
 
@@ -245,7 +250,7 @@ def table1(records: list[Record], game: str | None = None) -> Table | None:
         control = "n/a" if c["control_mae"] is None else \
             f"{_num(c['control_mae'])} ± {_num(c['control_abs_error_variance'])}"
         # the paper's cell of the same method whatever its boundary norm (the reference's HL uses L2 itself)
-        paper = published.TABLE1.get((label, types, method.split(" ")[0])) if game is None else None
+        paper = published.TABLE1.get((label, types, base_method(method))) if game is None else None
         display.append({"Test domain": domain, "Player types": f"({types})", "Method": method,
                         "|V - V̂|": _num(c["value_mae"]), "median |V - V̂|": _num(c["value_median_ae"], 3),
                         "|u - û| ± variance": control, "Col.% (avoidable) [95% CI]": _pct(c["avoidable"]),
@@ -306,12 +311,12 @@ def table2(records: list[Record]) -> Table | None:
             d[f"Boundary norm {norm}"] = _pct(rate)
             nrow.update(_rate_columns(f"norm_{norm}", rate))
         display.append(d)
-        ours = {f"activation_{act}": published.TABLE2_ACTIVATION.get((method, act)) for act in acts}
-        ours.update({f"norm_{norm}": published.TABLE2_NORM.get(norm) if method == "HL" else None for norm in norms})
-        nrow.update({f"paper_{k}_pct": v for k, v in ours.items()})
+        paper = {f"activation_{act}": published.TABLE2_ACTIVATION.get((method, act)) for act in acts}
+        paper.update({f"norm_{norm}": published.TABLE2_NORM.get(norm) if method == "HL" else None for norm in norms})
+        nrow.update({f"paper_{k}_pct": v for k, v in paper.items()})
         numbers.append(nrow)
         display.append({"Method": f"{METHOD_NAMES.get(method, method)} (paper)",
-                        **{col: published.pct(ours[key]) for col, key in zip(list(d)[1:], ours)}})
+                        **{col: published.pct(paper[key]) for col, key in zip(list(d)[1:], paper)}})
     return Table("table2", "Safety performance (avoidable Col.%) with different activation functions (L1) and "
                  "boundary norms (tanh); Case 1 (a,a), X_GT", pd.DataFrame(display), pd.DataFrame(numbers))
 
@@ -348,9 +353,9 @@ def table4(records: list[Record], game: str | None = None) -> Table | None:
     if not rows:
         return None
     labels = sorted({r.label for r in rows}, key=lambda lab: (lab != "gt", lab))
-    base = lambda m: m.split(" ")[0]  # noqa: E731  "HL (L2)" in HL's place
-    methods = sorted({method_label(r) for r in rows},
-                     key=lambda m: (PAPER_ORDER.index(base(m)) if base(m) in PAPER_ORDER else len(PAPER_ORDER), m))
+    methods = sorted({method_label(r) for r in rows},  # "HL (L2)" in HL's place
+                     key=lambda m: (PAPER_ORDER.index(base_method(m)) if base_method(m) in PAPER_ORDER
+                                    else len(PAPER_ORDER), m))
     display, numbers = [], []
     for label in labels:
         d = {"": f"Col.% ({ {'gt': 'X_GT'}.get(label, label) })"}
@@ -361,12 +366,12 @@ def table4(records: list[Record], game: str | None = None) -> Table | None:
             numbers.append({"domain": label, "method": method, **_rate_columns("collision", rate),
                             "seeds": ",".join(sorted({r.seed for r in cell if r.seed is not None})) or "n/a",
                             "runs": len(cell),
-                            "paper_pct": published.TABLE4.get(method.split(" ")[0]) if game is None and label == "gt"
+                            "paper_pct": published.TABLE4.get(base_method(method)) if game is None and label == "gt"
                             else None})
         display.append(d)
     if game is None and "gt" in labels:  # the paper's cell of the same method, whatever its boundary norm
         display.append({"": "Col.% (paper, X_GT)",
-                        **{m: published.pct(published.TABLE4.get(m.split(" ")[0])) for m in methods}})
+                        **{m: published.pct(published.TABLE4.get(base_method(m))) for m in methods}})
     return Table(*_named(game, "table4", "Safety performance (Col.%) on the narrow road (Case 2), tanh",
                          "Safety performance (Col.%)"), pd.DataFrame(display), pd.DataFrame(numbers))
 
