@@ -9,6 +9,7 @@ error is a ``ValueError`` naming the field and the fix.
 from __future__ import annotations
 
 import logging
+import sys
 import tempfile
 from dataclasses import dataclass, field
 from datetime import timedelta
@@ -17,6 +18,7 @@ from pathlib import Path
 log = logging.getLogger(__name__)
 
 EXPERIMENT = "nashlab"
+PIPED_PROGRESS_SECONDS = 30.0  # between progress lines when stderr is not a terminal
 
 
 @dataclass
@@ -31,6 +33,43 @@ class FitResult:
     module: object = None
     stopped_early: str | None = None  # e.g. "max_time at step 120 of 500": the schedule did not finish
     already_done: bool = False  # a --resume whose schedule was complete: nothing was trained or changed
+
+
+def _log_progress_callback(every_seconds: float):
+    """A Lightning callback that logs one progress line (step, share, loss, steps/s, ETA) at the first step,
+    every ``every_seconds`` and at the end: what a log file or a pipe shows where a progress bar cannot (a bar
+    redraws one line with carriage returns, which a pipe turns into one endless line)."""
+    import time
+
+    import pytorch_lightning as pl
+
+    class LogProgress(pl.Callback):
+        def __init__(self):
+            self.started = self.last = None
+            self.first_step = 0
+
+        def _line(self, trainer, now):
+            step, total = trainer.global_step, trainer.max_steps
+            rate = (step - self.first_step) / max(now - self.started, 1e-9)
+            loss = trainer.callback_metrics.get("train/loss")
+            eta = f", ETA {(total - step) / rate / 60:.1f} min" if rate > 0 and total > step else ""
+            log.info("step %d/%d (%.0f%%)%s, %.1f steps/s%s", step, total, 100 * step / max(total, 1),
+                     f", train/loss {float(loss):.4g}" if loss is not None else "", rate, eta)
+
+        def on_train_start(self, trainer, pl_module):
+            self.started = self.last = time.monotonic()
+            self.first_step = trainer.global_step  # a resumed run's rate counts its own steps only
+
+        def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx):
+            now = time.monotonic()
+            if trainer.global_step == self.first_step + 1 or now - self.last >= every_seconds:
+                self.last = now
+                self._line(trainer, now)
+
+        def on_train_end(self, trainer, pl_module):
+            self._line(trainer, time.monotonic())
+
+    return LogProgress()
 
 
 def build_trainer(config, *, logger, checkpoint_dir: Path, max_time: timedelta | None = None,
@@ -48,10 +87,14 @@ def build_trainer(config, *, logger, checkpoint_dir: Path, max_time: timedelta |
                                every_n_train_steps=trainer_config.checkpoint_every_steps,
                                save_top_k=-1 if trainer_config.keep_checkpoints else 1,
                                save_last=True, auto_insert_metric_name=False)
-    bar = [TQDMProgressBar(refresh_rate=max(1, min(50, trainer_config.log_every_steps)))] if progress else []
+    # a terminal gets a bar; a pipe or a log file gets a line every 30 s
+    interactive = progress and sys.stderr.isatty()
+    bar = [TQDMProgressBar(refresh_rate=max(1, min(50, trainer_config.log_every_steps)))] if interactive else []
+    if progress and not interactive:
+        bar = [_log_progress_callback(PIPED_PROGRESS_SECONDS)]
     return pl.Trainer(
         max_steps=max_steps, max_epochs=-1, max_time=max_time, logger=logger if logger is not None else False,
-        callbacks=[periodic, *(callbacks or []), *bar], enable_progress_bar=progress, inference_mode=False,
+        callbacks=[periodic, *(callbacks or []), *bar], enable_progress_bar=interactive, inference_mode=False,
         val_check_interval=min(trainer_config.validate_every_steps, trainer_config.max_steps),
         check_val_every_n_epoch=None, num_sanity_val_steps=0, log_every_n_steps=trainer_config.log_every_steps,
         gradient_clip_val=config.optimiser.gradient_clip_norm, gradient_clip_algorithm="norm",

@@ -196,3 +196,33 @@ def test_keep_checkpoints_keeps_every_periodic_checkpoint_with_its_own_weights(k
     if keep:
         first, last = states[0]["state_dict"], states[-1]["state_dict"]
         assert any(not torch.equal(first[k], last[k]) for k in first)
+
+
+@pytest.mark.parametrize("every, lines", [(0.0, 21), (3600.0, 2)])
+def test_progress_without_a_terminal_is_log_lines_at_the_first_step_every_interval_and_the_end(
+        every, lines, workdir, caplog, monkeypatch):
+    """Under pytest stderr is not a terminal, as in a pipe or a log file: no bar, but one log line per
+    interval (with 0 s: every step), the first step's and the last."""
+    import logging
+
+    import sweeps.fit
+
+    monkeypatch.setattr(sweeps.fit, "PIPED_PROGRESS_SECONDS", every)
+    config = load_config("toy/sl", ["trainer.max_steps=20", "trainer.validate_every_steps=20",
+                                    "trainer.checkpoint_every_steps=20", "trainer.log_every_steps=5"])
+    with caplog.at_level(logging.INFO, logger="sweeps.fit"):
+        fit(config, workdir=workdir, track=False, progress=True)
+    progress = [r.getMessage() for r in caplog.records if r.getMessage().startswith("step ")]
+    assert len(progress) == lines, progress
+    assert progress[0].startswith("step 1/20 (5%)") and "steps/s" in progress[0] and "ETA" in progress[0]
+    assert progress[-1].startswith("step 20/20 (100%), train/loss ") and "ETA" not in progress[-1]
+
+
+def test_train_through_a_pipe_prints_progress_lines_not_a_bar(tmp_path):
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "service.cli", "train", "toy/sl", "--set", "trainer.max_steps=50",
+                           "--workdir", str(tmp_path)], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert "\r" not in done.stderr and "step 1/50 (2%)" in done.stderr and "step 50/50 (100%)" in done.stderr
