@@ -28,3 +28,10 @@ def write_json(path: Path, record) -> None:
     partial = path.with_suffix(".partial")
     partial.write_text(json.dumps(record, indent=2))
     partial.replace(path)
+
+
+def export_commit(root: Path, rev: str, dest: Path) -> None:
+    """The tree of commit ``rev`` of the repository at ``root``, extracted into ``dest`` (``git archive``), for
+    benchmarks that time another commit's code beside this tree's."""
+    archive = subprocess.run(["git", "-C", str(root), "archive", rev], check=True, capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)

@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from cli_steps import export_commit
 
 from games.pmp.generate import GenerationConfig, generate
 from games.pmp.solve import Solver, SolverSettings
@@ -54,8 +55,7 @@ def _timed_in(tree: str, case: int, n: int) -> float:
 def _against(rev: str, n: int, rounds: int = 2, all_types: bool = False) -> None:
     root = Path(__file__).resolve().parent.parent
     with tempfile.TemporaryDirectory() as old:
-        archive = subprocess.run(["git", "-C", str(root), "archive", rev], check=True, capture_output=True).stdout
-        subprocess.run(["tar", "-x", "-C", old], input=archive, check=True)
+        export_commit(root, rev, Path(old))
         for case, config in enumerate(_cases(n, all_types)):
             times = {"old": [], "new": []}
             for _ in range(rounds):  # alternate, so that both see the same load

@@ -365,31 +365,43 @@ class DifferentialGame(abc.ABC):
         """``V_i(T, x) = -c_i(x)``, ``[..., 2]``."""
         return -self.terminal_loss(x)
 
-    def costate_rate(self, x, costates, gamma=None, penalty_scale: float = 1.0, cost_gradient=None):
+    def costate_rate(self, x, costates, gamma=None, penalty_scale: float = 1.0, cost_gradient=None,
+                     drift_jacobian=None):
         """Pontryagin's costate equation ``dp_i/dt = -dh_i/dx = -(da/dx)^T p_i + s dq_i/dx`` at fixed controls
         (``B`` is constant, so the controls drop out), ``[..., 2, n]`` for ``x[..., n]``, ``costates[..., 2, n]``.
 
         The one statement of it: the PMP solver integrates it (numpy, from the game's analytic
         ``drift_jacobian`` and ``state_cost_derivatives``), the Pontryagin-rollout learner integrates it
-        backward along its own trajectories (torch, by autograd through ``drift`` and ``state_cost``, on any
-        device; the costates are held constant). A test checks that the two routes agree. numpy only:
-        ``cost_gradient``, the state cost's gradient at ``x`` if the caller has it (``state_cost_terms``)."""
+        backward along its own trajectories (torch, on any device, from :meth:`costate_rate_terms`; the
+        costates are held constant). A test checks that the two routes agree. ``cost_gradient`` (and, torch
+        only, ``drift_jacobian``): the costate-free factors at ``x`` if the caller has them (the PMP solver
+        from ``state_cost_terms``, the rollout learner for a whole trajectory at once)."""
         gamma = self._gamma(gamma)
         if not ops._is_torch(x):
             gq = self.state_cost_terms(x, gamma)[1] if cost_gradient is None else cost_gradient
             return -self.drift_vjp(x, costates) + penalty_scale * gq
+        if drift_jacobian is None or cost_gradient is None:
+            drift_jacobian, cost_gradient = self.costate_rate_terms(x, gamma)
+        # (da/dx)^T p_i for both players at once: row vector p_i times the Jacobian
+        return -(costates.detach() @ drift_jacobian) + penalty_scale * cost_gradient
+
+    def costate_rate_terms(self, x, gamma=None):
+        """torch: the factors of :meth:`costate_rate` that do not depend on the costates, by autograd through
+        ``drift`` and ``state_cost``: ``da/dx[..., n, n]`` and ``dq_i/dx[..., 2, n]``, no gradients. ``n + 2``
+        backward passes for any number of points (each point's drift and cost depend on that point only), so
+        a trajectory's worth of points costs what one point does."""
         import torch
 
+        gamma = self._gamma(gamma)
         with torch.enable_grad():
             y = x.detach().requires_grad_(True)
             drift, cost = self.drift(y), self.state_cost(y, gamma)
-            p = costates.detach()
-            rates = []
-            for i in range(2):
-                a_p = torch.autograd.grad((drift * p[..., i, :]).sum(), y, retain_graph=True)[0]
-                dq = torch.autograd.grad(cost[..., i].sum(), y, retain_graph=i == 0, allow_unused=True)[0]
-                rates.append(-a_p + penalty_scale * (torch.zeros_like(y) if dq is None else dq))
-        return torch.stack(rates, dim=-2)
+            n = y.shape[-1]
+            rows = [torch.autograd.grad(drift[..., j].sum(), y, retain_graph=True)[0] for j in range(n)]
+            grads = [torch.autograd.grad(cost[..., i].sum(), y, retain_graph=i == 0, allow_unused=True)[0]
+                     for i in range(2)]
+        grads = [torch.zeros_like(y) if g is None else g for g in grads]
+        return torch.stack(rows, dim=-2).detach(), torch.stack(grads, dim=-2).detach()
 
     def plans(self, t: np.ndarray, x0: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """Candidate open-loop plans ``(u_1[len(t), m_1], u_2[len(t), m_2])`` that seed the Pontryagin

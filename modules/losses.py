@@ -96,12 +96,18 @@ def pontryagin_targets(game, x: torch.Tensor, controls: list[torch.Tensor], dt: 
         terminal = game.terminal_value(terminal_x)
         costate = torch.stack([torch.autograd.grad(terminal[:, i].sum(), terminal_x, retain_graph=i == 0)[0]
                                for i in range(2)], dim=1)
+    # the costate equation is linear in the costates: its factors along the whole trajectory in one batch,
+    # and the running losses of every step, before the (sequential) backward recursion
+    jacobian, cost_gradient = game.costate_rate_terms(x, gamma)  # [N, K+1, n, n], [N, K+1, 2, n]
+    step_loss = 0.5 * (game.running_loss(x[:, :-1], controls, gamma) + game.running_loss(x[:, 1:], controls, gamma))
+
+    def rate(k, p):
+        return game.costate_rate(x[:, k], p, gamma, cost_gradient=cost_gradient[:, k], drift_jacobian=jacobian[:, k])
+
     costates, values = [costate], [terminal.detach()]
     for k in range(n_steps - 1, -1, -1):
-        late = game.costate_rate(x[:, k + 1], costates[-1], gamma)
+        late = rate(k + 1, costates[-1])
         guess = costates[-1] - dt * late
-        costates.append(costates[-1] - 0.5 * dt * (late + game.costate_rate(x[:, k], guess, gamma)))
-        held = [u[:, k] for u in controls]
-        loss = 0.5 * (game.running_loss(x[:, k], held, gamma) + game.running_loss(x[:, k + 1], held, gamma))
-        values.append(values[-1] - dt * loss)
+        costates.append(costates[-1] - 0.5 * dt * (late + rate(k, guess)))
+        values.append(values[-1] - dt * step_loss[:, k])
     return torch.stack(costates[::-1], dim=1).detach(), torch.stack(values[::-1], dim=1).detach()
