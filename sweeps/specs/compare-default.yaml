@@ -1,15 +1,17 @@
-# The default equal-budget comparison (Table I, Case 1 (a,a)): SL, SSL, HL and VH, three seeds, each cell
-# 450 s of wall-clock that includes the ground truth it trains on (SL and HL pay the recorded solver
-# seconds of their trajectories, SSL and VH pay nothing). 12 cells; with --workers 2 about an hour here.
+# The default equal-budget comparison (Table I, Case 1 (a,a)): the paper's SL, SSL, HL and VH and a fifth
+# method, Pontryagin rollouts (PR, intersection/pr-fast, no ground truth), three seeds, each cell 450 s of
+# wall-clock that includes the ground truth it trains on (SL and HL pay the recorded solver seconds of their
+# trajectories; SSL, VH and PR pay nothing). 15 cells; with --workers 2 about an hour here.
 kind: comparison
 name: compare-default
-description: SL vs SSL vs HL vs VH on Case 1 (a,a), equal wall-clock budget with ground truth charged
+description: SL vs SSL vs HL vs VH vs PR on Case 1 (a,a), equal wall-clock budget with ground truth charged
 game: intersection
 methods:
   - {label: SL, preset: intersection/sl-fast}
   - {label: SSL, preset: intersection/ssl-fast}
   - {label: HL, preset: intersection/hl-fast}
   - {label: VH, preset: intersection/vh-fast}
+  - {label: PR, preset: intersection/pr-fast}
 types: ["a,a"]
 seeds: [0, 1, 2]
 budget: {seconds: 450}

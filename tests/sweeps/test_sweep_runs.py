@@ -79,7 +79,7 @@ def test_a_pruned_trial_is_pruned_in_optuna_and_killed_in_mlflow(stores):
 
 
 def _comparison():
-    return shrink("compare-default", seeds=[0, 1])  # 4 methods x 2 seeds = 8 cells
+    return shrink("compare-default", seeds=[0, 1])  # 5 methods x 2 seeds = 10 cells
 
 
 def test_a_budget_a_cell_cannot_take_is_refused_before_any_trial(stores):
@@ -107,7 +107,7 @@ def test_comparison_with_two_workers_gives_one_complete_trial_per_cell_and_a_tab
     import pandas as pd
 
     frame = pd.read_csv(table)  # one pooled row per test set and method, both seeds in each
-    assert sorted(frame["method"].str.split().str[0]) == sorted(["SL", "SSL", "HL", "VH"] * 2)
+    assert sorted(frame["method"].str.split().str[0]) == sorted(["SL", "SSL", "HL", "VH", "PR"] * 2)
     assert set(frame["seeds"]) == {"0,1"} and set(frame["runs"]) == {2}
     # pooled over the seeds, with the per-seed spread beside it
     assert (frame["avoidable_min"] <= frame["avoidable_rate"] + 1e-12).all()

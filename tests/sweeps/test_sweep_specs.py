@@ -94,7 +94,7 @@ def test_comparison_cells_and_disjoint_sets():
     spec = load_spec("compare-default")
     assert isinstance(spec, ComparisonSpec)
     cells = spec.cells()
-    assert len(cells) == 12 and len({c["slot"] for c in cells}) == 12
+    assert len(cells) == 15 and len({c["slot"] for c in cells}) == 15  # 5 methods x 3 seeds
     raw = spec.model_dump(mode="json")
     raw["tests"][1]["seed"] = raw["data"]["seed"]
     raw["tests"][1]["domain"] = raw["data"]["domain"]
@@ -139,12 +139,12 @@ def test_enqueue_is_idempotent_and_retries_failed_cells(tmp_path):
     storage = st.open_storage(st.default_storage(tmp_path))
     spec = load_spec("compare-default")
     study = st.open_study(spec, storage)
-    assert st.enqueue_cells(study, spec.cells()) == 12
+    assert st.enqueue_cells(study, spec.cells()) == 15
     assert st.enqueue_cells(study, spec.cells()) == 0
     trial = study.ask()  # takes the first waiting cell
     study.tell(trial, state=optuna.trial.TrialState.FAIL)
     assert st.enqueue_cells(study, spec.cells()) == 1
-    assert st.counts(study)["waiting"] == 12
+    assert st.counts(study)["waiting"] == 15
 
 
 def test_a_study_of_the_same_name_with_another_spec_is_refused(tmp_path):
