@@ -2,9 +2,9 @@
 
 One step of ``intersection/pr-fast`` and ``narrow_road/pr-fast`` as their learner takes it (the batch's rollouts
 under the network's feedback, the backward costates and values, the fit, Adam), timed apart from Lightning:
-``--steps`` steps after two warm-up steps, one torch thread, process CPU seconds per step (wall-clock too; on a
-shared machine only CPU time is stable). With ``--against REV`` the same is timed in a subprocess on an export of
-that commit, alternating with this tree's, and new/old is printed per preset.
+``--steps`` steps after two warm-up steps, one torch thread, process CPU seconds per step (on a shared machine
+wall-clock is not stable; the worker's JSON has both). With ``--against REV`` the same is timed in a subprocess
+on an export of that commit, alternating with this tree's, and new/old is printed per preset.
 
     python bench/pr_step.py [--steps 20] [--rounds 2] [--against REV]
 """
@@ -26,7 +26,7 @@ PRESETS = ("intersection/pr-fast", "narrow_road/pr-fast")
 
 
 def _time_steps(preset: str, steps: int) -> dict:
-    """Seconds per step (process CPU and wall) of ``preset``'s learner, and the split of one step's parts."""
+    """Seconds per step (process CPU and wall) of ``preset``'s learner."""
     import numpy as np
     import torch
 

@@ -380,8 +380,11 @@ class DifferentialGame(abc.ABC):
         if not ops._is_torch(x):
             gq = self.state_cost_terms(x, gamma)[1] if cost_gradient is None else cost_gradient
             return -self.drift_vjp(x, costates) + penalty_scale * gq
-        if drift_jacobian is None or cost_gradient is None:
-            drift_jacobian, cost_gradient = self.costate_rate_terms(x, gamma)
+        if drift_jacobian is None:
+            drift_jacobian, own_gradient = self.costate_rate_terms(x, gamma)
+            cost_gradient = own_gradient if cost_gradient is None else cost_gradient
+        elif cost_gradient is None:
+            raise ValueError("costate_rate: drift_jacobian without cost_gradient; pass both or neither")
         # (da/dx)^T p_i for both players at once: row vector p_i times the Jacobian
         return -(costates.detach() @ drift_jacobian) + penalty_scale * cost_gradient
 

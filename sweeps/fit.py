@@ -46,19 +46,21 @@ def _log_progress_callback(every_seconds: float):
     class LogProgress(pl.Callback):
         def __init__(self):
             self.started = self.last = None
-            self.first_step = 0
+            self.first_step = self.logged_step = 0
 
-        def _line(self, trainer, now):
+        def _line(self, trainer, now, final=False):
             step, total = trainer.global_step, trainer.max_steps
+            self.logged_step = step
             rate = (step - self.first_step) / max(now - self.started, 1e-9)
             loss = trainer.callback_metrics.get("train/loss")
-            eta = f", ETA {(total - step) / rate / 60:.1f} min" if rate > 0 and total > step else ""
+            # a run stopped early (max_time, a signal) ends short of max_steps: no ETA on its last line
+            eta = f", ETA {(total - step) / rate / 60:.1f} min" if rate > 0 and total > step and not final else ""
             log.info("step %d/%d (%.0f%%)%s, %.1f steps/s%s", step, total, 100 * step / max(total, 1),
                      f", train/loss {float(loss):.4g}" if loss is not None else "", rate, eta)
 
         def on_train_start(self, trainer, pl_module):
             self.started = self.last = time.monotonic()
-            self.first_step = trainer.global_step  # a resumed run's rate counts its own steps only
+            self.first_step = self.logged_step = trainer.global_step  # a resumed run counts its own steps
 
         def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx):
             now = time.monotonic()
@@ -67,7 +69,8 @@ def _log_progress_callback(every_seconds: float):
                 self._line(trainer, now)
 
         def on_train_end(self, trainer, pl_module):
-            self._line(trainer, time.monotonic())
+            if trainer.global_step != self.logged_step:  # the last step once, not twice
+                self._line(trainer, time.monotonic(), final=True)
 
     return LogProgress()
 

@@ -4,7 +4,7 @@
 # seeds. The budget, data and test sets are compare-default's, so its uniform rows are comparable with that
 # table: each cell 450 s of wall-clock including the ground truth it trains on (HL pays the recorded solver
 # seconds of its trajectories; SSL and VH pay nothing); an adaptive cell's step rate includes its pool
-# rebuilds. 18 cells (compare-default's 12 took 39 minutes with --workers 2 on a 2-core machine).
+# rebuilds. 18 cells (compare-default's former 12, without PR, took 39 minutes with --workers 2 on a 2-core machine).
 kind: comparison
 name: compare-adaptive
 description: uniform vs residual-adaptive collocation for SSL, VH and HL on Case 1 (a,a), equal wall-clock budget

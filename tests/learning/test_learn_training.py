@@ -198,24 +198,42 @@ def test_keep_checkpoints_keeps_every_periodic_checkpoint_with_its_own_weights(k
         assert any(not torch.equal(first[k], last[k]) for k in first)
 
 
-@pytest.mark.parametrize("every, lines", [(0.0, 21), (3600.0, 2)])
+def _progress_lines(caplog, run) -> list[str]:
+    import logging
+
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="sweeps.fit"):
+        run()
+    return [r.getMessage() for r in caplog.records if r.getMessage().startswith("step ")]
+
+
+@pytest.mark.parametrize("every, lines", [(0.0, 20), (3600.0, 2)])
 def test_progress_without_a_terminal_is_log_lines_at_the_first_step_every_interval_and_the_end(
         every, lines, workdir, caplog, monkeypatch):
-    """Under pytest stderr is not a terminal, as in a pipe or a log file: no bar, but one log line per
-    interval (with 0 s: every step), the first step's and the last."""
-    import logging
+    """Where stderr is not a terminal (a pipe, a log file): no bar, but one log line per interval (with 0 s:
+    every step), the first step's and the last (once); a resumed run starts its lines at its own first step;
+    ``progress=False`` (sweep workers) logs none."""
+    import sys
 
     import sweeps.fit
 
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: False)  # also under pytest -s at a terminal
     monkeypatch.setattr(sweeps.fit, "PIPED_PROGRESS_SECONDS", every)
     config = load_config("toy/sl", ["trainer.max_steps=20", "trainer.validate_every_steps=20",
-                                    "trainer.checkpoint_every_steps=20", "trainer.log_every_steps=5"])
-    with caplog.at_level(logging.INFO, logger="sweeps.fit"):
-        fit(config, workdir=workdir, track=False, progress=True)
-    progress = [r.getMessage() for r in caplog.records if r.getMessage().startswith("step ")]
+                                    "trainer.checkpoint_every_steps=6", "trainer.log_every_steps=5"])
+    progress = _progress_lines(caplog, lambda: fit(config, workdir=workdir, track=False, progress=True))
     assert len(progress) == lines, progress
     assert progress[0].startswith("step 1/20 (5%)") and "steps/s" in progress[0] and "ETA" in progress[0]
     assert progress[-1].startswith("step 20/20 (100%), train/loss ") and "ETA" not in progress[-1]
+    half = _progress_lines(caplog, lambda: fit(config, workdir=workdir / "half", track=False, progress=True,
+                                               stop_after_steps=6))
+    assert half[-1].startswith("step 6/6 (100%)")  # the trainer's end: where stop_after_steps stops it
+    checkpoint = next((workdir / "half" / "checkpoints").rglob("step-6.ckpt"))
+    resumed = _progress_lines(caplog, lambda: fit(config, workdir=workdir / "half", track=False, progress=True,
+                                                  resume_from=str(checkpoint)))
+    assert resumed[0].startswith("step 7/20 (35%)") and resumed[-1].startswith("step 20/20 (100%)")
+    assert _progress_lines(caplog, lambda: fit(config, workdir=workdir / "quiet", track=False,
+                                               progress=False)) == []
 
 
 def test_train_through_a_pipe_prints_progress_lines_not_a_bar(tmp_path):
