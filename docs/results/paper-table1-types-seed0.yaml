@@ -1,4 +1,4 @@
-# One of the two specs behind docs/results/paper-table1-seed0.md: paper-table1 on (a,na), (na,a) and (na,na), seed 0,
+# The spec behind docs/results/paper-table1-types.md: paper-table1 on (a,na), (na,a) and (na,na), seed 0,
 # methods longest first so that two workers pack well (one session's share of Table I).
 kind: comparison
 name: paper-table1-types-seed0
