@@ -92,8 +92,11 @@ def build_trainer(config, *, logger, checkpoint_dir: Path, max_time: timedelta |
                                save_last=True, auto_insert_metric_name=False)
     # a terminal gets a bar; a pipe or a log file gets a line every 30 s
     interactive = progress and sys.stderr.isatty()
-    bar = [TQDMProgressBar(refresh_rate=max(1, min(50, trainer_config.log_every_steps)))] if interactive else []
-    if progress and not interactive:
+    if not progress:
+        bar = []
+    elif interactive:
+        bar = [TQDMProgressBar(refresh_rate=max(1, min(50, trainer_config.log_every_steps)))]
+    else:
         bar = [_log_progress_callback(PIPED_PROGRESS_SECONDS)]
     return pl.Trainer(
         max_steps=max_steps, max_epochs=-1, max_time=max_time, logger=logger if logger is not None else False,
