@@ -228,6 +228,9 @@ class MethodEntry(Frozen):
     presets_by_types: dict[str, str] = Field(default_factory=dict)
     #: extra ``--set`` overrides for this method (config paths -> values)
     overrides: dict[str, Any] = Field(default_factory=dict)
+    #: the type configurations this method runs on (a subset of the spec's ``types``); empty: all of them.
+    #: A spec that completes a table measured in parts names only the missing cells this way.
+    types: list[str] = Field(default_factory=list)
 
 
 class ComparisonSpec(_Spec):
@@ -261,6 +264,12 @@ class ComparisonSpec(_Spec):
             if stray:
                 raise ValueError(f"methods.{method.label}.presets_by_types: {stray[0]!r} is not one of types "
                                  f"{self.types}; remove it or add it to types")
+            stray = [t for t in method.types if t not in self.types]
+            if stray:
+                raise ValueError(f"methods.{method.label}.types: {stray[0]!r} is not one of types {self.types}; "
+                                 f"remove it or add it to types")
+            if len(set(method.types)) != len(method.types):
+                raise ValueError(f"methods.{method.label}.types: must be unique, got {method.types}")
         sets: dict[str, DatasetSpec] = {"data": self.data}
         if self.validation is not None:
             sets["validation"] = self.validation
@@ -274,7 +283,8 @@ class ComparisonSpec(_Spec):
     def cells(self) -> list[dict]:
         """Every (method, types, seed) cell, in a fixed order; ``slot`` names it uniquely."""
         return [{"slot": f"{m.label}|{t or '-'}|{s}", "method": m.label, "types": t, "seed": s}
-                for m in self.methods for t in (self.types or [""]) for s in self.seeds]
+                for m in self.methods for t in (self.types or [""]) if not m.types or t in m.types
+                for s in self.seeds]
 
 
 Spec = SweepSpec | ComparisonSpec

@@ -253,6 +253,26 @@ def test_a_preset_for_types_the_comparison_does_not_have_is_refused():
         parse_spec(raw)
 
 
+def test_a_method_restricted_to_some_types_runs_only_those_cells():
+    from sweeps.compare import check_cells
+
+    raw = load_spec("paper-table1").model_dump(mode="json")
+    raw["seeds"] = [0]
+    raw["methods"][0]["types"] = ["na,na"]  # SL: one pair only; the other methods on all four
+    spec = parse_spec(raw)
+    first = spec.methods[0].label
+    slots = [c["slot"] for c in spec.cells()]
+    assert [s for s in slots if s.startswith(first + "|")] == [f"{first}|na,na|0"]
+    assert len(slots) == 1 + 4 * (len(spec.methods) - 1)
+    check_cells(spec)  # every remaining cell still builds its config
+    raw["methods"][0]["types"] = ["a,b"]
+    with pytest.raises(ValueError, match=rf"methods\.{first}\.types: 'a,b' is not one of types"):
+        parse_spec(raw)
+    raw["methods"][0]["types"] = ["a,a", "a,a"]
+    with pytest.raises(ValueError, match=rf"methods\.{first}\.types: must be unique"):
+        parse_spec(raw)
+
+
 def test_a_preset_budget_trains_each_method_on_its_own_schedule(tmp_path):
     from configs import Budget, load_config
     from service.sweep_cmd import parse_budget
