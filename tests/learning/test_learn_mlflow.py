@@ -187,10 +187,16 @@ def test_evaluate_and_report_fail_within_seconds_on_an_unreachable_server(comman
     env = {k: v for k, v in _env().items() if not k.startswith("MLFLOW_HTTP_REQUEST")}  # the client's defaults
     uri = f"http://127.0.0.1:{_free_port()}"
     argv = ["--model", "0" * 32, "--initial-states", str(starts_csv)] if command == "evaluate" else []
+    # the baseline: starting a process with the libraries the command loads, on this machine now (5-13 s on a
+    # loaded 2-core machine); MLflow's own retries would add minutes (7 retries, backoff doubling from 2 s)
+    start = time.monotonic()
+    subprocess.run([sys.executable, "-c", "import service.cli, mlflow, torch, pandas, scipy"], env=env, cwd=ROOT,
+                   check=True, timeout=120)
+    startup = time.monotonic() - start
     start = time.monotonic()
     out = _cli(command, *argv, "--workdir", str(workdir), "--tracking-uri", uri, env=env, timeout=120)
     seconds = time.monotonic() - start
-    assert out.returncode == 2 and seconds < 15, (seconds, out.stderr)
+    assert out.returncode == 2 and seconds < startup + 10, (seconds, startup, out.stderr)
     assert out.stderr.count("\n") == 1 and out.stderr.startswith(
         f"nashlab {command}: error: --tracking-uri: no MLflow server answers at {uri}"), out.stderr
 
