@@ -38,6 +38,13 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+class _NoAdverts(logging.Filter):
+    """Drops Lightning's advert for its cloud logger, which it logs at every Trainer: not news to our users."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "litlogger" not in record.getMessage()
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     positional = [a for a in argv if not a.startswith("-")]
@@ -45,6 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser(positional[0] if positional and positional[0] in known else None)
     args = parser.parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.getLogger("pytorch_lightning.utilities.rank_zero").addFilter(_NoAdverts())
     # MLflow's per-artifact download bars would interleave with the commands' own output; a user's setting wins
     os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
     try:

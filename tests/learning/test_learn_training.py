@@ -244,3 +244,4 @@ def test_train_through_a_pipe_prints_progress_lines_not_a_bar(tmp_path):
                            "--workdir", str(tmp_path)], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     assert "\r" not in done.stderr and "step 1/50 (2%)" in done.stderr and "step 50/50 (100%)" in done.stderr
+    assert "litlogger" not in done.stderr  # Lightning's advert, filtered out
