@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import optuna
 import pytest
@@ -44,6 +45,20 @@ def test_the_adaptive_comparison_pairs_each_uniform_preset_with_its_adaptive_twi
         changed = {k for k in set(uniform) | set(adaptive) if uniform.get(k) != adaptive.get(k)}
         assert changed == {"name", "description", "data.adaptive", "data.adaptive.share", "data.adaptive.pool_points",
                            "data.adaptive.refresh_steps", "data.adaptive.power"}, label
+
+
+RESULT_SPECS = sorted((Path(__file__).resolve().parents[2] / "docs" / "results").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", RESULT_SPECS, ids=lambda p: p.name)
+def test_the_specs_behind_docs_results_still_load(path):
+    """A results page names the spec that made it: the spec must still run as written."""
+    spec = load_spec(str(path))
+    check_cells(spec) if spec.kind == "comparison" else check_space(spec)
+
+
+def test_docs_results_keeps_specs():
+    assert len(RESULT_SPECS) >= 3
 
 
 @pytest.mark.parametrize("name", [n for n in SHIPPED if load_spec(n).kind == "sweep"])
