@@ -54,7 +54,10 @@ RESULT_SPECS = sorted((Path(__file__).resolve().parents[2] / "docs" / "results")
 def test_the_specs_behind_docs_results_still_load(path):
     """A results page names the spec that made it: the spec must still run as written."""
     spec = load_spec(str(path))
-    check_cells(spec) if spec.kind == "comparison" else check_space(spec)
+    if spec.kind == "comparison":
+        check_cells(spec)
+    else:
+        check_space(spec)
 
 
 def test_docs_results_keeps_specs():
@@ -269,8 +272,6 @@ def test_a_preset_for_types_the_comparison_does_not_have_is_refused():
 
 
 def test_a_method_restricted_to_some_types_runs_only_those_cells():
-    from sweeps.compare import check_cells
-
     raw = load_spec("paper-table1").model_dump(mode="json")
     raw["seeds"] = [0]
     raw["methods"][0]["types"] = ["na,na"]  # SL: one pair only; the other methods on all four
