@@ -1,0 +1,17 @@
+# The spec behind part 3 of docs/results/paper-table1-types.md: paper-table1's HL, seed 0, on (na,na), the
+# last of the twelve cells beyond (a,a).
+kind: comparison
+name: paper-table1-types-seed0-hl-na-na
+description: paper-table1, seed 0, HL on (na,na)
+game: intersection
+methods:
+  - label: HL
+    preset: intersection/hl-fast
+    presets_by_types: {"na,na": intersection/hl-fast-na-na}
+types: ["na,na"]
+seeds: [0]
+budget: {preset: true}
+data: {n: 1000, domain: gt, seed: 0}
+tests:
+  - {label: gt, n: 600, domain: gt, seed: 1000, dt: 0.02}
+  - {label: xp, n: 500, domain: xp, seed: 2000, dt: 0.02}
