@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import logging
 import tempfile
+import warnings
 from pathlib import Path
 
 log = logging.getLogger(__name__)
@@ -56,6 +57,7 @@ def _plots(study, out: Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import optuna.visualization.matplotlib as ovm
+    from optuna.exceptions import ExperimentalWarning
     from optuna.trial import TrialState
 
     complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
@@ -68,7 +70,11 @@ def _plots(study, out: Path) -> list[Path]:
             study, target=(lambda t: t.values[0]) if multi else None)))
     for name, draw in jobs:
         try:
-            axes = draw()
+            with warnings.catch_warnings():
+                # Optuna marks its matplotlib plots experimental; the warning (printed with our source line at
+                # the end of every study) says nothing a user can act on.
+                warnings.simplefilter("ignore", ExperimentalWarning)
+                axes = draw()
         except (ValueError, RuntimeError, ZeroDivisionError) as exc:  # too few distinct trials for this plot
             log.info("study %s: no %s (%s)", study.study_name, name, exc)
             continue

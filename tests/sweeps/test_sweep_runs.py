@@ -180,3 +180,20 @@ def test_a_reused_dataset_is_charged_its_recorded_cost(stores):
     assert int(first.params["budget.trajectories"]) == n == first.config.data.max_trajectories
     ssl = next(c for c in spec.cells() if c["method"] == "SSL")
     assert plan_cell(spec, ssl, datasets, stores.workdir).params["budget.ground_truth_seconds"] == "0.00"
+
+
+def test_study_plots_are_drawn_without_optunas_experimental_warning(tmp_path):
+    """The parent run's plots are drawn (history and importances) and leave no warning on the console."""
+    import warnings
+
+    from sweeps.parent import _plots
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = optuna.create_study()
+    study.optimize(lambda t: t.suggest_float("x", 0.0, 1.0) ** 2, n_trials=3)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        plots = _plots(study, tmp_path)
+    assert sorted(p.name for p in plots) == ["history.png", "param_importances.png"]
+    assert all(p.stat().st_size > 0 for p in plots)
+    assert not [w for w in caught if issubclass(w.category, optuna.exceptions.ExperimentalWarning)]
