@@ -12,6 +12,7 @@ import importlib
 import logging
 import os
 import sys
+import warnings
 
 #: subcommand modules, in the order ``nashlab --help`` lists them
 COMMANDS = ("service.generate_cmd", "service.train_cmd", "service.evaluate_cmd", "service.report_cmd",
@@ -53,6 +54,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     logging.getLogger("pytorch_lightning.utilities.rank_zero").addFilter(_NoAdverts())
+    # The pinned Lightning builds torch's deprecated LeafSpec at every training step's first flatten; torch
+    # warns about Lightning's code, not ours, and nothing a user does changes it.
+    warnings.filterwarnings("ignore", message=r"`isinstance\(treespec, LeafSpec\)` is deprecated",
+                            category=FutureWarning)
     # MLflow's per-artifact download bars would interleave with the commands' own output; a user's setting wins
     os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
     try:

@@ -245,3 +245,4 @@ def test_train_through_a_pipe_prints_progress_lines_not_a_bar(tmp_path):
     assert done.returncode == 0, done.stderr
     assert "\r" not in done.stderr and "step 1/50 (2%)" in done.stderr and "step 50/50 (100%)" in done.stderr
     assert "litlogger" not in done.stderr  # Lightning's advert, filtered out
+    assert "LeafSpec" not in done.stderr  # torch's deprecation warning about Lightning's code, filtered out
