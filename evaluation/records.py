@@ -67,7 +67,9 @@ def _activation(value) -> str | None:
     if value is None:
         return None
     v = str(value).lower()
-    return "sin" if v in ("sine", "sin", "siren") else v
+    # one name for the SIREN activation, the registry's (``network.activation: sine``), which the tables order and
+    # look the paper's numbers up by
+    return "sine" if v in ("sine", "sin", "siren") else v
 
 
 def records_from_runs(runs) -> list[Record]:

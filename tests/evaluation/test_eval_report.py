@@ -217,3 +217,31 @@ def test_tables_one_and_two_print_the_published_number_beside_each_measured_cell
     assert t2.loc["Hybrid (paper)"].tolist() == ["0.00%", "19.80%", "28.70%", "0.00%", "0.40%"]
     assert t2.loc["Supervised (paper)"].tolist() == ["1.67%", "2.50%", "19.50%", "-", "-"]
     assert t2.loc["Hybrid", "Activation tanh"].startswith("0.50% [")  # measured: 3 of 600
+
+
+def test_table2_from_logged_runs_puts_sine_in_the_papers_column():
+    """The run's activation goes through its MLflow identity tags to the records: SIREN runs (``sine``) land in
+    the ``sine`` column, ordered as the paper orders it, with the paper's number beside them."""
+    from mlflow.entities import Metric, Run, RunData, RunInfo, RunTag
+
+    from configs.identity import RunIdentity
+    from configs.loader import load_config
+    from evaluation.records import records_from_runs
+    from evaluation.tables import table2
+
+    def run(activation, avoidable):
+        config = load_config("intersection/ssl-fast", [f"network.activation={activation}"])
+        tags = RunIdentity.from_config(config).to_tags()
+        info = RunInfo(run_id=f"ssl-{activation}", experiment_id="0", user_id="", status="FINISHED", start_time=0,
+                       end_time=1, lifecycle_stage="active", run_name=f"ssl-{activation}")
+        metrics = [Metric(f"eval/gt/{k}", v, 0, 0) for k, v in
+                   {"n_starts": 600, "collisions": avoidable, "avoidable_collisions": avoidable}.items()]
+        return Run(info, RunData(metrics=metrics, tags=[RunTag(k, v) for k, v in
+                                                        {**tags, "eval/gt/label": "gt"}.items()]))
+
+    records = records_from_runs([run("gelu", 492), run("sine", 493), run("relu", 490)])
+    assert sorted(r.activation for r in records) == ["gelu", "relu", "sine"]
+    t2 = table2(records).display.set_index("Method")
+    assert list(t2.columns) == ["Activation relu", "Activation sine", "Activation gelu"]
+    assert t2.loc["Self-supervised (paper)"].tolist() == ["84.00%", "84.70%", "-"]
+    assert t2.loc["Self-supervised", "Activation sine"].startswith("82.17% [")
