@@ -3,8 +3,9 @@
 # reference's and `hl-fast`'s HL use L2; the paper's main results name L1); each on its full `fast` schedule
 # (budget: preset, the paper's protocol), tested on the same 600 X_GT starts as Table I. The tanh column and
 # HL's L2 cell are paper-table1's (a,a) runs: `nashlab paper` reports both specs together. One seed:
-# 10 cells, about 2.5 CPU-hours here; rerunning resumes. (The sweeps table2-activation and table2-boundary-norm
-# search the same axes at an equal step budget, scored on a validation set; they do not fill Table II.)
+# 10 cells, about 5 CPU-hours here (HL and SL 35-40 minutes a cell, SSL 5-7); rerunning resumes. (The
+# sweeps table2-activation and table2-boundary-norm search the same axes at an equal step budget, scored
+# on a validation set; they do not fill Table II.)
 kind: comparison
 name: paper-table2
 description: Table II, Case 1 (a,a), activations relu/sine/gelu x HL/SL/SSL and HL's L1 boundary norm
