@@ -1,8 +1,9 @@
 # Table II of the paper: Case 1 (a,a), X_GT, avoidable collisions of HL, SL and SSL with the activations relu,
 # sine (the paper's "sin", SIREN) and gelu (named in its text), and of HL with the L1 boundary norm (the
-# reference's and `hl-fast`'s HL use L2; the paper's main results name L1); each on its full `fast` schedule
-# (budget: preset, the paper's protocol), tested on the same 600 X_GT starts as Table I. The tanh column and
-# HL's L2 cell are paper-table1's (a,a) runs: `nashlab paper` reports both specs together. One seed:
+# reference's and `hl-fast`'s HL use L2; the paper's Table II uses L1 for its activation columns, so HL's
+# activation cells here use L1 too, and HL-L1 is their tanh cell); each on its full `fast` schedule
+# (budget: preset, the paper's protocol), tested on the same 600 X_GT starts as Table I. SL's and SSL's tanh
+# cells and HL's L2 cell are paper-table1's (a,a) runs: `nashlab paper` reports both specs together. One seed:
 # 10 cells, about 5 CPU-hours here (HL and SL 35-40 minutes a cell, SSL 5-7); rerunning resumes. (The
 # sweeps table2-activation and table2-boundary-norm search the same axes at an equal step budget, scored
 # on a validation set; they do not fill Table II.)
@@ -11,9 +12,9 @@ name: paper-table2
 description: Table II, Case 1 (a,a), activations relu/sine/gelu x HL/SL/SSL and HL's L1 boundary norm
 game: intersection
 methods:
-  - {label: HL-relu, preset: intersection/hl-fast, overrides: {network.activation: relu}}
-  - {label: HL-sine, preset: intersection/hl-fast, overrides: {network.activation: sine}}
-  - {label: HL-gelu, preset: intersection/hl-fast, overrides: {network.activation: gelu}}
+  - {label: HL-relu, preset: intersection/hl-fast, overrides: {network.activation: relu, method.boundary_norm: l1}}
+  - {label: HL-sine, preset: intersection/hl-fast, overrides: {network.activation: sine, method.boundary_norm: l1}}
+  - {label: HL-gelu, preset: intersection/hl-fast, overrides: {network.activation: gelu, method.boundary_norm: l1}}
   - {label: SL-relu, preset: intersection/sl-fast, overrides: {network.activation: relu}}
   - {label: SL-sine, preset: intersection/sl-fast, overrides: {network.activation: sine}}
   - {label: SL-gelu, preset: intersection/sl-fast, overrides: {network.activation: gelu}}
