@@ -1,6 +1,7 @@
 # Value hardening, Case 2, with the changes intersection/vh-fast had at 12 000 steps (50 gamma levels 0.001 -> 5
 # of 240 steps, 2 048 collocation points, 33 at t = T; cosine learning rate 1e-3 -> 1e-5; one CPU thread).
-# Not tuned on Case 2; Case 1 needed 960 steps a level (`--steps 48000` here gives that; not measured on Case 2).
+# Not tuned on Case 2; Case 1 needed 960 steps a level (`--steps 48000` here gives that; on Case 2 it still
+# collides on 91.17% of the test starts, seed 0, against 99.5-100% at 240 a level).
 extends: narrow_road/vh-reference
 description: VH, narrow road, fast schedule for a 2-core CPU
 method:
