@@ -63,6 +63,9 @@ def _plots(study, out: Path) -> list[Path]:
     complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
     plots = []
     multi = len(study.directions) > 1
+    if not complete:  # an empty history (every trial failed or pruned) is a blank plot and two warnings
+        log.info("study %s: no plots (no trial completed)", study.study_name)
+        return plots
     jobs = [("pareto_front.png", lambda: ovm.plot_pareto_front(study))] if multi else \
         [("history.png", lambda: ovm.plot_optimization_history(study))]
     if len(complete) >= 2 and any(t.params for t in complete):

@@ -197,3 +197,24 @@ def test_study_plots_are_drawn_without_optunas_experimental_warning(tmp_path):
     assert sorted(p.name for p in plots) == ["history.png", "param_importances.png"]
     assert all(p.stat().st_size > 0 for p in plots)
     assert not [w for w in caught if issubclass(w.category, optuna.exceptions.ExperimentalWarning)]
+
+
+def test_a_study_with_no_complete_trial_draws_no_plot_and_warns_nothing(tmp_path):
+    """Every trial failed: no blank history plot, and neither Optuna's nor matplotlib's legend warning."""
+    import warnings
+
+    from sweeps.parent import _plots
+
+    optuna.logging.set_verbosity(optuna.logging.ERROR)
+    study = optuna.create_study()
+
+    def failing(trial):
+        trial.suggest_float("x", 0.0, 1.0)
+        raise RuntimeError("diverged")
+
+    study.optimize(failing, n_trials=2, catch=(RuntimeError,))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        plots = _plots(study, tmp_path)
+    assert plots == [] and not list(tmp_path.glob("*.png"))
+    assert not caught, [str(w.message) for w in caught]
