@@ -50,6 +50,23 @@ def ensure_parent_run(tracking_uri: str, experiment: str, study, spec) -> str:
     return run.info.run_id
 
 
+def _objective_names(study) -> list[str]:
+    """The study's objectives as the spec names them (``value_mae``, ...); ``objective_K`` where it names none."""
+    named = [o.get("metric") for o in study.user_attrs.get("spec", {}).get("objectives") or []]
+    if len(named) == len(study.directions) and all(named):
+        return named
+    return [f"objective_{k}" for k in range(len(study.directions))]
+
+
+def _lower_is_better(study, k: int):
+    """Objective ``k`` of a trial, negated where the study maximises it: importance evaluators with a target
+    rank the parameters that make the target low."""
+    from optuna.study import StudyDirection
+
+    sign = -1.0 if study.directions[k] == StudyDirection.MAXIMIZE else 1.0
+    return lambda trial: sign * trial.values[k]
+
+
 def _plots(study, out: Path) -> list[Path]:
     """Optuna's history, parameter-importance and Pareto-front plots as PNG files (those that apply)."""
     import matplotlib
@@ -69,14 +86,20 @@ def _plots(study, out: Path) -> list[Path]:
     jobs = [("pareto_front.png", lambda: ovm.plot_pareto_front(study))] if multi else \
         [("history.png", lambda: ovm.plot_optimization_history(study))]
     if len(complete) >= 2 and any(t.params for t in complete):
-        jobs.append(("param_importances.png", lambda: ovm.plot_param_importances(
-            study, target=(lambda t: t.values[0]) if multi else None)))
+        if multi:  # one plot per objective, from the spec's metric names
+            jobs += [(f"param_importances_{name}.png", lambda k=k, name=name: ovm.plot_param_importances(
+                study, target=_lower_is_better(study, k), target_name=name))
+                for k, name in enumerate(_objective_names(study))]
+        else:  # Optuna reads the study's direction itself
+            jobs.append(("param_importances.png", lambda: ovm.plot_param_importances(study)))
     for name, draw in jobs:
         try:
             with warnings.catch_warnings():
                 # Optuna marks its matplotlib plots experimental; the warning (printed with our source line at
                 # the end of every study) says nothing a user can act on.
                 warnings.simplefilter("ignore", ExperimentalWarning)
+                # with a target, PED-ANOVA ranks the parameters that make it low, and says so: ours are signed so
+                warnings.filterwarnings("ignore", message=".*importances of params to achieve low `target`")
                 axes = draw()
         except (ValueError, RuntimeError, ZeroDivisionError) as exc:  # too few distinct trials for this plot
             log.info("study %s: no %s (%s)", study.study_name, name, exc)

@@ -218,3 +218,33 @@ def test_a_study_with_no_complete_trial_draws_no_plot_and_warns_nothing(tmp_path
         plots = _plots(study, tmp_path)
     assert plots == [] and not list(tmp_path.glob("*.png"))
     assert not caught, [str(w.message) for w in caught]
+
+
+def test_a_multi_objective_study_plots_each_objectives_importances_the_right_way_up(tmp_path):
+    """One importance plot per objective, named by the spec's metric; a maximised objective's importances are
+    those of making it high: there only x decides the best trials (y decides the worst ones)."""
+    import warnings
+
+    from sweeps.parent import _lower_is_better, _plots
+
+    optuna.logging.set_verbosity(optuna.logging.ERROR)
+    study = optuna.create_study(directions=["minimize", "maximize"], sampler=optuna.samplers.RandomSampler(0))
+    study.set_user_attr("spec", {"objectives": [{"metric": "value_mae"}, {"metric": "score"}]})
+
+    def objectives(trial):
+        x, y = trial.suggest_float("x", 0.0, 1.0), trial.suggest_float("y", 0.0, 1.0)
+        return (x - 0.5) ** 2, 10 * max(0.0, x - 0.8) + 1e-3 * y
+
+    study.optimize(objectives, n_trials=80)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        best = optuna.importance.get_param_importances(study, target=_lower_is_better(study, 1))
+        worst = optuna.importance.get_param_importances(study, target=lambda t: t.values[1])
+    assert best["x"] > best["y"] and worst["y"] > worst["x"]  # the sign decides which parameter matters
+    assert _lower_is_better(study, 0)(study.trials[0]) == study.trials[0].values[0]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        plots = _plots(study, tmp_path)
+    assert sorted(p.name for p in plots) == ["param_importances_score.png", "param_importances_value_mae.png",
+                                             "pareto_front.png"]
+    assert not [str(w.message) for w in caught if "target" in str(w.message)]
