@@ -22,6 +22,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import optuna
 import pandas as pd
 from optuna.trial import TrialState
@@ -71,11 +72,10 @@ def prepare_datasets(spec, workdir: Path, jobs: int) -> dict[str, str]:
 
 
 # ------------------------------------------------------------------------------------ progress
-def progress(study: optuna.Study, spec, started: float) -> str:
-    """``done / running / pruned / failed``, the best value so far and an ETA."""
+def progress(study: optuna.Study, spec, now: float | None = None) -> str:
+    """``done / running / pruned / failed``, the best value so far and an ETA (:func:`eta_seconds`)."""
     c = st.counts(study)
     total = len(spec.cells()) if isinstance(spec, ComparisonSpec) else spec.trials
-    finished = c["complete"] + c["pruned"]
     line = (f"{spec.kind} {spec.name}: {c['complete']}/{total} complete, {c['running']} running, "
             f"{c['pruned']} pruned, {c['failed']} failed")
     if isinstance(spec, SweepSpec) and c["complete"]:
@@ -83,10 +83,58 @@ def progress(study: optuna.Study, spec, started: float) -> str:
             line += f"; best {study.best_value:.4g} (trial {study.best_trial.number})"
         else:
             line += f"; Pareto front {len(study.best_trials)} trials"
-    if finished and finished < total:
-        eta = (time.time() - started) / finished * (total - finished)
-        line += f"; ETA {eta / 60:.0f} min"
+    eta = eta_seconds(study, spec, now)
+    if eta is not None:
+        seconds, untimed = eta
+        line += f"; ETA {seconds / 60:.0f} min"
+        if untimed:
+            line += f" ({', '.join(untimed)} not yet timed: counted at the others' mean)"
     return line
+
+
+def eta_seconds(study: optuna.Study, spec, now: float | None = None) -> tuple[float, list[str]] | None:
+    """Seconds until the last trial ends and the methods whose cost is a guess; None before a trial has
+    finished (nothing to go by) and once all have.
+
+    Each unfinished trial is taken to last as long as the finished ones did on average (for a comparison, the
+    finished cells of its own method, since a spec mixes 12 000- and 120 000-step schedules; a method with
+    none yet, named in the second item, at the mean of all), less what a running one has run already; that
+    work is shared by the trials running now (the workers at work). The elapsed time divided by the trials
+    finished, as this was before, counts cells run side by side as if run one after another."""
+    now = time.time() if now is None else now
+    trials = [t for t in study.get_trials(deepcopy=False) if not t.user_attrs.get("surplus")]
+    finished = [t for t in trials if t.state in (TrialState.COMPLETE, TrialState.PRUNED)
+                and t.datetime_start is not None and t.datetime_complete is not None]
+    if not finished:
+        return None
+    comparison = isinstance(spec, ComparisonSpec)
+
+    def method(t):
+        return t.user_attrs.get("cell", {}).get("method") if comparison else None
+
+    seconds: dict = {}
+    for t in finished:
+        seconds.setdefault(method(t), []).append((t.datetime_complete - t.datetime_start).total_seconds())
+    overall = float(np.mean([x for xs in seconds.values() for x in xs]))
+
+    def mean(label) -> float:
+        return float(np.mean(seconds[label])) if label in seconds else overall
+
+    running = [t for t in trials if t.state == TrialState.RUNNING and t.datetime_start is not None]
+    work = sum(max(0.0, mean(method(t)) - (now - t.datetime_start.timestamp())) for t in running)
+    if comparison:
+        ended = {t.user_attrs.get("slot") for t in finished}
+        under_way = ended | {t.user_attrs.get("slot") for t in running}
+        waiting = [c["method"] for c in spec.cells() if c["slot"] not in under_way]
+        work += sum(mean(label) for label in waiting)
+        left = [c["method"] for c in spec.cells() if c["slot"] not in ended]
+    else:
+        left = [None] * max(0, spec.trials - len(finished))
+        work += mean(None) * max(0, len(left) - len(running))
+    if not left:
+        return None
+    untimed = sorted({label for label in left if label is not None and label not in seconds})
+    return work / max(1, len(running)), untimed
 
 
 def remaining(study: optuna.Study, spec) -> int:
@@ -143,7 +191,6 @@ def launch(spec, stores: Stores, *, workers: int = 1, threads: int | None = None
     # recorded (sweeps.worker), so it never finds a launched comparison with no cells and leaves
     study.set_user_attr(DATASETS_ATTR, datasets)
     parent = ensure_parent_run(stores.tracking_uri, stores.experiment, study, spec)
-    started = time.time()
     if not remaining(study, spec):
         report(f"{spec.name}: nothing left to run")
     elif workers == 0:  # launched only: workers elsewhere pull it; rerunning this afterwards writes the summary
@@ -157,8 +204,8 @@ def launch(spec, stores: Stores, *, workers: int = 1, threads: int | None = None
     for _ in range(1 + st.MAX_RETRY):  # a round more when a dead worker's cells were put back
         if not _has_work(study, spec):
             break
-        _run_workers(spec, stores, study, storage, workers, threads, report, started, poll_seconds)
-    report(progress(study, spec, started))
+        _run_workers(spec, stores, study, storage, workers, threads, report, poll_seconds)
+    report(progress(study, spec))
     summary = trials_summary(study)
     done = remaining(study, spec) == 0
     runs = [r for r in summary.get("mlflow_run_id", pd.Series(dtype=str)).dropna().tolist()]
@@ -183,12 +230,12 @@ def _requeue(study: optuna.Study, storage, stores: Stores) -> None:
     st.reap(study, storage, stores.tracking_uri)
 
 
-def _run_workers(spec, stores: Stores, study, storage, workers: int, threads, report, started, poll_seconds) -> None:
+def _run_workers(spec, stores: Stores, study, storage, workers: int, threads, report, poll_seconds) -> None:
     procs = [subprocess.Popen(worker_command(stores, spec.name, threads), preexec_fn=die_with_parent,
                               env={**os.environ, "PYTHONUNBUFFERED": "1"}) for _ in range(workers)]
     try:
         while any(p.poll() is None for p in procs):
-            report(progress(study, spec, started))
+            report(progress(study, spec))
             _requeue(study, storage, stores)
             time.sleep(poll_seconds)
     except KeyboardInterrupt:
