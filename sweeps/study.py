@@ -24,6 +24,7 @@ import json
 import logging
 import re
 import time
+import warnings
 from pathlib import Path
 
 import optuna
@@ -71,7 +72,15 @@ def heartbeat_interval(grace_period: int) -> int:
 
 
 def _rdb(url: str, grace_period: int):
-    from optuna.storages import RDBStorage
+    from optuna.storages import RDBStorage as _RDBStorage
+
+    def RDBStorage(*args, **kw):  # noqa: N802 (Optuna's class, wrapped)
+        # heartbeats are how a killed worker's trial is found (sweeps/worker.py); Optuna still calls the
+        # argument experimental and says so on every worker's console, about a choice the user did not make
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=".*heartbeat_interval",
+                                    category=optuna.exceptions.ExperimentalWarning)
+            return _RDBStorage(*args, **kw)
 
     # stale trials are failed and retried by reap(), not by Optuna's callback: one retry rule for every store
     kwargs = dict(engine_kwargs={"pool_pre_ping": True}, heartbeat_interval=heartbeat_interval(grace_period),

@@ -248,3 +248,19 @@ def test_a_multi_objective_study_plots_each_objectives_importances_the_right_way
     assert sorted(p.name for p in plots) == ["param_importances_score.png", "param_importances_value_mae.png",
                                              "pareto_front.png"]
     assert not [str(w.message) for w in caught if "target" in str(w.message)]
+
+
+def test_opening_a_postgresql_study_store_warns_nothing(postgres_url):
+    """Heartbeats (how a killed worker's trial is found) are Optuna-experimental; every worker opening the
+    store would print that warning about a choice the user did not make."""
+    import warnings
+
+    from sweeps.study import open_storage
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        storage = open_storage(postgres_url, grace_period=8)
+    interval = storage.get_heartbeat_interval()
+    storage.engine.dispose()
+    assert interval == 2
+    assert not [str(w.message) for w in caught if issubclass(w.category, optuna.exceptions.ExperimentalWarning)]
