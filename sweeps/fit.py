@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import sys
 import tempfile
+import warnings
 from dataclasses import dataclass, field
 from datetime import timedelta
 from pathlib import Path
@@ -205,7 +206,11 @@ def _train(trainer, learner, datamodule, config, checkpoint_dir: Path, resume, s
     if config.trainer.cpu_threads is not None:
         torch.set_num_threads(config.trainer.cpu_threads)
     try:
-        trainer.fit(learner, datamodule=datamodule, ckpt_path=str(resume.path) if resume else None)
+        with warnings.catch_warnings():
+            # Lightning cannot see that the batches are functions of the global step (the datamodule keeps no
+            # iterator state), so it calls a mid-epoch resume unreliable; it is exact (tests/learning prove it)
+            warnings.filterwarnings("ignore", message=".*your dataloader is not resumable")
+            trainer.fit(learner, datamodule=datamodule, ckpt_path=str(resume.path) if resume else None)
         with torch.enable_grad():
             metrics = learner.validation_metrics(datamodule.validation_batch(learner.device))
     finally:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from datetime import timedelta
 
 import pytest
@@ -34,7 +35,11 @@ def test_resume_from_a_mid_run_checkpoint_gives_the_uninterrupted_weights(preset
     killed = fit(config, workdir=tmp_path / "killed", track=False, progress=False, stop_after_steps=6)
     mid_run = killed.checkpoint.parent / "step-4.ckpt"  # the periodic checkpoint written inside the loop
     assert torch.load(mid_run, weights_only=False)["global_step"] == 4
-    resumed = fit(config, workdir=tmp_path / "resumed", track=False, progress=False, resume_from=str(mid_run))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        resumed = fit(config, workdir=tmp_path / "resumed", track=False, progress=False, resume_from=str(mid_run))
+    # the resume is exact (below), so Lightning's "not resumable ... unreliable results" must not be shown
+    assert not [str(w.message) for w in caught if "not resumable" in str(w.message)]
     assert whole.steps == resumed.steps == 10
     expected = torch.load(whole.checkpoint, weights_only=False)
     got = torch.load(resumed.checkpoint, weights_only=False)
