@@ -125,9 +125,9 @@ def eta_seconds(study: optuna.Study, spec, now: float | None = None) -> tuple[fl
     if comparison:
         ended = {t.user_attrs.get("slot") for t in finished}
         under_way = ended | {t.user_attrs.get("slot") for t in running}
-        waiting = [c["method"] for c in spec.cells() if c["slot"] not in under_way]
-        work += sum(mean(label) for label in waiting)
-        left = [c["method"] for c in spec.cells() if c["slot"] not in ended]
+        cells = spec.cells()
+        work += sum(mean(c["method"]) for c in cells if c["slot"] not in under_way)
+        left = [c["method"] for c in cells if c["slot"] not in ended]
     else:
         left = [None] * max(0, spec.trials - len(finished))
         work += mean(None) * max(0, len(left) - len(running))

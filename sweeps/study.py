@@ -71,22 +71,23 @@ def heartbeat_interval(grace_period: int) -> int:
     return max(1, int(grace_period) // 4)
 
 
+def _rdb_storage(url: str, **kwargs):
+    from optuna.storages import RDBStorage
+
+    # heartbeats are how a killed worker's trial is found (sweeps/worker.py); Optuna still calls the argument
+    # experimental and says so on every worker's console, about a choice the user did not make
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*heartbeat_interval",
+                                category=optuna.exceptions.ExperimentalWarning)
+        return RDBStorage(url, **kwargs)
+
+
 def _rdb(url: str, grace_period: int):
-    from optuna.storages import RDBStorage as _RDBStorage
-
-    def RDBStorage(*args, **kw):  # noqa: N802 (Optuna's class, wrapped)
-        # heartbeats are how a killed worker's trial is found (sweeps/worker.py); Optuna still calls the
-        # argument experimental and says so on every worker's console, about a choice the user did not make
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message=".*heartbeat_interval",
-                                    category=optuna.exceptions.ExperimentalWarning)
-            return _RDBStorage(*args, **kw)
-
     # stale trials are failed and retried by reap(), not by Optuna's callback: one retry rule for every store
     kwargs = dict(engine_kwargs={"pool_pre_ping": True}, heartbeat_interval=heartbeat_interval(grace_period),
                   grace_period=int(grace_period))
     if not url.startswith("postgresql"):
-        return RDBStorage(url, **kwargs)
+        return _rdb_storage(url, **kwargs)
     import psycopg
 
     plain = re.sub(r"^postgresql\+\w+://", "postgresql://", url)
@@ -94,7 +95,7 @@ def _rdb(url: str, grace_period: int):
         with psycopg.connect(plain, connect_timeout=5) as conn:
             conn.execute("SELECT pg_advisory_lock(%s)", (_ADVISORY_LOCK,))
             try:
-                return RDBStorage(url, **kwargs)
+                return _rdb_storage(url, **kwargs)
             finally:
                 conn.execute("SELECT pg_advisory_unlock(%s)", (_ADVISORY_LOCK,))
     except psycopg.OperationalError as exc:
