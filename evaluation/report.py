@@ -44,6 +44,9 @@ class ReportSettings:
     runs: tuple[str, ...] | None = None
     belief: bool = True
     belief_methods: tuple[str, ...] | None = None  # every method with all four type pairs by default
+    #: Table III acts with these models (files, run ids, ``models:/`` URIs; see :func:`belief_models`) instead
+    #: of the store's runs; with them the store may be missing or hold no evaluated run (Table III only)
+    belief_models: tuple[str, ...] | None = None
     belief_starts: np.ndarray | None = field(default=None, compare=False)
     belief_n: int = 150
     belief_seed: int = 0
@@ -112,7 +115,10 @@ def build_report(tracking_uri: str, out, settings: ReportSettings | None = None,
 
     Refused before anything is created: an unreachable tracking server, a missing sqlite store, an ``out``
     that holds anything but an earlier report, no evaluated run (or a ``settings.runs`` id that does not exist
-    or is not evaluated). ``field`` names the flag that chose the store in those messages. Returns
+    or is not evaluated), given Table III models that do not make a table (:func:`belief_models`). With
+    ``settings.belief_models`` a missing sqlite store or one without evaluated runs is accepted: the report is
+    then Table III alone, not logged to MLflow when there is no store. ``field`` names the flag that chose the
+    store in those messages. Returns
     ``{"tables": {name: Table}, "files": [paths], "report_run_id": id | None}``; the report run's tag
     ``nashlab.runs`` lists (JSON) the training runs it tabulates.
     RUNNING runs whose process died are marked FAILED first.
@@ -123,13 +129,21 @@ def build_report(tracking_uri: str, out, settings: ReportSettings | None = None,
 
     settings = settings or ReportSettings()
     out = Path(out)
+    given = bool(settings.belief and settings.belief_models)
     check_tracking_uri(tracking_uri)  # an unreachable server fails here, in seconds
-    check_store(tracking_uri, field)
+    # with given Table III models a missing embedded store is no error: the report is Table III alone, and
+    # nothing is created there
+    use_store = not (given and tracking_uri.startswith("sqlite:///")
+                     and not Path(tracking_uri.removeprefix("sqlite:///")).is_file())
+    if use_store or settings.runs:
+        check_store(tracking_uri, field)
     check_report_dir(out)
-    reap_dead_runs(tracking_uri)  # a killed training's run is FAILED before the runs are read
-    client = MlflowClient(tracking_uri=tracking_uri)
-    runs = search_all_runs(client, settings.experiments)
-    runs = [r for r in runs if r.data.tags.get("nashlab.kind") != "report"]
+    client, runs, records = None, [], []
+    if use_store:
+        reap_dead_runs(tracking_uri)  # a killed training's run is FAILED before the runs are read
+        client = MlflowClient(tracking_uri=tracking_uri)
+        runs = search_all_runs(client, settings.experiments)
+        runs = [r for r in runs if r.data.tags.get("nashlab.kind") != "report"]
     if settings.runs:
         wanted = set(settings.runs)
         missing = sorted(wanted - {r.info.run_id for r in runs})
@@ -143,23 +157,32 @@ def build_report(tracking_uri: str, out, settings: ReportSettings | None = None,
             first = unevaluated[0]
             raise ValueError(f"--run: run {', '.join(unevaluated)} exists but has not been evaluated; run "
                              f"`nashlab evaluate --model {first} --test DIR` first")
-    if not records:
+    if not records and not given:
         raise ValueError(f"{field}: no run in {tracking_uri} has been evaluated (no eval/... metrics); run "
                          "`nashlab evaluate --model RUN_ID --test DIR` first")
+    scratch = Path(tempfile.mkdtemp(prefix="nashlab-report-"))
+    belief_given = None
+    if given:  # loaded (and refused) before anything is written
+        belief_given = belief_models(settings.belief_models, tracking_uri if use_store else None, scratch,
+                                     settings.belief_methods)
+    if not records:
+        log.info("report: no evaluated run in %s; the report is Table III of the given models",
+                 tracking_uri if use_store else "(no store)")
     out.mkdir(parents=True, exist_ok=True)
     tables = {t.name: t for t in (table1(records), table2(records), table4(records), *game_tables(records))
-              if t is not None}
+              if t is not None} if records else {}
     files: list[Path] = []
-    scratch = Path(tempfile.mkdtemp(prefix="nashlab-report-"))
 
-    if settings.belief:
+    if belief_given is not None:
+        tables["table3"] = _table3(*belief_given, settings)
+    elif settings.belief:
         t3 = _belief_table(client, records, settings, scratch)
         if t3 is not None:
             tables["table3"] = t3
     for name in sorted(tables):
         files += tables[name].write(out)
 
-    if settings.figures:
+    if settings.figures and records:
         files += _figures(client, runs, records, out, scratch, make_game)
     md = [REPORT_HEADING, ""]
     for name in sorted(tables):
@@ -169,7 +192,9 @@ def build_report(tracking_uri: str, out, settings: ReportSettings | None = None,
     files.append(out / "report.md")
 
     run_id = None
-    if settings.log_to_mlflow:
+    if settings.log_to_mlflow and client is None:
+        log.info("report: no MLflow store at %s; the report is not logged", tracking_uri)
+    if settings.log_to_mlflow and client is not None:
         exp = client.get_experiment_by_name(settings.report_experiment)
         # a tracking server keeps the artifacts itself (mlflow-artifacts:), so its UI shows them
         local = tracking_uri.startswith(("sqlite:", "file:"))
@@ -184,18 +209,22 @@ def build_report(tracking_uri: str, out, settings: ReportSettings | None = None,
         run_id = run.info.run_id
         client.set_tag(run_id, "mlflow.runName", f"report-{run_id[:6]}")
         client.log_text(run_id, tabulated, "runs.json")
+        if belief_given is not None:
+            client.log_text(run_id, json.dumps(list(settings.belief_models)), "belief_models.json")
         for p in files:
             client.log_artifact(run_id, str(p))
         client.set_terminated(run_id)
     return {"tables": tables, "files": files, "report_run_id": run_id}
 
 
-def _belief_table(client, records, settings: ReportSettings, scratch: Path) -> Table | None:
-    from evaluation.belief import BeliefSettings, table3
-    from evaluation.closed_loop import autograd_costates
-    from games.registry import make_game
+PAIRS = (("a", "a"), ("a", "na"), ("na", "a"), ("na", "na"))
 
-    pairs = [("a", "a"), ("a", "na"), ("na", "a"), ("na", "na")]
+
+def _belief_table(client, records, settings: ReportSettings, scratch: Path) -> Table | None:
+    """Table III acting with the value models of the store's runs: per method, the representative run of each
+    of the four type pairs (a method without all four is left out, logged)."""
+    from evaluation.closed_loop import autograd_costates
+
     names = sorted({r.game for r in records if "table3" in r.paper_tables})
     if not names:
         return None
@@ -207,7 +236,7 @@ def _belief_table(client, records, settings: ReportSettings, scratch: Path) -> T
     oracles_by_method = {}
     for method in methods:
         oracles = {}
-        for pair in pairs:
+        for pair in PAIRS:
             cell = [r for r in case1 if r.method == method and tuple(r.types) == pair]
             if not cell:
                 break
@@ -216,14 +245,72 @@ def _belief_table(client, records, settings: ReportSettings, scratch: Path) -> T
             if path is None:
                 break
             oracles[pair] = autograd_costates(_load_module(path))
-        if len(oracles) == len(pairs):
+        if len(oracles) == len(PAIRS):
             oracles_by_method[method] = oracles
         else:
             log.info("table3: %s lacks a value model for some type pair; left out", method)
     if not oracles_by_method:
         log.info("table3: no method has value models for all four type pairs; Table III skipped")
         return None
-    game = make_game(names[0])
+    return _table3(names[0], oracles_by_method, settings)
+
+
+def belief_models(specs, tracking_uri: str | None, scratch: Path,
+                  methods: tuple[str, ...] | None = None) -> tuple[str, dict]:
+    """The game and ``{method: {type pair: oracle}}`` of explicitly given models (``--belief-model``).
+
+    ``specs`` are anything ``nashlab evaluate --model`` takes (exported files, run ids, ``models:/`` URIs);
+    each must carry its nashlab identity (game, type pair, method). Given models are the user's choice, so
+    every inconsistency is refused rather than dropped: no identity, two games, a game without Table III,
+    two models of one method and type pair, a method short of a type pair, a ``methods`` name none has.
+    """
+    from evaluation.closed_loop import autograd_costates
+    from evaluation.models import load_model
+    from games.registry import make_game
+
+    loaded: dict[str, dict[tuple[str, ...], object]] = {}
+    sources: dict[tuple[str, tuple[str, ...]], str] = {}
+    games: dict[str, str] = {}
+    for k, spec in enumerate(specs):
+        model = load_model(spec, tracking_uri, download_dir=scratch / f"belief-{k}")
+        info = model.info
+        if info.identity is None or not info.method or not info.types:
+            raise ValueError(f"--belief-model: {spec} carries no nashlab identity (its method and type pair are "
+                             "unknown); give the value_model.pt that `nashlab train` exported, or its run id")
+        games.setdefault(info.game, spec)
+        pair = tuple(info.types)
+        if (info.method, pair) in sources:
+            raise ValueError(f"--belief-model: {sources[info.method, pair]} and {spec} are both {info.method} on "
+                             f"({','.join(pair)}); give one model a method and type pair")
+        sources[info.method, pair] = spec
+        loaded.setdefault(info.method, {})[pair] = autograd_costates(model.module)
+    if len(games) > 1:
+        raise ValueError(f"--belief-model: the models are of different games ({', '.join(sorted(games))}); "
+                         "Table III is one game's")
+    (game_name,) = games
+    if "table3" not in getattr(type(make_game(game_name)), "paper_tables", ()):
+        raise ValueError(f"--belief-model: {game_name} has no incomplete-information table (Table III is "
+                         "Case 1's, the intersection)")
+    if methods:
+        unknown = [m for m in methods if m not in loaded]
+        if unknown:
+            raise ValueError(f"--belief-methods: no given model is {', '.join(unknown)} (given: "
+                             f"{', '.join(sorted(loaded))})")
+        loaded = {m: loaded[m] for m in methods}
+    for method, oracles in loaded.items():
+        missing = [",".join(p) for p in PAIRS if p not in oracles]
+        if missing:
+            raise ValueError(f"--belief-model: {method} has no model of type pair {', '.join(missing)}; Table III "
+                             "needs all four of a method")
+    order = {m: i for i, m in enumerate(PAPER_ORDER)}
+    return game_name, dict(sorted(loaded.items(), key=lambda kv: (order.get(kv[0], len(order)), kv[0])))
+
+
+def _table3(game_name: str, oracles_by_method: dict, settings: ReportSettings) -> Table:
+    from evaluation.belief import BeliefSettings, table3
+    from games.registry import make_game
+
+    game = make_game(game_name)
     starts = settings.belief_starts
     if starts is None:
         starts = game.sample("gt", settings.belief_n, np.random.default_rng(settings.belief_seed))

@@ -20,6 +20,8 @@ log = logging.getLogger(__name__)
 def run(args) -> int:
     from evaluation.report import ReportSettings, build_report  # torch, pandas, MLflow: only when it runs
 
+    if args.no_belief and args.belief_model:
+        raise ValueError("--belief-model: given with --no-belief, which skips Table III; drop one of them")
     if args.threads:
         import torch
 
@@ -38,7 +40,8 @@ def run(args) -> int:
         experiments=tuple(args.experiment) if args.experiment else None,
         runs=tuple(args.run) if args.run else None, belief=not args.no_belief,
         belief_methods=tuple(m.strip() for m in args.belief_methods.split(",")) if args.belief_methods else None,
-        belief_starts=starts, belief_n=args.belief_n, belief_seed=args.belief_seed, figures=not args.no_figures,
+        belief_models=tuple(args.belief_model) if args.belief_model else None, belief_starts=starts,
+        belief_n=args.belief_n, belief_seed=args.belief_seed, figures=not args.no_figures,
         log_to_mlflow=not args.no_log, artifact_location=default_artifact_root(workdir))
     out = Path(args.out) if args.out else workdir / "report"
     result = build_report(tracking_uri, out, settings, field=field)
@@ -64,6 +67,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="only these training runs (default: every evaluated run)")
     p.add_argument("--no-belief", action="store_true", help="skip Table III (incomplete information)")
     p.add_argument("--belief-methods", help="methods for Table III, e.g. HL,SL (default: all with four type pairs)")
+    p.add_argument("--belief-model", action="extend", nargs="+", metavar="MODEL",
+                   help="Table III acts with these models (value_model.pt files, run ids or models:/ URIs, each "
+                        "carrying its method and type pair; all four pairs of a method) instead of the store's "
+                        "runs; with them no evaluated run (or store) is needed")
     p.add_argument("--belief-starts", help="CSV of the Table III starts (d1,v1,d2,v2; default: --belief-n from X_GT)")
     p.add_argument("--belief-n", type=int, default=150, help="Table III starts sampled from X_GT (default 150)")
     p.add_argument("--belief-seed", type=int, default=0, help="seed of those starts (default 0)")

@@ -245,3 +245,93 @@ def test_table2_from_logged_runs_puts_sine_in_the_papers_column():
     assert list(t2.columns) == ["Activation relu", "Activation sine", "Activation gelu"]
     assert t2.loc["Self-supervised (paper)"].tolist() == ["84.00%", "84.70%", "-"]
     assert t2.loc["Self-supervised", "Activation sine"].startswith("82.17% [")
+
+
+PAIRS = (("a", "a"), ("a", "na"), ("na", "a"), ("na", "na"))
+
+
+def _exported(tmp_path, method="hybrid", pairs=PAIRS, seed0=0, sub="exported"):
+    """Four exported value_model.pt files (tiny nets, one a type pair) as `nashlab train` writes them."""
+    game = make_game("intersection")
+    folder = tmp_path / sub
+    folder.mkdir(exist_ok=True)
+    return [save_model(tiny_model(game, seed=seed0 + k), folder / f"{method}-{'_'.join(p)}.pt",
+                       identity(types=",".join(p), method=method, boundary_norm="l1"))
+            for k, p in enumerate(pairs)]
+
+
+def test_table3_from_exported_models_equals_table3_from_the_same_models_in_runs(tracking_uri, tmp_path):
+    """`--belief-model` files give the very table the store's runs of the same models give."""
+    from mlflow.tracking import MlflowClient
+
+    from evaluation.records import Record
+    from evaluation.report import ReportSettings, _belief_table, _table3, belief_models
+
+    files = _exported(tmp_path)
+    client = MlflowClient(tracking_uri=tracking_uri)
+    exp = client.create_experiment("pairs", artifact_location=(tmp_path / "a").as_uri())
+    records = []
+    for path, pair in zip(files, PAIRS):
+        run = client.create_run(exp, tags=identity(types=",".join(pair), method="hybrid").to_tags())
+        client.log_artifact(run.info.run_id, str(path), artifact_path="model")  # named hybrid-*.pt: found by walking
+        records.append(Record(run_id=run.info.run_id, label="gt", game="intersection", types=pair, method="HL",
+                              activation="tanh", boundary_norm="L1", seed="0", metrics={}))
+    settings = ReportSettings(belief_n=4)
+    game_name, oracles = belief_models([str(p) for p in reversed(files)], None, tmp_path / "s1")
+    assert game_name == "intersection" and list(oracles) == ["HL"] and set(oracles["HL"]) == set(PAIRS)
+    from_files = _table3(game_name, oracles, settings)
+    # the runs hold the files under another name than value_model.pt, so copy them as the runs' artifact
+    for path, rec in zip(files, records):
+        folder = tmp_path / "as-run" / rec.run_id / "model"
+        folder.mkdir(parents=True)
+        target = folder / "value_model.pt"
+        target.write_bytes(path.read_bytes())
+        client.log_artifact(rec.run_id, str(target), artifact_path="model")
+    from_runs = _belief_table(client, records, settings, tmp_path / "s2")
+    pd.testing.assert_frame_equal(from_files.numbers, from_runs.numbers)
+    assert from_files.display.equals(from_runs.display)
+
+
+def test_report_cli_with_belief_models_and_no_store_writes_table3_only(tmp_path, capsys):
+    files = _exported(tmp_path) + _exported(tmp_path, method="supervised", seed0=10)
+    workdir = tmp_path / "never-trained"
+    out = tmp_path / "report"
+    rc = main(["report", "--workdir", str(workdir), "--out", str(out), "--belief-n", "3",
+               "--belief-model", *map(str, files)])
+    captured = capsys.readouterr()
+    assert rc == 0, captured.err
+    assert sorted(p.name for p in out.iterdir()) == ["report.md", "table3.csv", "table3.md", "table3.tex"]
+    assert not (workdir / "mlflow.db").exists()  # nothing created where nothing was trained
+    header = next(line for line in (out / "table3.md").read_text().splitlines() if line.startswith("|"))
+    assert "Hybrid" in header and "Supervised" in header and header.index("Hybrid") < header.index("Supervised")
+    numbers = pd.read_csv(out / "table3.csv")
+    assert set(numbers["method"]) == {"HL", "SL"} and set(numbers["n"]) == {3}
+    assert "Hybrid (paper)" in captured.out
+
+
+@pytest.mark.parametrize("case, message", [
+    ("missing pair", "HL has no model of type pair na,na"),
+    ("duplicate", "are both HL on (a,na)"),
+    ("no identity", "carries no nashlab identity"),
+    ("unknown method", "--belief-methods: no given model is VH"),
+    ("no belief", "--belief-model: given with --no-belief"),
+])
+def test_report_refuses_belief_models_that_make_no_table(tmp_path, capsys, case, message):
+    files = _exported(tmp_path)
+    extra = []
+    if case == "missing pair":
+        files = files[:3]
+    elif case == "duplicate":
+        extra = _exported(tmp_path, pairs=(("a", "na"),), sub="again")
+    elif case == "no identity":
+        extra = [save_model(tiny_model(make_game("intersection")), tmp_path / "anonymous.pt")]
+    args = ["report", "--workdir", str(tmp_path / "w"), "--out", str(tmp_path / "r"),
+            "--belief-model", *map(str, files + extra)]
+    if case == "unknown method":
+        args += ["--belief-methods", "HL,VH"]
+    if case == "no belief":
+        args += ["--no-belief"]
+    rc = main(args)
+    assert rc == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()  # refused before anything is written
