@@ -1,7 +1,8 @@
 """Ground-truth throughput: trajectories per second per core, against baselines measured in this run.
 
-For Case 1 (a,a) and Case 2 it solves the same starts (a) with nashlab's solver as shipped and (b) with
-the same solver but scipy's finite-difference Jacobians (the reference's way), and prints the ratio;
+For Case 1 (a,a) and Case 2 it solves the same starts (a) with nashlab's solver as shipped (the starts side
+by side, as ``generate`` solves a shard; also timed one by one, "1-by-1") and (b) with the same solver but
+scipy's finite-difference Jacobians (the reference's way), and prints the ratio;
 then it times `generate` with --jobs 1 and --jobs 2 on the same configuration and prints the speed-up.
 Machines here are noisy: only the ratios within one run are meaningful. ``--against REV`` also times the
 solver of another commit (an export of it, in subprocesses alternating with this tree's, on the same
@@ -29,10 +30,17 @@ from games.pmp.generate import GenerationConfig, generate
 from games.pmp.solve import Solver, SolverSettings
 
 
-def _solve_all(config: GenerationConfig, starts: np.ndarray, settings: SolverSettings) -> tuple[float, float]:
+def _solve_all(config: GenerationConfig, starts: np.ndarray, settings: SolverSettings,
+               width: int | None = None) -> tuple[float, float]:
+    """Seconds per start and the converged fraction: the starts solved as ``generate`` solves a shard (side by
+    side, ``Solver.solve_many``; ``width`` 1: one by one); a tree without ``solve_many`` solves one by one."""
     solver = Solver(config.build_game(), settings)
+    many = getattr(solver, "solve_many", None)
     t0 = time.perf_counter()
-    ok = sum(solver.solve(x).converged for x in starts)
+    if many is None:
+        ok = sum(solver.solve(x).converged for x in starts)
+    else:
+        ok = sum(r.converged for r in (many(starts) if width is None else many(starts, width=width)))
     return (time.perf_counter() - t0) / len(starts), ok / len(starts)
 
 
@@ -69,7 +77,8 @@ def _against(rev: str, n: int, rounds: int = 2, all_types: bool = False) -> None
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--n", type=int, default=24, help="starts per case for the shipped solver and the jobs test")
+    ap.add_argument("--n", type=int, default=96, help="starts per case for the shipped solver and --against (per-start "
+                    "times vary 5x: 24 starts hold two of the slowest Case 2 starts and read about 25%% slow)")
     ap.add_argument("--n-fd", type=int, default=6, help="starts per case for the finite-difference baseline")
     ap.add_argument("--n-jobs", type=int, default=64, help="starts per case for the --jobs scaling test "
                     "(worker start-up costs about 2 s, so small runs do not scale)")
@@ -85,14 +94,17 @@ def main() -> None:
         config = _cases(args.n, all_types=True)[args.worker]
         print(json.dumps({"seconds": _solve_all(config, config.starts(), config.solver)[0]}))
         return
-    print(f"{'case':24s} {'s/traj':>8s} {'conv':>6s} {'FD s/traj':>10s} {'FD conv':>8s} {'speed-up':>9s}")
+    print(f"{'case':24s} {'s/traj':>8s} {'conv':>6s} {'1-by-1':>8s} {'FD s/traj':>10s} {'FD conv':>8s} "
+          f"{'speed-up':>9s}")
     for config in cases:
         starts = config.starts()
         shipped, conv = _solve_all(config, starts, config.solver)
+        alone, _ = _solve_all(config, starts, config.solver, width=1)  # the same solutions, one start at a time
         fd_settings = dataclasses.replace(config.solver, analytic_jacobians=False)
         fd, fd_conv = _solve_all(config, starts[:args.n_fd], fd_settings)
         name = f"{config.game} {','.join(config.game_params.get('types', ()))}"
-        print(f"{name:24s} {shipped:8.3f} {conv:6.0%} {fd:10.3f} {fd_conv:8.0%} {fd / shipped:8.1f}x", flush=True)
+        print(f"{name:24s} {shipped:8.3f} {conv:6.0%} {alone:8.3f} {fd:10.3f} {fd_conv:8.0%} {fd / shipped:8.1f}x",
+              flush=True)
     if args.against:
         _against(args.against, args.n, all_types=args.all_types)
     for config in ([] if args.skip_jobs else cases):

@@ -39,9 +39,12 @@ def solve_sample(name: str, n: int, progress: int = 0, sample: int | None = None
     config = GenerationConfig(game=game, game_params=params, n=sample or n, seed=SEED)
     solver = Solver(config.build_game(), config.solver)
     rows, t0 = [], time.perf_counter()
-    for x0 in config.starts()[:n]:
-        r = solver.solve(x0)
-        rows.append({"x0": x0.tolist(), "chosen": r.chosen.strategy if r.chosen else None,
+    starts = config.starts()[:n]
+    many = getattr(solver, "solve_many", None)  # as generate solves a shard; an older tree: one by one
+    results = (r for k in range(0, n, config.shard_size) for r in
+               (many(starts[k:k + config.shard_size]) if many else map(solver.solve, starts[k:k + config.shard_size])))
+    for r in results:
+        rows.append({"x0": r.x0.tolist(), "chosen": r.chosen.strategy if r.chosen else None,
                      "values": r.chosen.values.tolist() if r.chosen else None,
                      "equilibria": sorted([e.strategy, *e.values.tolist()] for e in r.equilibria)})
         if progress and len(rows) % progress == 0 and len(rows) < n:

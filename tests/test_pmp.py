@@ -331,3 +331,80 @@ def test_same_equilibria_as_the_recorded_solver(config):
     rows, _ = bench.solve_sample(config, n, sample=recorded["sample"])
     assert recorded["seed"] == bench.SEED
     assert bench.compare(recorded["rows"][:n], rows, rtol=1e-6) == []
+
+
+# ---------------------------------------------------------------- starts solved side by side (run_batched)
+def _outcome(r):
+    """Everything a start's result says, for exact comparison."""
+    return (r.converged, r.attempts, dict(r.failures),
+            [(e.strategy, e.values.tolist(), e.sol.x.tolist(), e.sol.y.tolist(), e.sol.niter) for e in r.equilibria],
+            r.chosen.strategy if r.chosen else None)
+
+
+@pytest.mark.parametrize("name, params, settings, calls_ratio", [
+    ("narrow_road", {}, SolverSettings(), 0.5),
+    ("intersection", {"types": ("a", "na")}, SolverSettings(), 0.5),
+    # continuation and homotopy stages: requests of several penalty scales (separate groups) pending at once
+    ("narrow_road", {}, SolverSettings(strategies=("homotopy", "planned"), continuation_scales=(0.3, 1.0)), 0.75),
+])
+def test_starts_side_by_side_give_exactly_the_solutions_one_by_one(name, params, settings, calls_ratio):
+    game = make_game(name, **params)
+    starts = game.sample("gt", 7, np.random.default_rng(5))
+    alone = [Solver(game, settings).solve(x0) for x0 in starts]
+    calls = {"fun": 0}
+    fun = PMPSystem.fun
+
+    def counted(self, t, y):
+        calls["fun"] += 1
+        return fun(self, t, y)
+
+    try:
+        PMPSystem.fun = counted
+        together = Solver(game, settings).solve_many(starts, width=4)
+        side_by_side = calls["fun"]
+        calls["fun"] = 0
+        [Solver(game, settings).solve(x0) for x0 in starts]
+    finally:
+        PMPSystem.fun = fun
+    assert [_outcome(r) for r in together] == [_outcome(r) for r in alone]  # bit for bit, every equilibrium
+    assert all(r.seconds > 0 for r in together)
+    assert side_by_side < calls_ratio * calls["fun"]  # the rates of several starts evaluated in one call
+
+
+def test_neighbour_strategy_solves_one_start_after_the_other():
+    """``neighbour`` reads the previous start's solution: solve_many keeps the order (one at a time)."""
+    game = make_game("intersection")
+    settings = SolverSettings(strategies=("neighbour", "consistent"))
+    starts = game.sample("gt", 4, np.random.default_rng(2))
+    sequential = Solver(game, settings)
+    alone = [sequential.solve(x0) for x0 in starts]
+    together = Solver(game, settings).solve_many(starts, width=4)
+    assert [_outcome(r) for r in together] == [_outcome(r) for r in alone]
+    assert any(e.strategy == "neighbour" for r in together for e in r.equilibria)
+
+
+def test_batched_requests_are_answered_in_groups_and_none_waits_forever():
+    from games.pmp.collocation import run_batched
+
+    calls, finished = [], []
+
+    def doubled(t, y):
+        calls.append(y.shape[1])
+        return 2 * y
+
+    def steps(name, key, n):
+        y = np.full((1, 3), float(len(name)))
+        for _ in range(n):
+            y = yield (key, doubled, np.zeros(y.shape[1]), y)
+        finished.append(name)
+        return name, y[0, 0]
+
+    gens = [steps(f"a{k}", "a", 30) for k in range(5)] + [steps("b", "b", 3)]
+    out = run_batched(gens, width=6, max_wait=4)
+    assert [r for r, _ in out] == [(f"a{k}", 2 * 2.0**30) for k in range(5)] + [("b", 2.0**3)]
+    assert finished[0] == "b"  # served every max_wait rounds, not after the five others are done
+    assert max(calls) == 15 and len(calls) <= 30 + 3  # the five "a" solves: one call of 5 x 3 columns a round
+    # width 2: at most two pending at once, and the others start as those finish
+    calls.clear()
+    out = run_batched((steps(f"c{k}", "a", 2) for k in range(5)), width=2)
+    assert [r for r, _ in out] == [(f"c{k}", 8.0) for k in range(5)] and max(calls) == 6

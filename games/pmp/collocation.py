@@ -18,18 +18,24 @@ statuses. Three things differ, none of which changes an iterate beyond floating-
 
 Only ``fun(x, y)``, ``bc(ya, yb)`` and their exact Jacobians are supported (no unknown parameters, no
 singular term). ``tests/test_pmp.py`` checks that it returns scipy's solution (mesh, iterations, status).
+
+Several solves side by side: :func:`bvp_steps` is the solver as a generator that yields every evaluation of
+``fun`` and ``fun_jac`` it needs, and :func:`run_batched` answers the pending evaluations of several solves
+(e.g. the starts of one shard) by one call on their columns side by side. The Pontryagin rates are computed
+column by column, so every solve gets the numbers it would get alone (tested bit for bit); what is shared is
+numpy's per-call cost, which dominates at these sizes (Case 2's rates: about 70 microseconds for 50 columns,
+140 for 800). The banded factorisation and solves stay per solve, and they get slower with more solves in
+flight (profiled with eight: ``dgbtrs`` 54 to 150 microseconds; each Case 2 matrix is about 1 MB, beyond
+this machine's 512 KB L2): of 1, 2, 4, 6, 8 and 16 side by side, six was the fastest here (``Solver.solve_many``'s
+default).
 """
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
-from scipy.integrate._bvp import (
-    TERMINATION_MESSAGES,
-    BVPResult,
-    collocation_fun,
-    create_spline,
-    modify_mesh,
-)
+from scipy.integrate._bvp import TERMINATION_MESSAGES, BVPResult, create_spline, modify_mesh
 from scipy.linalg import lapack
 
 
@@ -130,25 +136,32 @@ def _collocation_blocks(h, df_dy, df_dy_middle):
     return dphi_0, dphi_1
 
 
+def _collocation_fun(y, x, h, fun):
+    """scipy's ``collocation_fun`` (its formulas) as evaluation requests: yields ``fun``'s two requests."""
+    f = yield fun + (x, y)
+    y_middle = (0.5 * (y[:, 1:] + y[:, :-1]) - 0.125 * h * (f[:, 1:] - f[:, :-1]))
+    f_middle = yield fun + (x[:-1] + 0.5 * h, y_middle)
+    col_res = y[:, 1:] - y[:, :-1] - h / 6 * (f[:, :-1] + f[:, 1:] + 4 * f_middle)
+    return col_res, y_middle, f, f_middle
+
+
 def _solve_newton(m, h, x, fun, bc, fun_jac, bc_jac, y, band, bvp_tol, bc_tol):
     """scipy's ``solve_newton`` (its constants and logic), with the banded factorisation; also returns the
-    collocation quantities at the returned ``y``."""
+    collocation quantities at the returned ``y``. ``fun`` and ``fun_jac`` are requests ``(key, function)``:
+    every evaluation is yielded (see :func:`bvp_steps`)."""
     K = y.shape[0]
     tol_r = 2 / 3 * h * 5e-2 * bvp_tol
     max_njev, max_iter, sigma, tau, n_trial = 4, 8, 0.2, 0.5, 4
     x_middle = x[:-1] + 0.5 * h
 
-    def col_fun(y):
-        return collocation_fun(lambda t, z, _: fun(t, z), y, None, x, h)
-
-    col_res, y_middle, f, f_middle = col_fun(y)
+    col_res, y_middle, f, f_middle = yield from _collocation_fun(y, x, h, fun)
     bc_res = bc(y[:, 0], y[:, -1])
     res = band.order(col_res, bc_res)
     njev, singular, recompute_jac = 0, False, True
     for _ in range(max_iter):
         if recompute_jac:
             # the nodes and the midpoints in one call (every column is computed on its own: the same numbers)
-            df_dy = fun_jac(np.concatenate((x, x_middle)), np.concatenate((y, y_middle), axis=1))
+            df_dy = yield fun_jac + (np.concatenate((x, x_middle)), np.concatenate((y, y_middle), axis=1))
             dphi_0, dphi_1 = _collocation_blocks(h, df_dy[..., :m], df_dy[..., m:])
             dbc_dya, dbc_dyb = bc_jac(y[:, 0], y[:, -1])
             njev += 1
@@ -162,7 +175,7 @@ def _solve_newton(m, h, x, fun, bc, fun_jac, bc_jac, y, band, bvp_tol, bc_tol):
         alpha = 1
         for trial in range(n_trial + 1):
             y_new = y - alpha * y_step
-            col_res, y_middle, f, f_middle = col_fun(y_new)
+            col_res, y_middle, f, f_middle = yield from _collocation_fun(y_new, x, h, fun)
             bc_res = bc(y_new[:, 0], y_new[:, -1])
             res = band.order(col_res, bc_res)
             step_new = band.solve(LU, res)
@@ -185,13 +198,13 @@ def _solve_newton(m, h, x, fun, bc, fun_jac, bc_jac, y, band, bvp_tol, bc_tol):
 
 def _rms_residuals(fun, sol, x, h, r_middle, f_middle):
     """scipy's ``estimate_rms_residuals`` (5-point Lobatto quadrature of the relative residuals), its two
-    Lobatto points of every interval evaluated together (one call of ``fun`` and of the spline each for
-    values and slopes instead of two: the same numbers, every column is computed on its own)."""
+    Lobatto points of every interval evaluated together (one request of ``fun`` and one call of the spline
+    each for values and slopes instead of two: the same numbers, every column is computed on its own)."""
     x_middle = x[:-1] + 0.5 * h
     s = 0.5 * h * (3 / 7) ** 0.5
     k = len(x_middle)
     xs = np.concatenate((x_middle + s, x_middle - s))
-    f = fun(xs, sol(xs))
+    f = yield fun + (xs, sol(xs))
     r = sol(xs, 1) - f
     r /= 1 + np.abs(f)
     r = np.sum(r * r, axis=0)
@@ -200,11 +213,92 @@ def _rms_residuals(fun, sol, x, h, r_middle, f_middle):
     return (0.5 * (32 / 45 * r_middle + 49 / 90 * (r[:k] + r[k:]))) ** 0.5
 
 
+def run_batched(steps, width: int = 1, max_wait: int = 4) -> list:
+    """Run :func:`bvp_steps` generators (any iterable of them), up to ``width`` at a time, answering their
+    requests together: the pending requests of equal key (the same function, e.g. one game's Pontryagin
+    rates for many starts) are evaluated by one call on their columns side by side, then split. The
+    functions act column by column, so each solve sees the numbers it would alone; numpy's per-call cost
+    (several microseconds an operation, on arrays of a few hundred columns) is paid once per group instead
+    of once per solve. Each round answers the largest group and any group that has waited ``max_wait`` rounds.
+    Returns the generators' results in order, each with its seconds: its own steps' time plus its share (by
+    columns) of the grouped calls.
+    """
+    steps = iter(steps)
+    results, seconds, pending, active = [], [], {}, {}
+
+    def advance(i, value):
+        t0 = time.perf_counter()
+        try:
+            pending[i] = active[i].send(value)
+        except StopIteration as stop:
+            results[i] = stop.value
+            del active[i]
+            pending.pop(i, None)
+        seconds[i] += time.perf_counter() - t0
+
+    def refill():
+        while len(active) < width:
+            gen = next(steps, None)
+            if gen is None:
+                return
+            i = len(results)
+            results.append(None)
+            seconds.append(0.0)
+            active[i] = gen
+            advance(i, None)
+
+    refill()
+    waited: dict[int, int] = {}
+    while pending:
+        groups: dict = {}
+        for i, request in pending.items():
+            groups.setdefault(request[0], []).append(i)
+        # the largest group, and any that waited max_wait rounds: the others wait, so that the solves' requests
+        # line up (a waiting group grows as the solves answered meanwhile reach the same kind of request)
+        largest = max(groups.values(), key=len)
+        serve = [idx for idx in groups.values() if idx is largest or max(waited.get(i, 0) for i in idx) >= max_wait]
+        for idx in groups.values():
+            for i in idx:
+                waited[i] = 0 if any(idx is g for g in serve) else waited.get(i, 0) + 1
+        for idx in serve:
+            requests = [pending[i] for i in idx]
+            function = requests[0][1]
+            t0 = time.perf_counter()
+            if len(requests) == 1:
+                values = [function(requests[0][2], requests[0][3])]
+                columns = [1.0]
+            else:
+                sizes = [len(r[2]) for r in requests]
+                value = function(np.concatenate([r[2] for r in requests]),
+                                 np.concatenate([r[3] for r in requests], axis=1))
+                values = np.split(value, np.cumsum(sizes)[:-1], axis=-1)
+                columns = np.array(sizes) / sum(sizes)
+            spent = time.perf_counter() - t0
+            for i, v, share in zip(idx, values, columns):
+                seconds[i] += spent * share
+                advance(i, v)
+        refill()
+    return list(zip(results, seconds))
+
+
 def solve_bvp_separated(fun, bc, x, y, *, fun_jac, bc_jac, n_left: int, tol: float = 1e-3,
                         bc_tol: float | None = None, max_nodes: int = 1000) -> BVPResult:
     """``scipy.integrate.solve_bvp(fun, bc, x, y, fun_jac=..., bc_jac=..., tol=..., bc_tol=..., max_nodes=...)``
     for boundary conditions whose first ``n_left`` components depend on ``y(a)`` only and the rest on
     ``y(b)`` only (checked at every Jacobian); returns the same result object."""
+    return run_batched([bvp_steps(fun, bc, x, y, fun_jac=fun_jac, bc_jac=bc_jac, n_left=n_left, tol=tol,
+                                  bc_tol=bc_tol, max_nodes=max_nodes)])[0][0]
+
+
+def bvp_steps(fun, bc, x, y, *, fun_jac, bc_jac, n_left: int, tol: float = 1e-3, bc_tol: float | None = None,
+              max_nodes: int = 1000, batch_key=None):
+    """:func:`solve_bvp_separated` as a generator, for :func:`run_batched`: every evaluation of ``fun`` and
+    ``fun_jac`` is yielded as a request ``(key, function, t, y)`` and answered with its value (``bc`` and
+    ``bc_jac`` are called directly); returns the ``BVPResult``. Requests of equal ``key`` may be answered
+    together: ``batch_key`` names what ``fun`` computes (solves of equal ``batch_key`` must have the same
+    ``fun`` and ``fun_jac``; None: this solve's own)."""
+    key = id(fun) if batch_key is None else batch_key
+    fun, fun_jac = ((key, "fun"), fun), ((key, "jac"), fun_jac)
     x = np.asarray(x, dtype=float)
     y = np.asarray(y, dtype=float)
     K = y.shape[0]
@@ -218,13 +312,13 @@ def solve_bvp_separated(fun, bc, x, y, *, fun_jac, bc_jac, n_left: int, tol: flo
     while True:
         m = x.shape[0]
         band = _BandedJacobian(K, m, n_left)  # views of _band_pattern's cached index arrays
-        y, singular, (col_res, f, f_middle, bc_res) = _solve_newton(m, h, x, fun, bc, fun_jac, bc_jac, y, band,
-                                                                    tol, bc_tol)
+        y, singular, (col_res, f, f_middle, bc_res) = yield from _solve_newton(m, h, x, fun, bc, fun_jac, bc_jac,
+                                                                               y, band, tol, bc_tol)
         iteration += 1
         max_bc_res = np.max(abs(bc_res))
         r_middle = 1.5 * col_res / h
         sol = create_spline(y, f, x, h)
-        rms_res = _rms_residuals(fun, sol, x, h, r_middle, f_middle)
+        rms_res = yield from _rms_residuals(fun, sol, x, h, r_middle, f_middle)
         if singular:
             status = 2
             break

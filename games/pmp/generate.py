@@ -119,10 +119,9 @@ def solve_shard(config: GenerationConfig, index: int, starts: np.ndarray, first_
     columns = ds.column_names(game)
     rows, outcomes = [], []
     with threadpool_limits(1):
-        for k, x0 in enumerate(starts):
-            tid = first_id + k
-            ts = time.perf_counter()
-            result = solver.solve(x0)
+        results = solver.solve_many(starts)  # side by side: the same solutions as one by one, cheaper
+        for k, (x0, result) in enumerate(zip(starts, results)):
+            tid, ts = first_id + k, time.perf_counter()
             outcome = {"traj_id": tid, "x0": [float(v) for v in x0], "converged": result.converged,
                        "attempts": result.attempts, "n_equilibria": len(result.equilibria),
                        "equilibria": [{"strategy": e.strategy, "V1": float(e.values[0]), "V2": float(e.values[1])}
@@ -136,7 +135,7 @@ def solve_shard(config: GenerationConfig, index: int, starts: np.ndarray, first_
                 outcome["collides"] = bool(np.any(game.collides(result.chosen.sol.sol(fine)[:game.state_dim].T)))
             else:
                 outcome["reason"] = "; ".join(f"{s}: {m}" for s, m in result.failures.items()) or "no strategy ran"
-            outcome["seconds"] = time.perf_counter() - ts
+            outcome["seconds"] = result.seconds + (time.perf_counter() - ts)  # its solve, then its rows
             outcomes.append(outcome)
     data = np.concatenate(rows) if rows else np.empty((0, len(columns)))
     frame = pd.DataFrame(data, columns=columns)

@@ -24,6 +24,11 @@ builder; all use ``scipy.integrate.solve_bvp`` with the exact Jacobians of :mod:
 Among the converged solutions (solver status 0: collocation residuals below ``tol`` and boundary
 residuals below ``bc_tol``) the one with the largest ``V_1(0) + V_2(0)`` is chosen (the reference's rule);
 every distinct equilibrium found is reported with the strategy that found it.
+
+``Solver.solve_many`` solves several starts side by side (``generate`` hands it a shard): each start's
+portfolio runs as a generator of evaluation requests and their Pontryagin rates and Jacobians are evaluated
+together (:func:`games.pmp.collocation.run_batched`); the solutions are bit for bit those of one start at a
+time, only cheaper.
 """
 
 from __future__ import annotations
@@ -37,7 +42,7 @@ from scipy.integrate import solve_bvp
 from games.base import DifferentialGame
 from games.pmp.bvp import PMPSystem
 from games.pmp.choices import STRATEGIES
-from games.pmp.collocation import solve_bvp_separated
+from games.pmp.collocation import bvp_steps, run_batched
 
 
 @dataclass(frozen=True)
@@ -94,6 +99,8 @@ class StartResult:
     equilibria: list[Equilibrium] = field(default_factory=list)
     attempts: int = 0
     failures: dict[str, str] = field(default_factory=dict)
+    #: CPU seconds of this start (solved beside others: its own steps and its share of the shared calls)
+    seconds: float = 0.0
 
     @property
     def converged(self) -> bool:
@@ -144,16 +151,15 @@ class Solver:
         self._previous = None  # (x0, sol) of the last converged start
 
     def _bvp(self, system: PMPSystem, t, y):
+        """One solve, a generator of evaluation requests (games.pmp.collocation.bvp_steps); returns the result.
+        Solves of one game at one penalty scale share ``batch_key``: their evaluations can be answered together."""
         s = self.settings
-        with warnings.catch_warnings(), np.errstate(all="ignore"):
-            warnings.simplefilter("ignore")
-            bc_tol = s.bc_tol if s.bc_tol is not None else s.tol
-            if s.analytic_jacobians:  # scipy's solver with a banded Newton matrix (games.pmp.collocation)
-                return solve_bvp_separated(system.fun, system.bc, t, y, fun_jac=system.fun_jac,
-                                           bc_jac=system.bc_jac, n_left=system.n_left, tol=s.tol,
-                                           bc_tol=bc_tol, max_nodes=s.max_nodes)
-            return solve_bvp(system.fun, system.bc, t, y, tol=s.tol, bc_tol=bc_tol, max_nodes=s.max_nodes,
-                             verbose=0)
+        bc_tol = s.bc_tol if s.bc_tol is not None else s.tol
+        if s.analytic_jacobians:  # scipy's solver with a banded Newton matrix (games.pmp.collocation)
+            return (yield from bvp_steps(system.fun, system.bc, t, y, fun_jac=system.fun_jac, bc_jac=system.bc_jac,
+                                         n_left=system.n_left, tol=s.tol, bc_tol=bc_tol, max_nodes=s.max_nodes,
+                                         batch_key=(id(self.game), system.gamma, system.scale)))
+        return solve_bvp(system.fun, system.bc, t, y, tol=s.tol, bc_tol=bc_tol, max_nodes=s.max_nodes, verbose=0)
 
     def _accept(self, sol, result: StartResult, strategy: str) -> bool:
         result.attempts += 1
@@ -178,14 +184,14 @@ class Solver:
         k = self.settings.early_stop
         return k > 0 and len(result.equilibria) >= k
 
-    def _continue(self, result: StartResult, name: str, x0, scales, first_guess) -> None:
+    def _continue(self, result: StartResult, name: str, x0, scales, first_guess):
         """Solve along increasing penalty scales, each stage warm-started from the previous one."""
         t = y = sol = None
         for scale in scales:
             stage = PMPSystem(self.game, x0, penalty_scale=scale)
             if y is None:
                 t, y = first_guess(stage)
-            sol = self._bvp(stage, t, y)
+            sol = yield from self._bvp(stage, t, y)
             if sol.status != 0:
                 result.attempts += 1
                 result.failures[name] = f"at penalty scale {scale}: {sol.message}"
@@ -194,6 +200,27 @@ class Solver:
         self._accept(sol, result, name)
 
     def solve(self, x0: np.ndarray) -> StartResult:
+        return self.solve_many([x0])[0]
+
+    def solve_many(self, starts, width: int = 6) -> list[StartResult]:
+        """Solve the starts (any iterable), up to ``width`` side by side: their solves' evaluations of the
+        Pontryagin rates and Jacobians are answered together (``run_batched``: the same numbers as one by one,
+        numpy's per-call cost shared). With the ``neighbour`` strategy (which reads the previous start's
+        solution) they are solved one after the other."""
+        s = self.settings
+        strategies = s.strategies if s.strategies is not None else self.game.pmp_strategies
+        fallback = s.fallback if s.fallback is not None else self.game.pmp_fallback
+        if "neighbour" in (*strategies, *fallback):
+            width = 1
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore")
+            done = run_batched((self._solve(x0) for x0 in starts), width=max(1, width))
+        for result, seconds in done:
+            result.seconds = seconds
+        return [result for result, _ in done]
+
+    def _solve(self, x0: np.ndarray):
+        """The portfolio on one start, a generator of its solves' evaluation requests; returns the StartResult."""
         game, s = self.game, self.settings
         x0 = np.asarray(x0, dtype=float)
         result = StartResult(x0=x0, chosen=None)
@@ -211,7 +238,7 @@ class Solver:
                 px0, psol = self._previous
                 y = psol.y.copy()
                 y[:game.state_dim] += (x0 - px0)[:, None]
-                self._accept(self._bvp(system, psol.x, y), result, "neighbour")
+                self._accept((yield from self._bvp(system, psol.x, y)), result, "neighbour")
             elif strategy in ("reference", "consistent"):
                 t = t_coarse if strategy == "reference" else t_guess
                 plans = game.plans(t, x0)
@@ -222,21 +249,21 @@ class Solver:
                         break
                     if strategy == "reference":
                         y = _reference_guess(system, t_coarse, plan)
-                        sol = self._bvp(system, t_coarse, y)
+                        sol = yield from self._bvp(system, t_coarse, y)
                     else:
-                        sol = self._bvp(system, t_guess, guesses[k])
+                        sol = yield from self._bvp(system, t_guess, guesses[k])
                     self._accept(sol, result, f"{strategy}:{k}")
             elif strategy == "planned":  # the guesses' states do not depend on the penalty: all plans at once
                 guesses = _reference_guesses(system, t_guess, game.plans(t_guess, x0))
                 for k, guess in enumerate(guesses):
                     if self._done(result):
                         break
-                    self._continue(result, f"planned:{k}", x0, s.continuation_scales,
-                                   lambda stage, guess=guess: (t_guess, guess))
+                    yield from self._continue(result, f"planned:{k}", x0, s.continuation_scales,
+                                              lambda stage, guess=guess: (t_guess, guess))
             elif strategy == "homotopy":
                 rest = [np.tile(a, (len(t_guess), 1)) for a in _resting_actions(game)]
-                self._continue(result, "homotopy", x0, s.homotopy_scales,
-                               lambda stage, rest=rest: (t_guess, _reference_guess(stage, t_guess, rest)))
+                yield from self._continue(result, "homotopy", x0, s.homotopy_scales,
+                                          lambda stage, rest=rest: (t_guess, _reference_guess(stage, t_guess, rest)))
         if result.equilibria:
             result.chosen = max(result.equilibria, key=lambda e: e.welfare)
             self._previous = (x0, result.chosen.sol)
