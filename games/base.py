@@ -192,6 +192,12 @@ class DifferentialGame(abc.ABC):
             raise ValueError("state_cost_derivatives: the hard penalty (gamma=inf) has no derivatives")
         return self.state_cost_terms(np.asarray(x, dtype=float), gamma, hessian=True)[1:]
 
+    def pmp_terminal(self, x):
+        """The terminal loss ``c [2]`` and its gradient ``[2, n]`` at one state ``x [n]`` (numpy), as
+        :meth:`terminal_loss` and :meth:`terminal_derivatives` compute them, written out for this game, or
+        ``None`` (the Pontryagin boundary conditions then call those two; they run at every Newton trial)."""
+        return None
+
     def pmp_rates(self, y, gamma, scale):
         """The Pontryagin right-hand side ``[3n+2, m]`` of :class:`games.pmp.bvp.PMPSystem` at its augmented
         ``y[3n+2, m]`` (penalty sharpness ``gamma``, penalty scale ``scale``) written out for this game (numpy),

@@ -290,6 +290,13 @@ class Intersection(DifferentialGame):
             hess[..., p, k + 1, k + 1] = 2.0
         return grad, hess
 
+    def pmp_terminal(self, x):
+        e1, e2 = x[1] - self.vbar, x[3] - self.vbar
+        grad = np.zeros((2, 4))
+        grad[0, 0] = grad[1, 2] = -self.alpha
+        grad[0, 1], grad[1, 3] = 2 * e1, 2 * e2
+        return np.array([-self.alpha * x[0] + e1 ** 2, -self.alpha * x[2] + e2 ** 2]), grad
+
     def box(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """The collision box ``((lo1, hi1), (lo2, hi2))`` on ``(d1, d2)``."""
         thetas = (1.0, 1.0) if self.collision_box == "reference" else tuple(THETA[t] for t in self.types)

@@ -226,6 +226,14 @@ class NarrowRoad(DifferentialGame):
             hess[..., p, o + 1, o + 1] = hess[..., p, o + 3, o + 3] = 2.0
         return grad, hess
 
+    def pmp_terminal(self, x):
+        grad, c = np.zeros((2, 8)), np.empty(2)
+        for p, o in enumerate((0, 4)):
+            ev, ey = x[o + 3] - self.vbar, x[o + 1] - self.pybar
+            grad[p, o], grad[p, o + 1], grad[p, o + 3] = -self.alpha, 2 * ey, 2 * ev
+            c[p] = -self.alpha * x[o] + ev ** 2 + ey ** 2
+        return c, grad
+
     def plans(self, t, x0):
         """Seeds for the Pontryagin solver: both orders of swerving apart before the cars meet (steer by
         +-w for tau, back by -+w for tau: about 1 m of lateral offset each, heading restored). Straight

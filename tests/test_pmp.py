@@ -299,6 +299,20 @@ def test_written_out_pmp_system_equals_the_general_maths(name, params):
     assert make_game("intersection_types").pmp_rates(np.zeros((20, 3)), None, 1.0) is None
 
 
+@pytest.mark.parametrize("name, params", GAMES_WRITTEN_OUT)
+def test_written_out_terminal_loss_equals_the_general_one(name, params):
+    """pmp_terminal (the boundary conditions' fast path) gives terminal_loss's and terminal_derivatives'
+    numbers bit for bit, at X_GT states and far from them."""
+    game = make_game(name, **params)
+    rng = np.random.default_rng(6)
+    far = rng.normal(size=(50, game.state_dim)) * np.array([[0.0], [5.0]]).repeat(25, 0)  # half of them moved
+    for x in game.sample("gt", 50, rng) + far:
+        c, grad = game.pmp_terminal(x)
+        np.testing.assert_array_equal(c, game.terminal_loss(x))
+        np.testing.assert_array_equal(grad, game.terminal_derivatives(x)[0])
+    assert make_game("intersection_types").pmp_terminal(np.zeros(6)) is None  # the general path
+
+
 @pytest.mark.parametrize("name", ["intersection", "narrow_road"])
 def test_reference_guesses_of_all_plans_equal_each_plan_propagated(name):
     from games.pmp.solve import _reference_guess, _reference_guesses

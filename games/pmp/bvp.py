@@ -112,8 +112,9 @@ class PMPSystem:
     def bc(self, ya: np.ndarray, yb: np.ndarray) -> np.ndarray:
         n = self.n
         xT = yb[:n]
-        gc, _ = self.game.terminal_derivatives(xT)
-        c = self.game.terminal_loss(xT)
+        written_out = self.game.pmp_terminal(xT)
+        c, gc = written_out if written_out is not None else (self.game.terminal_loss(xT),
+                                                              self.game.terminal_derivatives(xT)[0])
         out = np.empty(self.size)  # x(0) - x0, p_i(T) + dc_i/dx, J_i(T) - c_i (written in place, no concatenation)
         np.subtract(ya[:n], self.x0, out=out[:n])
         np.add(yb[n:3 * n], gc.reshape(2 * n), out=out[n:3 * n])

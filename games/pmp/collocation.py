@@ -32,6 +32,7 @@ default).
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import numpy as np
@@ -268,11 +269,11 @@ def run_batched(steps, width: int = 1, max_wait: int = 4) -> list:
                 values = [function(requests[0][2], requests[0][3])]
                 columns = [1.0]
             else:
-                sizes = [len(r[2]) for r in requests]
+                ends = list(itertools.accumulate(len(r[2]) for r in requests))
                 value = function(np.concatenate([r[2] for r in requests]),
                                  np.concatenate([r[3] for r in requests], axis=1))
-                values = np.split(value, np.cumsum(sizes)[:-1], axis=-1)
-                columns = np.array(sizes) / sum(sizes)
+                values = [value[..., a:b] for a, b in zip([0, *ends], ends)]
+                columns = [(b - a) / ends[-1] for a, b in zip([0, *ends], ends)]
             spent = time.perf_counter() - t0
             for i, v, share in zip(idx, values, columns):
                 seconds[i] += spent * share
