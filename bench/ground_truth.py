@@ -8,7 +8,7 @@ Machines here are noisy: only the ratios within one run are meaningful. ``--agai
 solver of another commit (an export of it, in subprocesses alternating with this tree's, on the same
 starts) and prints new/old per case; ``--skip-jobs`` leaves out the --jobs test.
 
-    python bench/ground_truth.py [--n 24] [--n-fd 6] [--against 9341e4c [--all-types]] [--skip-jobs]
+    python bench/ground_truth.py [--n 96] [--n-fd 6] [--against 9341e4c [--rounds 2] [--all-types]] [--skip-jobs]
 """
 
 from __future__ import annotations
@@ -84,6 +84,8 @@ def main() -> None:
                     "(worker start-up costs about 2 s, so small runs do not scale)")
     ap.add_argument("--against", metavar="REV",
                     help="also time the solver of this commit, alternating with this tree's")
+    ap.add_argument("--rounds", type=int, default=2, help="--against: alternating rounds per case (the machines "
+                    "here drift by 10-20%% over minutes; more rounds average it out)")
     ap.add_argument("--all-types", action="store_true",
                     help="--against also times Case 1 with types (a,na), (na,a) and (na,na)")
     ap.add_argument("--skip-jobs", action="store_true", help="leave out the generate --jobs 1/2 test")
@@ -106,7 +108,7 @@ def main() -> None:
         print(f"{name:24s} {shipped:8.3f} {conv:6.0%} {alone:8.3f} {fd:10.3f} {fd_conv:8.0%} {fd / shipped:8.1f}x",
               flush=True)
     if args.against:
-        _against(args.against, args.n, all_types=args.all_types)
+        _against(args.against, args.n, rounds=args.rounds, all_types=args.all_types)
     for config in ([] if args.skip_jobs else cases):
         config = dataclasses.replace(config, n=args.n_jobs, shard_size=max(1, args.n_jobs // 16))
         times = {}

@@ -42,6 +42,11 @@ def test_dataset_layout_manifest_and_columns(tmp_path):
                 "seconds", "failures", "equilibria", "strategy_wins", "initial_states"):
         assert key in manifest
     assert manifest["constants"]["b"] == 1e4 and manifest["types"] == ["a", "a"]
+    # per-start seconds (the starts are solved side by side: each one's own steps and share of shared calls)
+    # account for most of the shard's time and never for more
+    for sidecar in (json.loads(f.read_text()) for f in sorted((out / "shards").glob("shard-*.json"))):
+        per_start = [o["seconds"] for o in sidecar["outcomes"]]
+        assert min(per_start) > 0 and 0.5 * sidecar["seconds"] < sum(per_start) <= sidecar["seconds"]
     arrays = trajectories(frame, game)
     assert arrays["x"].shape == (6, 31, 4) and arrays["costate"].shape == (6, 31, 2, 4)
     np.testing.assert_allclose(arrays["x"][:, 0], np.array(manifest["initial_states"]), atol=1e-9)
