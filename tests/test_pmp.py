@@ -299,25 +299,6 @@ def test_written_out_pmp_system_equals_the_general_maths(name, params):
     assert make_game("intersection_types").pmp_rates(np.zeros((20, 3)), None, 1.0) is None
 
 
-@pytest.mark.parametrize("name, params", GAMES_WRITTEN_OUT[::3])
-def test_sparse_collocation_blocks_equal_scipys_dense_formulas(name, params):
-    """The Newton matrix's blocks computed on the Jacobian's structural nonzeros (what the solver uses) are the
-    dense blocks to rounding, and the dense blocks are zero wherever the sparse ones are not computed."""
-    from games.pmp.collocation import _collocation_blocks, _sparse_blocks
-
-    game = make_game(name, **params)
-    rng = np.random.default_rng(8)
-    m = 23
-    system = PMPSystem(game, game.sample("gt", 1, rng)[0])
-    jac, h = system.fun_jac(None, _near_the_penalty(game, rng, 2 * m - 1)), rng.uniform(0.01, 0.3, m - 1)
-    entries, sparse_0, sparse_1 = _sparse_blocks(h, jac, m)
-    for dense, sparse in zip(_collocation_blocks(h, jac[..., :m], jac[..., m:]), (sparse_0, sparse_1)):
-        dense = dense.reshape(m - 1, -1)
-        np.testing.assert_allclose(sparse, dense[:, entries], rtol=1e-13, atol=1e-13 * np.abs(dense).max())
-        assert not np.delete(dense, entries, axis=1).any()
-    assert len(entries) < system.size**2 / 2  # sparse indeed
-
-
 @pytest.mark.parametrize("name, params", GAMES_WRITTEN_OUT)
 def test_written_out_terminal_loss_equals_the_general_one(name, params):
     """pmp_terminal (the boundary conditions' fast path) gives terminal_loss's and terminal_derivatives'

@@ -57,23 +57,16 @@ class _BandedJacobian:
         """The residual vector in this matrix's row order: left conditions, collocation, right conditions."""
         return np.concatenate((bc_res[:self.na], col_res.ravel(order="F"), bc_res[self.na:]))
 
-    def factor(self, dphi_0, dphi_1, dbc_dya, dbc_dyb, entries=None):
-        """LU factors (``None`` if singular) of the matrix with these blocks (see ``construct_global_jac``):
-        ``dphi_*[m - 1, K, K]``, or with ``entries`` (flat positions in ``[K, K]``) only those entries,
-        ``dphi_*[m - 1, len(entries)]`` (the others are zero)."""
+    def factor(self, dphi_0, dphi_1, dbc_dya, dbc_dyb):
+        """LU factors (``None`` if singular) of the matrix with these blocks (see ``construct_global_jac``)."""
         na = self.na
         if dbc_dyb[:na].any() or dbc_dya[na:].any():
             raise ValueError(f"the boundary conditions are not separated: the first {na} must depend on y(a) only, "
                              "the others on y(b) only")
         abT = np.zeros((self.N, self.ld))
         flat = abT.reshape(-1)
-        if entries is None:
-            flat[self._col0] = dphi_0.ravel()
-            flat[self._col1] = dphi_1.ravel()
-        else:
-            K2 = self.K * self.K
-            flat[self._col0.reshape(-1, K2)[:, entries]] = dphi_0
-            flat[self._col1.reshape(-1, K2)[:, entries]] = dphi_1
+        flat[self._col0] = dphi_0.ravel()
+        flat[self._col1] = dphi_1.ravel()
         flat[self._left] = dbc_dya[:na].ravel()
         flat[self._right] = dbc_dyb[na:].ravel()
         lu, piv, info = lapack.dgbtrf(abT.T, self.kl, self.ku, overwrite_ab=1)
@@ -144,64 +137,6 @@ def _collocation_blocks(h, df_dy, df_dy_middle):
     return dphi_0, dphi_1
 
 
-_STRUCTURES: dict[bytes, tuple] = {}
-
-
-def _structure(nonzero: np.ndarray):
-    """For a Jacobian's nonzero pattern ``[K, K]``: the flat positions ``q`` of the collocation blocks' possible
-    nonzeros (the identity, the pattern and its square), the identity on them, and the pattern's products
-    ``J_mid J``: per term (sorted by output) its two factors' flat positions, the outputs' places in ``q``, and
-    per rank ``r`` the terms that are their output's ``r``-th with their outputs' indices. Cached per pattern
-    (a game's is fixed but for exact zeros)."""
-    key = nonzero.tobytes()
-    if key not in _STRUCTURES:
-        K = len(nonzero)
-        square = (nonzero.astype(int) @ nonzero.astype(int)) > 0
-        q = np.flatnonzero(np.eye(K, dtype=bool) | nonzero | square)
-        terms = sorted((i * K + j, i * K + k, k * K + j) for i, k in zip(*np.nonzero(nonzero))
-                       for j in np.flatnonzero(nonzero[k]))
-        out, left, right = (np.array([t[c] for t in terms], dtype=np.intp) for c in range(3))
-        first = np.r_[True, out[1:] != out[:-1]]
-        rank = np.arange(len(out)) - np.maximum.accumulate(np.where(first, np.arange(len(out)), 0))
-        outputs = np.searchsorted(q, out[first])  # places in q of the products' outputs
-        # the terms by their rank among their output's (the first of each, the second of those with two, ...):
-        # a product is its first terms, then the second ones added at their outputs, and so on
-        by_rank = [(np.flatnonzero(rank == r), np.searchsorted(out[first], out[rank == r])) for r in
-                   range(int(rank.max()) + 1 if len(out) else 0)]
-        _STRUCTURES[key] = (q, np.eye(K).ravel()[q], left, right, outputs, by_rank)
-    return _STRUCTURES[key]
-
-
-def _sparse_blocks(h, jac, m):
-    """:func:`_collocation_blocks` on the structural nonzeros only (the Pontryagin Jacobians are sparse: Case 2
-    has 84 of 676 entries, its blocks 216): ``jac[K, K, 2m - 1]`` at the nodes, then the midpoints. Returns the
-    flat positions ``q`` and ``dphi_0, dphi_1`` at them, ``[m - 1, len(q)]``: scipy's formulas entry by entry,
-    the products ``J_mid J`` summed over their nonzero terms (equal to the dense products to rounding)."""
-    K = jac.shape[0]
-    flat = np.transpose(jac, (2, 0, 1)).reshape(-1, K * K)  # [nodes, then midpoints; K K]
-    q, eye, left, right, placed, by_rank = _structure((flat != 0).any(axis=0).reshape(K, K))
-    jq = flat[:, q]
-    nodes, middle, middle_2 = jq[:m], flat[m:], 2 * jq[m:]
-    h_6, h2_12 = (h / 6)[:, None], (h**2 / 12)[:, None]
-    mid_left = middle[:, left]
-    blocks = []
-    for sign, ends in ((-1.0, slice(None, -1)), (1.0, slice(1, None))):
-        dphi = np.empty((m - 1, len(q)))
-        dphi[:] = sign * eye
-        term = nodes[ends] + middle_2
-        term *= h_6
-        dphi -= term
-        if len(left):
-            terms = mid_left * flat[:m][ends][:, right]
-            product = terms[:, by_rank[0][0]]
-            for at, into in by_rank[1:]:
-                product[:, into] += terms[:, at]
-            product *= h2_12
-            dphi[:, placed] += sign * product
-        blocks.append(dphi)
-    return q, blocks[0], blocks[1]
-
-
 def _collocation_fun(y, x, h, fun):
     """scipy's ``collocation_fun`` (its formulas) as evaluation requests: yields ``fun``'s two requests."""
     f = yield fun + (x, y)
@@ -228,10 +163,10 @@ def _solve_newton(m, h, x, fun, bc, fun_jac, bc_jac, y, band, bvp_tol, bc_tol):
         if recompute_jac:
             # the nodes and the midpoints in one call (every column is computed on its own: the same numbers)
             df_dy = yield fun_jac + (np.concatenate((x, x_middle)), np.concatenate((y, y_middle), axis=1))
-            entries, dphi_0, dphi_1 = _sparse_blocks(h, df_dy, m)
+            dphi_0, dphi_1 = _collocation_blocks(h, df_dy[..., :m], df_dy[..., m:])
             dbc_dya, dbc_dyb = bc_jac(y[:, 0], y[:, -1])
             njev += 1
-            LU = band.factor(dphi_0, dphi_1, dbc_dya, dbc_dyb, entries)
+            LU = band.factor(dphi_0, dphi_1, dbc_dya, dbc_dyb)
             if LU is None:
                 singular = True
                 break
