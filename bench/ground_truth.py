@@ -5,8 +5,8 @@ by side, as ``generate`` solves a shard; also timed one by one, "1-by-1") and (b
 scipy's finite-difference Jacobians (the reference's way), and prints the ratio;
 then it times `generate` with --jobs 1 and --jobs 2 on the same configuration and prints the speed-up.
 Machines here are noisy: only the ratios within one run are meaningful. ``--against REV`` also times the
-solver of another commit (an export of it, in subprocesses alternating with this tree's, on the same
-starts) and prints new/old per case; ``--skip-jobs`` leaves out the --jobs test.
+solver of another commit (an export of it, in a worker subprocess beside one of this tree's, the two fed the same
+chunks of 24 starts in turn, about a shard) and prints new/old per case; ``--skip-jobs`` leaves out the --jobs test.
 
     python bench/ground_truth.py [--n 96] [--n-fd 6] [--against 9341e4c [--rounds 2] [--all-types]] [--skip-jobs]
 """
@@ -52,27 +52,57 @@ def _cases(n: int, all_types: bool = False) -> list[GenerationConfig]:
                      for t in (("a", "na"), ("na", "a"), ("na", "na"))] if all_types else [])
 
 
-def _timed_in(tree: str, case: int, n: int) -> float:
-    """Seconds per trajectory of case ``case`` solved by the code in ``tree`` (a subprocess, one thread)."""
-    env = dict(os.environ, PYTHONPATH=tree, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
-    out = subprocess.run([sys.executable, __file__, "--worker", str(case), "--n", str(n)], env=env, check=True,
-                         capture_output=True, text=True).stdout
-    return json.loads(out.splitlines()[-1])["seconds"]
+class _Worker:
+    """A subprocess that solves chunks of one case's starts with the code in ``tree`` (one thread) and reports
+    each chunk's seconds: two of them, fed chunks in turn, see the same machine within seconds of each other."""
+
+    def __init__(self, tree: str, case: int, n: int):
+        env = dict(os.environ, PYTHONPATH=tree, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
+        self.proc = subprocess.Popen([sys.executable, __file__, "--worker", str(case), "--n", str(n)], env=env,
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+
+    def solve(self, first: int, last: int) -> float:
+        self.proc.stdin.write(f"{first} {last}\n")
+        self.proc.stdin.flush()
+        return json.loads(self.proc.stdout.readline())["seconds"]
+
+    def close(self) -> None:
+        self.proc.stdin.close()
+        self.proc.wait(timeout=60)
 
 
-def _against(rev: str, n: int, rounds: int = 2, all_types: bool = False) -> None:
+def _serve(case: int, n: int) -> None:
+    """The worker's side: read ``first last`` lines, solve those starts, print their seconds."""
+    config = _cases(n, all_types=True)[case]
+    starts = config.starts()
+    _solve_all(config, starts[:2], config.solver)  # imports and caches, outside the timings
+    for line in sys.stdin:
+        first, last = map(int, line.split())
+        seconds = _solve_all(config, starts[first:last], config.solver)[0] * (last - first)
+        print(json.dumps({"seconds": seconds}), flush=True)
+
+
+def _against(rev: str, n: int, rounds: int = 2, all_types: bool = False, chunk: int = 24) -> None:
+    """Per case: this tree's solver and ``rev``'s in two worker processes, given the same chunks of ``chunk``
+    starts in turn (which goes first alternates), ``rounds`` passes over the ``n`` starts; prints new/old."""
     root = Path(__file__).resolve().parent.parent
     with tempfile.TemporaryDirectory() as old:
         export_commit(root, rev, Path(old))
         for case, config in enumerate(_cases(n, all_types)):
-            times = {"old": [], "new": []}
-            for _ in range(rounds):  # alternate, so that both see the same load
-                times["old"].append(_timed_in(old, case, n))
-                times["new"].append(_timed_in(str(root), case, n))
-            t_old, t_new = (sum(times[k]) / rounds for k in ("old", "new"))
+            workers = {"old": _Worker(old, case, n), "new": _Worker(str(root), case, n)}
+            times = {"old": 0.0, "new": 0.0}
+            k = 0
+            for _ in range(rounds):
+                for first in range(0, n, chunk):
+                    for name in (("old", "new") if k % 2 else ("new", "old")):
+                        times[name] += workers[name].solve(first, min(n, first + chunk))
+                    k += 1
+            for w in workers.values():
+                w.close()
+            t_old, t_new = (times[k] / (rounds * n) for k in ("old", "new"))
             name = f"{config.game} {','.join(config.game_params.get('types', ()))}"
             print(f"{name:24s} {rev}: {t_old:.3f} s/traj, this tree: {t_new:.3f} s/traj, new/old {t_new / t_old:.3f} "
-                  f"({n} starts, {rounds} alternating rounds)", flush=True)
+                  f"({n} starts, {rounds} rounds, the two alternating every {chunk} starts)", flush=True)
 
 
 def main() -> None:
@@ -84,8 +114,8 @@ def main() -> None:
                     "(worker start-up costs about 2 s, so small runs do not scale)")
     ap.add_argument("--against", metavar="REV",
                     help="also time the solver of this commit, alternating with this tree's")
-    ap.add_argument("--rounds", type=int, default=2, help="--against: alternating rounds per case (the machines "
-                    "here drift by 10-20%% over minutes; more rounds average it out)")
+    ap.add_argument("--rounds", type=int, default=2, help="--against: passes over the starts per case (the two "
+                    "solvers alternate every 24 starts: the machines here drift by 10-20%% over minutes)")
     ap.add_argument("--all-types", action="store_true",
                     help="--against also times Case 1 with types (a,na), (na,a) and (na,na)")
     ap.add_argument("--skip-jobs", action="store_true", help="leave out the generate --jobs 1/2 test")
@@ -93,8 +123,7 @@ def main() -> None:
     args = ap.parse_args()
     cases = _cases(args.n)
     if args.worker is not None:
-        config = _cases(args.n, all_types=True)[args.worker]
-        print(json.dumps({"seconds": _solve_all(config, config.starts(), config.solver)[0]}))
+        _serve(args.worker, args.n)
         return
     print(f"{'case':24s} {'s/traj':>8s} {'conv':>6s} {'1-by-1':>8s} {'FD s/traj':>10s} {'FD conv':>8s} "
           f"{'speed-up':>9s}")
