@@ -1,9 +1,11 @@
 """``scipy.integrate.solve_bvp`` for problems with separated boundary conditions, with a banded Newton solve.
 
-This is scipy's solver (version pinned in pyproject.toml; its helpers ``collocation_fun``, ``create_spline``
-and ``modify_mesh`` are reused as they are): the same 4th-order collocation, the same damped Newton
-iteration with the same constants, the same residual estimate and mesh refinement, the same termination
-statuses. Three things differ, none of which changes an iterate beyond floating-point rounding:
+This is scipy's solver (version pinned in pyproject.toml; its helpers ``create_spline`` and ``modify_mesh``
+are reused as they are, ``collocation_fun``'s formulas are copied into a generator, :func:`_collocation_fun`,
+so that its two evaluations can be answered side by side with other solves'): the same 4th-order
+collocation, the same damped Newton iteration with the same constants, the same residual estimate and mesh
+refinement, the same termination statuses. Three things differ, none of which changes an iterate beyond
+floating-point rounding:
 
 * the Newton matrix. scipy assembles it as a sparse matrix (collocation rows first, then all boundary
   rows) and factors it with SuperLU. When the first ``n_left`` boundary conditions depend on ``y(a)``
@@ -258,9 +260,9 @@ def run_batched(steps, width: int = 1, max_wait: int = 4) -> list:
         # line up (a waiting group grows as the solves answered meanwhile reach the same kind of request)
         largest = max(groups.values(), key=len)
         serve = [idx for idx in groups.values() if idx is largest or max(waited.get(i, 0) for i in idx) >= max_wait]
-        for idx in groups.values():
-            for i in idx:
-                waited[i] = 0 if any(idx is g for g in serve) else waited.get(i, 0) + 1
+        served = {i for idx in serve for i in idx}
+        for i in pending:
+            waited[i] = 0 if i in served else waited.get(i, 0) + 1
         for idx in serve:
             requests = [pending[i] for i in idx]
             function = requests[0][1]

@@ -207,9 +207,7 @@ class Solver:
         Pontryagin rates and Jacobians are answered together (``run_batched``: the same numbers as one by one,
         numpy's per-call cost shared). With the ``neighbour`` strategy (which reads the previous start's
         solution) they are solved one after the other."""
-        s = self.settings
-        strategies = s.strategies if s.strategies is not None else self.game.pmp_strategies
-        fallback = s.fallback if s.fallback is not None else self.game.pmp_fallback
+        strategies, fallback = self._strategies()
         if "neighbour" in (*strategies, *fallback):
             width = 1
         with warnings.catch_warnings(), np.errstate(all="ignore"):
@@ -219,6 +217,12 @@ class Solver:
             result.seconds = seconds
         return [result for result, _ in done]
 
+    def _strategies(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
+        """The strategies run on every start and the fallback ones: the settings', else the game's."""
+        s = self.settings
+        return (s.strategies if s.strategies is not None else self.game.pmp_strategies,
+                s.fallback if s.fallback is not None else self.game.pmp_fallback)
+
     def _solve(self, x0: np.ndarray):
         """The portfolio on one start, a generator of its solves' evaluation requests; returns the StartResult."""
         game, s = self.game, self.settings
@@ -227,8 +231,7 @@ class Solver:
         system = PMPSystem(game, x0)
         t_coarse = np.linspace(0.0, game.horizon, 4)
         t_guess = np.linspace(0.0, game.horizon, s.guess_nodes)
-        strategies = s.strategies if s.strategies is not None else game.pmp_strategies
-        fallback = s.fallback if s.fallback is not None else game.pmp_fallback
+        strategies, fallback = self._strategies()
         for strategy in (*strategies, *(f for f in fallback if f not in strategies)):
             if self._done(result) or (strategy not in strategies and result.equilibria):
                 break
