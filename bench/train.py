@@ -38,7 +38,7 @@ from configs import load_config
 from datamodules import build_datamodule
 from datamodules.synthetic import write_synthetic_dataset
 from modules.learners import build_learner
-from sweeps.fit import fit
+from training.fit import fit
 
 log = logging.getLogger("bench.train")
 RESULTS = Path(__file__).resolve().parent / "results"

@@ -13,7 +13,7 @@
   ``value_model.pt`` anywhere in the run) is downloaded; its identity is the run's ``nashlab.*`` tags
   (:meth:`RunIdentity.from_tags`), else the downloaded file's own;
 * a **registered model** ``models:/NAME/VERSION`` or ``models:/NAME@ALIAS`` (``nashlab train`` registers every
-  run's model as ``nashlab-<game>-<types>-<method>``, see :mod:`sweeps.tracking`): the version's source run,
+  run's model as ``nashlab-<game>-<types>-<method>``, see :mod:`training.tracking`): the version's source run,
   loaded as its run id above.
 
 Each form is read in exactly one way; nothing is inferred from names or parameters. Exported models carry the

@@ -37,7 +37,7 @@ class ValueLearner(pl.LightningModule):
 
             config = validate(config)
         self.config = config
-        # logger=False: sweeps.tracking logs every config field once, flattened (network.width), itself
+        # logger=False: training.tracking logs every config field once, flattened (network.width), itself
         self.save_hyperparameters({"config": config.model_dump(mode="json")}, logger=False)
         self.problem = build_problem(config, game)
 

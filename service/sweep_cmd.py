@@ -110,10 +110,10 @@ def run_study(args, kind: str) -> int:
 
     tabulate = None
     if kind == "comparison":
-        from service.compare_cmd import table_files
+        from sweeps.compare import comparison_tables
 
         def tabulate(summary):
-            return table_files(stores, spec, summary)
+            return comparison_tables(stores, spec, summary)
 
     summary, done, files = launch(spec, stores, workers=args.workers, threads=args.threads, report=report,
                                   poll_seconds=args.progress_seconds, tabulate=tabulate)

@@ -1,6 +1,6 @@
 """``nashlab train PRESET [--set key=value ...] [--max-time 20m] [--tracking-uri URI] [--workdir DIR] [--data DIR]``.
 
-Trains one value network with :func:`sweeps.fit.fit` and tracks it in MLflow (:mod:`sweeps.tracking` says
+Trains one value network with :func:`training.fit.fit` and tracks it in MLflow (:mod:`training.tracking` says
 what is logged). This module only parses the arguments, prints the result and sets the exit code.
 """
 
@@ -54,8 +54,8 @@ def _run(args) -> int:
     check_tracking_uri(args.tracking_uri or os.environ.get("MLFLOW_TRACKING_URI", ""))
     from configs.budget import scale_to_steps
     from configs.loader import load_config
-    from sweeps.fit import fit
-    from sweeps.interrupt import TrainingInterrupted
+    from training.fit import fit
+    from training.interrupt import TrainingInterrupted
 
     overrides = list(args.set or [])
     if args.data:
@@ -88,7 +88,7 @@ def _run(args) -> int:
 
 def add_parser(subparsers) -> None:
     from configs.loader import list_presets
-    from sweeps.fit import EXPERIMENT
+    from training.fit import EXPERIMENT
 
     parser = subparsers.add_parser(
         "train", help="train a value network (SL, SSL, HL, VH) and track it in MLflow",

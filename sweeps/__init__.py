@@ -1,3 +1,3 @@
-"""nashlab sweeps: one training run (:mod:`sweeps.fit`), its MLflow tracking (:mod:`sweeps.tracking`), resume
-checks (:mod:`sweeps.resume`) and signal handling (:mod:`sweeps.interrupt`); sweeps and comparisons build on
-:func:`sweeps.fit.fit`."""
+"""nashlab sweeps: Optuna studies and equal-budget comparisons over :func:`training.fit.fit` (one trial, one
+training run): spec cells and search spaces, the study's storage, workers and their supervisor, pruning, the
+MLflow parent run of a study."""

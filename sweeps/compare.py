@@ -93,8 +93,8 @@ def seconds_per_step(config, workdir: Path) -> tuple[float, float, float]:
     """Measured seconds per step of ``config`` on this machine (phase-weighted for hybrid), the fixed seconds
     of a run around its steps (building the learner and data, the final validation, checkpoint and export),
     and the seconds the measurement took."""
-    from sweeps.fit import fit
     from sweeps.pruning import PoolTimer, StepTimer
+    from training.fit import fit
 
     started = time.perf_counter()
     probe = scale_to_steps(config, max(config.trainer.max_steps, 10 * CALIBRATION_STEPS))
@@ -187,3 +187,17 @@ def check_cells(spec: ComparisonSpec, datasets: dict[str, str] | None = None) ->
             scale_to_steps(config, steps, name="budget")
         except ValueError as exc:
             raise ValueError(f"{exc} (cell {cell['slot']})") from None
+
+
+def comparison_tables(stores, spec, summary) -> list:
+    """Table I (and the figures) of the comparison's complete cells, under WORKDIR/studies/NAME/report/."""
+    from evaluation.report import ReportSettings, build_report
+
+    complete = summary[summary["state"] == "COMPLETE"] if not summary.empty else summary
+    runs = [r for r in complete.get("mlflow_run_id", []) if isinstance(r, str)]
+    if not runs:
+        return []
+    out = stores.workdir / "studies" / spec.name / "report"
+    result = build_report(stores.tracking_uri, out, ReportSettings(runs=tuple(runs), belief=False,
+                                                                  log_to_mlflow=False))
+    return result["files"]

@@ -98,7 +98,7 @@ def _log_plain_metrics(tracking_uri: str, run_id: str, results: dict[str, dict])
 def run_trial(trial: optuna.Trial, spec: SweepSpec | ComparisonSpec, ctx: TrialContext):
     """The Optuna objective of every nashlab trial."""
     from sweeps.evaluate import evaluate_run
-    from sweeps.fit import fit
+    from training.fit import fit
 
     _record(trial, "owner", owner_tags(), ctx)
     cell = trial.user_attrs.get("cell")

@@ -14,8 +14,8 @@ import pytest
 from mlflow.tracking import MlflowClient
 
 from configs.sweep_spec import list_specs, parse_spec
-from service.compare_cmd import table_files
 from sweeps import study as st
+from sweeps.compare import comparison_tables
 from sweeps.runner import Stores, launch
 from tests.conftest import POSTGRES, fresh_postgres_database
 from tests.sweeps.conftest import shrink
@@ -99,7 +99,7 @@ def _complete_cells(stores, name):
 def test_comparison_with_two_workers_gives_one_complete_trial_per_cell_and_a_table(stores):
     spec = _comparison()
     summary, done, files = launch(spec, stores, workers=2, poll_seconds=1,
-                                  tabulate=lambda s: table_files(stores, spec, s))
+                                  tabulate=lambda s: comparison_tables(stores, spec, s))
     assert done
     complete = _complete_cells(stores, spec.name)
     assert sorted(complete) == sorted(c["slot"] for c in spec.cells())

@@ -22,7 +22,7 @@ from configs import load_config
 from configs.tracking_store import FAILED_REASON, OWNER_PID, OWNER_START, owner_tags, reap_dead_runs
 from configs.workdir import initialise_tracking_store
 from service.cli import main
-from sweeps.fit import fit
+from training.fit import fit
 
 ROOT = Path(__file__).resolve().parents[2]
 PRESET = "intersection/sl-reference"

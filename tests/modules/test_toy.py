@@ -16,7 +16,7 @@ from __future__ import annotations
 import torch
 
 from configs import load_config
-from sweeps.fit import fit
+from training.fit import fit
 
 GRID = torch.tensor([[-0.9], [-0.75], [-0.5], [-0.25], [0.25], [0.5], [0.75], [0.9]])
 LEFT, RIGHT = GRID[:, 0] < 0, GRID[:, 0] > 0

@@ -13,7 +13,7 @@ from configs import list_presets, scale_to_steps
 from games.intersection import THETA
 from games.pmp.generate import GenerationConfig, generate
 from games.registry import make_game
-from sweeps.fit import fit
+from training.fit import fit
 
 # the preset's whole schedule rescaled (--steps) to a few steps; VH needs one per gamma level (50)
 STEPS = {"sl": 6, "ssl": 6, "hl": 6, "pr": 6, "vh": 50}

@@ -249,7 +249,7 @@ def test_a_dataset_another_worker_created_at_the_same_moment_is_linked_on_retry(
     from mlflow.exceptions import MlflowException
     from mlflow.tracking import MlflowClient
 
-    from sweeps.tracking import log_once_created
+    from training.tracking import log_once_created
 
     client = MlflowClient(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}")
     experiment = client.create_experiment("x")

@@ -1,6 +1,6 @@
 """One training run: :func:`fit` is the only place that builds the Lightning Trainer, the learner and the
 datamodule (the game is built once and handed to both). ``nashlab train``, ``bench/``, the tests, sweeps
-and comparisons all call it; MLflow tracking lives in :mod:`sweeps.tracking`.
+and comparisons all call it; MLflow tracking lives in :mod:`training.tracking`.
 
 The whole config, the dataset and the tracking store are checked before the run starts; every input
 error is a ``ValueError`` naming the field and the fix.
@@ -118,10 +118,10 @@ def fit(config, *, workdir=None, tracking_uri: str | None = None, track: bool = 
     directory's SQLite store). Returns the run id, the step reached, the final checkpoint, the exported
     interchange model (games only), the final validation metrics and the trained learner.
 
-    ``resume_from`` continues a checkpoint of the same config (see :mod:`sweeps.resume`) in the run that
+    ``resume_from`` continues a checkpoint of the same config (see :mod:`training.resume`) in the run that
     wrote it; a checkpoint whose schedule is already complete changes nothing (``already_done``). SIGINT
-    and SIGTERM raise :class:`~sweeps.interrupt.TrainingInterrupted` naming the checkpoint to resume from
-    (see :mod:`sweeps.interrupt`); the run is then KILLED in MLflow, as it is when an Optuna pruner stops it.
+    and SIGTERM raise :class:`~training.interrupt.TrainingInterrupted` naming the checkpoint to resume from
+    (see :mod:`training.interrupt`); the run is then KILLED in MLflow, as it is when an Optuna pruner stops it.
 
     Sweeps and comparisons name the run (``run_name``), add tags (``mlflow.parentRunId``, the trial and cell)
     and params (``budget.*``) to it, and learn its id as soon as it exists (``on_run(run_id)``); ``export``
@@ -135,9 +135,9 @@ def fit(config, *, workdir=None, tracking_uri: str | None = None, track: bool = 
     from datamodules import build_datamodule
     from modules.export import StoreTrainingData, export_value_model
     from modules.learners import build_learner
-    from sweeps.interrupt import StopOnSignal, TrainingInterrupted
-    from sweeps.resume import RecordRun, read_resume_point
-    from sweeps.tracking import end_tracking, finish_tracking, start_tracking
+    from training.interrupt import StopOnSignal, TrainingInterrupted
+    from training.resume import RecordRun, read_resume_point
+    from training.tracking import end_tracking, finish_tracking, start_tracking
 
     resume = read_resume_point(resume_from, config) if resume_from is not None else None
     if resume is not None and resume.finished:

@@ -12,7 +12,7 @@ import torch
 from configs import load_config
 from datamodules import build_datamodule
 from modules.learners import build_learner
-from sweeps.fit import fit
+from training.fit import fit
 
 CPU = torch.device("cpu")
 ADAPTIVE = "data.adaptive={share: 0.5, pool_points: 20000, refresh_steps: 100, power: 1.0}"

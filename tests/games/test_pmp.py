@@ -336,7 +336,7 @@ def test_same_equilibria_as_the_recorded_solver(config):
     200 per configuration; 20 are kept here): its chosen strategy, values and equilibria, reproduced."""
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("gt_equal", Path(__file__).parent.parent / "bench" /
+    spec = importlib.util.spec_from_file_location("gt_equal", Path(__file__).parents[2] / "bench" /
                                                   "ground_truth_equal.py")
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)

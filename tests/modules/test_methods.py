@@ -9,7 +9,7 @@ import torch
 
 from datamodules import build_datamodule
 from modules.learners import build_learner
-from sweeps.fit import fit
+from training.fit import fit
 
 CASES = {"intersection": "intersection_data", "narrow_road": "narrow_road_data"}
 

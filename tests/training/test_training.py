@@ -12,7 +12,7 @@ from configs import list_presets, load_config
 from datamodules.synthetic import write_synthetic_dataset
 from service.cli import main
 from service.train_cmd import parse_duration
-from sweeps.fit import fit
+from training.fit import fit
 
 
 @pytest.mark.parametrize("preset, extra", [
@@ -207,7 +207,7 @@ def _progress_lines(caplog, run) -> list[str]:
     import logging
 
     caplog.clear()
-    with caplog.at_level(logging.INFO, logger="sweeps.fit"):
+    with caplog.at_level(logging.INFO, logger="training.fit"):
         run()
     return [r.getMessage() for r in caplog.records if r.getMessage().startswith("step ")]
 
@@ -220,10 +220,10 @@ def test_progress_without_a_terminal_is_log_lines_at_the_first_step_every_interv
     ``progress=False`` (sweep workers) logs none."""
     import sys
 
-    import sweeps.fit
+    import training.fit
 
     monkeypatch.setattr(sys.stderr, "isatty", lambda: False)  # also under pytest -s at a terminal
-    monkeypatch.setattr(sweeps.fit, "PIPED_PROGRESS_SECONDS", every)
+    monkeypatch.setattr(training.fit, "PIPED_PROGRESS_SECONDS", every)
     config = load_config("toy/sl", ["trainer.max_steps=20", "trainer.validate_every_steps=20",
                                     "trainer.checkpoint_every_steps=6", "trainer.log_every_steps=5"])
     progress = _progress_lines(caplog, lambda: fit(config, workdir=workdir, track=False, progress=True))

@@ -113,7 +113,7 @@ def start_tracking(config, datamodule, workdir: Path, tracking_uri: str | None, 
                    resume=None, *, identity, run_name: str | None = None, run_tags: dict | None = None,
                    params: dict | None = None):
     """An MLFlowLogger with its run created: tags (with the owner process), every config field and the run's
-    budget as params, the datasets as inputs. With ``resume`` (a :class:`~sweeps.resume.ResumePoint` of a
+    budget as params, the datasets as inputs. With ``resume`` (a :class:`~training.resume.ResumePoint` of a
     tracked run) the checkpoint's own run is reopened instead: same id, RUNNING again, this process its owner."""
     from configs.loader import flatten
     from configs.tracking_store import open_tracking_store, owner_tags

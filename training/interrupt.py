@@ -1,4 +1,4 @@
-"""SIGINT (Ctrl-C) and SIGTERM during :func:`sweeps.fit.fit`: stop with a checkpoint to resume from.
+"""SIGINT (Ctrl-C) and SIGTERM during :func:`training.fit.fit`: stop with a checkpoint to resume from.
 
 Inside the training loop the first signal lets the step in progress finish, saves ``last.ckpt`` in the
 run's checkpoint directory at that step boundary (the moment Lightning's own periodic checkpoints are
