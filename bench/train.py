@@ -109,7 +109,7 @@ def speed(args) -> dict:
                                           "data.validation_collocation_points=0", "trainer.validate_every_steps=100000",
                                           "trainer.checkpoint_every_steps=100000", *extra])
             clock = StepClock()
-            fit(config, workdir=Path(tmp) / "work", track=False, progress=False, stop_after_steps=args.steps + 2,
+            fit(config, workdir=Path(tmp) / "work", tracking=None, progress=False, stop_after_steps=args.steps + 2,
                   callbacks=[clock])
             pipeline = clock.per_step()
             plain = plain_loop(config, plain_step, args.steps)
@@ -131,7 +131,7 @@ def quality(args) -> dict:
                          f"trainer.validate_every_steps={args.validate_every}", *args.set]
             config = load_config(preset, overrides)
             clock = StepClock()
-            result = fit(config, workdir=Path(tmp) / "work", track=False, progress=False,
+            result = fit(config, workdir=Path(tmp) / "work", tracking=None, progress=False,
                            max_time=timedelta(minutes=args.minutes), callbacks=[clock])
             curve = clock.curve + [{"seconds": time.perf_counter() - clock.start, "step": result.steps,
                                     **result.metrics}]

@@ -54,7 +54,7 @@ def _run(args) -> int:
     check_tracking_uri(args.tracking_uri or os.environ.get("MLFLOW_TRACKING_URI", ""))
     from configs.budget import scale_to_steps
     from configs.loader import load_config
-    from training.fit import fit
+    from training.fit import Tracking, fit
     from training.interrupt import TrainingInterrupted
 
     overrides = list(args.set or [])
@@ -65,8 +65,8 @@ def _run(args) -> int:
         config = scale_to_steps(config, args.steps)
     max_time = parse_duration(args.max_time) if args.max_time else None
     try:
-        result = fit(config, workdir=args.workdir, tracking_uri=args.tracking_uri, max_time=max_time,
-                     resume_from=args.resume, experiment=args.experiment)
+        result = fit(config, args.workdir, tracking=Tracking(uri=args.tracking_uri, experiment=args.experiment),
+                     max_time=max_time, resume_from=args.resume)
     except TrainingInterrupted as stop:
         then = f"resume with the same arguments plus --resume {stop.checkpoint}" if stop.checkpoint else \
             "no checkpoint yet: rerun the command"

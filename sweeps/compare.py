@@ -112,7 +112,7 @@ def seconds_per_step(config, workdir: Path) -> tuple[float, float, float]:
     for variant, weight in variants:
         timer, pool = StepTimer(warmup=5), PoolTimer(at=CALIBRATION_STEPS + 5)
         t0 = time.perf_counter()
-        fit(variant, workdir=workdir, track=False, stop_after_steps=CALIBRATION_STEPS + 5, progress=False,
+        fit(variant, workdir=workdir, tracking=None, stop_after_steps=CALIBRATION_STEPS + 5, progress=False,
             callbacks=[timer, pool], export=fixed is None)
         per_step = timer.seconds_per_step or math.inf
         if fixed is None:  # less the pool timer's own two scorings

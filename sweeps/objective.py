@@ -98,7 +98,7 @@ def _log_plain_metrics(tracking_uri: str, run_id: str, results: dict[str, dict])
 def run_trial(trial: optuna.Trial, spec: SweepSpec | ComparisonSpec, ctx: TrialContext):
     """The Optuna objective of every nashlab trial."""
     from sweeps.evaluate import evaluate_run
-    from training.fit import fit
+    from training.fit import Tracking, fit
 
     _record(trial, "owner", owner_tags(), ctx)
     cell = trial.user_attrs.get("cell")
@@ -128,9 +128,9 @@ def run_trial(trial: optuna.Trial, spec: SweepSpec | ComparisonSpec, ctx: TrialC
         run_name = f"trial-{trial.number}"
         if spec.pruner.name != "none":
             callbacks.append(OptunaPruning(trial, spec.pruner.metric, spec.pruner.warmup_reports))
-    result = fit(config, workdir=ctx.workdir, tracking_uri=ctx.tracking_uri, experiment=ctx.experiment,
-                 max_time=max_time, progress=False, callbacks=callbacks, run_name=run_name, run_tags=tags,
-                 run_params=params, on_run=lambda run_id: _record(trial, "mlflow_run_id", run_id, ctx))
+    tracking = Tracking(uri=ctx.tracking_uri, experiment=ctx.experiment, run_name=run_name, tags=tags, params=params,
+                        on_run=lambda run_id: _record(trial, "mlflow_run_id", run_id, ctx))
+    result = fit(config, ctx.workdir, tracking=tracking, max_time=max_time, progress=False, callbacks=callbacks)
     results = {}
     for label, path, test in _tests_of(spec, cell, ctx.datasets):
         results[label] = evaluate_run(result.run_id, Path(path), label=label, tracking_uri=ctx.tracking_uri,

@@ -12,6 +12,7 @@ import logging
 import sys
 import tempfile
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import timedelta
 from pathlib import Path
@@ -109,23 +110,38 @@ def build_trainer(config, *, logger, checkpoint_dir: Path, max_time: timedelta |
         default_root_dir=str(checkpoint_dir.parent))
 
 
-def fit(config, *, workdir=None, tracking_uri: str | None = None, track: bool = True,
-        max_time: timedelta | None = None, stop_after_steps: int | None = None, resume_from: str | None = None,
-        experiment: str = EXPERIMENT, progress: bool = True, callbacks: list | None = None, export: bool = True,
-        run_name: str | None = None, run_tags: dict | None = None, run_params: dict | None = None,
-        on_run=None) -> FitResult:
-    """Train ``config``; with ``track`` log everything to MLflow at ``tracking_uri`` (default: the work
-    directory's SQLite store). Returns the run id, the step reached, the final checkpoint, the exported
-    interchange model (games only), the final validation metrics and the trained learner.
+@dataclass(frozen=True)
+class Tracking:
+    """Where and how a run is logged to MLflow: the store (``uri``; None: ``$MLFLOW_TRACKING_URI``, else the
+    work directory's SQLite store), the experiment, and what sweeps and comparisons add to a run: its name,
+    tags (``mlflow.parentRunId``, the trial and cell), params (``budget.*``) and ``on_run(run_id)``, called
+    as soon as the run exists (a trial records its run before training starts)."""
+    uri: str | None = None
+    experiment: str = EXPERIMENT
+    run_name: str | None = None
+    tags: dict = field(default_factory=dict)
+    params: dict = field(default_factory=dict)
+    on_run: Callable[[str], None] | None = None
 
-    ``resume_from`` continues a checkpoint of the same config (see :mod:`training.resume`) in the run that
-    wrote it; a checkpoint whose schedule is already complete changes nothing (``already_done``). SIGINT
-    and SIGTERM raise :class:`~training.interrupt.TrainingInterrupted` naming the checkpoint to resume from
-    (see :mod:`training.interrupt`); the run is then KILLED in MLflow, as it is when an Optuna pruner stops it.
 
-    Sweeps and comparisons name the run (``run_name``), add tags (``mlflow.parentRunId``, the trial and cell)
-    and params (``budget.*``) to it, and learn its id as soon as it exists (``on_run(run_id)``); ``export``
-    False skips the interchange model (step-rate measurements)."""
+#: a run logged to the default store and experiment
+DEFAULT_TRACKING = Tracking()
+
+
+def fit(config, workdir=None, *, tracking: Tracking | None = DEFAULT_TRACKING, max_time: timedelta | None = None,
+        stop_after_steps: int | None = None, resume_from: str | None = None, progress: bool = True,
+        callbacks: list | None = None, export: bool = True) -> FitResult:
+    """Train ``config`` in ``workdir`` (default ``./nashlab-work`` or ``$NASHLAB_WORKDIR``), logged to MLflow as
+    ``tracking`` says (None: untracked). Returns the run id, the step reached, the final checkpoint, the
+    exported interchange model (games only), the final validation metrics and the trained learner.
+
+    ``max_time`` and ``stop_after_steps`` cut the run short without changing its schedules (the cut is said
+    in ``stopped_early``). ``resume_from`` continues a checkpoint of the same config (see
+    :mod:`training.resume`) in the run that wrote it; a checkpoint whose schedule is already complete changes
+    nothing (``already_done``). SIGINT and SIGTERM raise :class:`~training.interrupt.TrainingInterrupted`
+    naming the checkpoint to resume from (see :mod:`training.interrupt`); the run is then KILLED in MLflow,
+    as it is when an Optuna pruner stops it. ``callbacks`` are added to the Trainer's; ``export`` False skips
+    the interchange model (step-rate measurements)."""
     import pytorch_lightning as pl
 
     from configs.experiment import TOY_GAME
@@ -145,8 +161,9 @@ def fit(config, *, workdir=None, tracking_uri: str | None = None, track: bool = 
                  resume.path, resume.step, resume.max_steps)
         return FitResult(resume.run_id, resume.step, resume.path, None, already_done=True)
     workdir = resolve_workdir(workdir)
-    if track:  # an unreachable server fails here, in seconds, before any data is read
-        tracking_uri = resolve_tracking_uri(tracking_uri, workdir)
+    tracking_uri = None
+    if tracking is not None:  # an unreachable server fails here, in seconds, before any data is read
+        tracking_uri = resolve_tracking_uri(tracking.uri, workdir)
         check_tracking_uri(tracking_uri)
     # until the run's checkpoint directory is known, a signal names the checkpoint resumed from (if any)
     stopper = StopOnSignal(None, fallback=resume.path if resume else None)
@@ -160,14 +177,14 @@ def fit(config, *, workdir=None, tracking_uri: str | None = None, track: bool = 
         identity = RunIdentity.from_config(config, training_data=datamodule.dataset_summary())
         (workdir / "checkpoints").mkdir(exist_ok=True)
         extra = [stopper, StoreTrainingData(datamodule.dataset_summary())]
-        if track:
-            logger = start_tracking(config, datamodule, workdir, tracking_uri, experiment,
+        if tracking is not None:
+            logger = start_tracking(config, datamodule, workdir, tracking_uri, tracking.experiment,
                                     {"max_time": max_time, "stop_after_steps": stop_after_steps,
-                                     "resume_from": resume_from}, resume=resume,
-                                    identity=identity, run_name=run_name, run_tags=run_tags, params=run_params)
+                                     "resume_from": resume_from}, resume=resume, identity=identity,
+                                    run_name=tracking.run_name, run_tags=tracking.tags, params=tracking.params)
             run_id = logger.run_id
-            if on_run is not None:
-                on_run(run_id)
+            if tracking.on_run is not None:
+                tracking.on_run(run_id)
             checkpoint_dir = workdir / "checkpoints" / run_id
             extra.append(RecordRun(run_id, tracking_uri))
         else:

@@ -166,12 +166,12 @@ def test_resume_with_adaptive_sampling_gives_the_uninterrupted_weights(preset, e
     config = quick_config(preset, intersection_data, extra=extra + [
         "trainer.max_steps=10", "trainer.checkpoint_every_steps=4", "trainer.validate_every_steps=3",
         "data.adaptive={share: 0.5, pool_points: 3000, refresh_steps: 3}"])
-    whole = fit(config, workdir=tmp_path / "whole", track=False, progress=False)
-    killed = fit(config, workdir=tmp_path / "killed", track=False, progress=False, stop_after_steps=6)
+    whole = fit(config, workdir=tmp_path / "whole", tracking=None, progress=False)
+    killed = fit(config, workdir=tmp_path / "killed", tracking=None, progress=False, stop_after_steps=6)
     mid_run = killed.checkpoint.parent / "step-4.ckpt"
     state = torch.load(mid_run, weights_only=False)
     assert state["global_step"] == 4 and state["GameDataModule"]["adaptive_pool"]["built_at"] == 3
-    resumed = fit(config, workdir=tmp_path / "resumed", track=False, progress=False, resume_from=str(mid_run))
+    resumed = fit(config, workdir=tmp_path / "resumed", tracking=None, progress=False, resume_from=str(mid_run))
     expected = torch.load(whole.checkpoint, weights_only=False)
     got = torch.load(resumed.checkpoint, weights_only=False)
     assert whole.steps == resumed.steps == 10 and expected["GameDataModule"]["adaptive_pool"]["built_at"] == 9
@@ -183,7 +183,7 @@ def test_resume_with_adaptive_sampling_gives_the_uninterrupted_weights(preset, e
 
     state["GameDataModule"]["adaptive_pool"] = {}  # the same checkpoint without its pool
     torch.save(state, tmp_path / "no-pool.ckpt")
-    rebuilt = fit(config, workdir=tmp_path / "rebuilt", track=False, progress=False,
+    rebuilt = fit(config, workdir=tmp_path / "rebuilt", tracking=None, progress=False,
                   resume_from=str(tmp_path / "no-pool.ckpt"))
     other = torch.load(rebuilt.checkpoint, weights_only=False)["state_dict"]
     assert any(not torch.equal(value, other[name]) for name, value in expected["state_dict"].items())
@@ -211,7 +211,7 @@ def test_the_pool_rebuild_is_timed_for_wall_clock_budgets_only_where_it_happens(
                                 ("hl supervised phase", "intersection/hl-reference", [*hl, ADAPTIVE])):
         timer = PoolTimer(at=8)
         fit(quick_config(preset, intersection_data, extra=extra), workdir=tmp_path / name.replace(" ", "-"),
-            track=False, progress=False, stop_after_steps=10, callbacks=[timer], export=False)
+            tracking=None, progress=False, stop_after_steps=10, callbacks=[timer], export=False)
         timed[name] = timer.seconds
     assert timed["ssl adaptive"] > 0 and timed["ssl uniform"] is None and timed["hl supervised phase"] is None
 

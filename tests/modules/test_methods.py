@@ -25,7 +25,7 @@ def test_every_method_runs_a_few_steps_on_cpu(game, method, quick_config, workdi
     config = quick_config(f"{game}/{method}-reference", data, extra=extra.get(method, []) + ["trainer.max_steps=6"])
     pl.seed_everything(config.trainer.seed, verbose=False)  # fit() seeds the same way: its starting weights
     before = {k: v.clone() for k, v in build_learner(config).state_dict().items()}
-    result = fit(config, workdir=workdir, track=False, progress=False)
+    result = fit(config, workdir=workdir, tracking=None, progress=False)
     assert result.steps == 6
     after = torch.load(result.checkpoint, weights_only=False)["state_dict"]
     assert any(not torch.equal(before[k], after[k]) for k in before)  # it learned something

@@ -53,7 +53,7 @@ def test_one_parametric_model_trains_and_is_evaluated_on_every_type_pair(method,
 
     config = quick_config(f"intersection_types/{method}-fast", parametric_data, extra=CHEAP.get(method, []))
     config = scale_to_steps(config, STEPS[method])
-    result = fit(config, workdir=workdir, track=False, progress=False)
+    result = fit(config, workdir=workdir, tracking=None, progress=False)
     assert result.steps == STEPS[method]
     weights = torch.load(result.checkpoint, weights_only=False)["state_dict"]
     assert all(torch.isfinite(v).all() for v in weights.values())

@@ -23,7 +23,7 @@ LEFT, RIGHT = GRID[:, 0] < 0, GRID[:, 0] > 0
 
 
 def _learned_values(config, workdir):
-    result = fit(config, workdir=workdir, track=False, progress=False)
+    result = fit(config, workdir=workdir, tracking=None, progress=False)
     from modules.learners import build_learner
 
     learner = build_learner(config)

@@ -118,7 +118,7 @@ def test_sigterm_exits_143_naming_a_checkpoint_that_resumes_the_same_run_exactly
     _assert_metrics_continue(workdir, run.info.run_id)
 
     config = load_config(PRESET, QUICK + [f"data.dataset={intersection_data}"])
-    whole = fit(config, workdir=tmp_path / "whole", track=False, progress=False)
+    whole = fit(config, workdir=tmp_path / "whole", tracking=None, progress=False)
     got = torch.load(workdir / "checkpoints" / run.info.run_id / "final.ckpt", weights_only=False)["state_dict"]
     expected = torch.load(whole.checkpoint, weights_only=False)["state_dict"]
     assert all(torch.equal(value, got[name]) for name, value in expected.items())

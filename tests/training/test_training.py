@@ -31,13 +31,13 @@ def test_resume_from_a_mid_run_checkpoint_gives_the_uninterrupted_weights(preset
     data = request.getfixturevalue("intersection_data" if preset.startswith("intersection") else "narrow_road_data")
     config = quick_config(preset, data, extra=extra + ["trainer.max_steps=10", "trainer.checkpoint_every_steps=4",
                                                        "trainer.validate_every_steps=3"])
-    whole = fit(config, workdir=tmp_path / "whole", track=False, progress=False)
-    killed = fit(config, workdir=tmp_path / "killed", track=False, progress=False, stop_after_steps=6)
+    whole = fit(config, workdir=tmp_path / "whole", tracking=None, progress=False)
+    killed = fit(config, workdir=tmp_path / "killed", tracking=None, progress=False, stop_after_steps=6)
     mid_run = killed.checkpoint.parent / "step-4.ckpt"  # the periodic checkpoint written inside the loop
     assert torch.load(mid_run, weights_only=False)["global_step"] == 4
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        resumed = fit(config, workdir=tmp_path / "resumed", track=False, progress=False, resume_from=str(mid_run))
+        resumed = fit(config, workdir=tmp_path / "resumed", tracking=None, progress=False, resume_from=str(mid_run))
     # the resume is exact (below), so Lightning's "not resumable ... unreliable results" must not be shown
     assert not [str(w.message) for w in caught if "not resumable" in str(w.message)]
     assert whole.steps == resumed.steps == 10
@@ -122,7 +122,7 @@ def test_parse_duration():
 
 def test_max_time_stops_the_run_and_still_exports(quick_config, intersection_data, workdir):
     config = quick_config("intersection/sl-reference", intersection_data, extra=["trainer.validate_every_steps=1000"])
-    result = fit(config, workdir=workdir, track=False, progress=False, max_time=timedelta(seconds=2))
+    result = fit(config, workdir=workdir, tracking=None, progress=False, max_time=timedelta(seconds=2))
     assert 0 < result.steps < config.trainer.max_steps and result.value_model.exists()
 
 
@@ -147,7 +147,7 @@ def test_every_shipped_preset_runs_two_steps(preset, quick_config, synthetic_dat
     dataset = None if config.game.name == "toy" else synthetic_data(config)
     if config.game.name != "toy":
         config = quick_config(preset, dataset)
-    result = fit(config, workdir=workdir, track=False, progress=False, stop_after_steps=2)
+    result = fit(config, workdir=workdir, tracking=None, progress=False, stop_after_steps=2)
     assert result.steps == 2 and result.checkpoint.exists()
 
 
@@ -173,7 +173,7 @@ def test_a_checkpoint_of_any_name_loads_with_what_it_was_trained_on(quick_config
     from evaluation.models import load_model
 
     config = quick_config("intersection/sl-reference", intersection_data, extra=["trainer.max_steps=2"])
-    result = fit(config, workdir=workdir, track=False, progress=False)
+    result = fit(config, workdir=workdir, tracking=None, progress=False)
     renamed = shutil.copy(result.checkpoint, workdir / "model.pt")
     for path in (result.checkpoint, renamed):
         loaded = load_model(str(path))
@@ -193,7 +193,7 @@ def test_keep_checkpoints_keeps_every_periodic_checkpoint_with_its_own_weights(k
         "trainer.checkpoint_every_steps=3",
         "method.hardening_gamma={kind: linear, start: 0.01, end: 5, n_values: 5, steps_per_value: 2}",
         f"trainer.keep_checkpoints={str(keep).lower()}"])
-    result = fit(config, workdir=tmp_path, track=False, progress=False, export=False)
+    result = fit(config, workdir=tmp_path, tracking=None, progress=False, export=False)
     kept = sorted(p.name for p in result.checkpoint.parent.glob("step-*.ckpt"))
     assert kept == expected
     states = [torch.load(result.checkpoint.parent / name, weights_only=False) for name in kept]
@@ -226,18 +226,18 @@ def test_progress_without_a_terminal_is_log_lines_at_the_first_step_every_interv
     monkeypatch.setattr(training.fit, "PIPED_PROGRESS_SECONDS", every)
     config = load_config("toy/sl", ["trainer.max_steps=20", "trainer.validate_every_steps=20",
                                     "trainer.checkpoint_every_steps=6", "trainer.log_every_steps=5"])
-    progress = _progress_lines(caplog, lambda: fit(config, workdir=workdir, track=False, progress=True))
+    progress = _progress_lines(caplog, lambda: fit(config, workdir=workdir, tracking=None, progress=True))
     assert len(progress) == lines, progress
     assert progress[0].startswith("step 1/20 (5%)") and "steps/s" in progress[0] and "ETA" in progress[0]
     assert progress[-1].startswith("step 20/20 (100%), train/loss ") and "ETA" not in progress[-1]
-    half = _progress_lines(caplog, lambda: fit(config, workdir=workdir / "half", track=False, progress=True,
+    half = _progress_lines(caplog, lambda: fit(config, workdir=workdir / "half", tracking=None, progress=True,
                                                stop_after_steps=6))
     assert half[-1].startswith("step 6/6 (100%)")  # the trainer's end: where stop_after_steps stops it
     checkpoint = next((workdir / "half" / "checkpoints").rglob("step-6.ckpt"))
-    resumed = _progress_lines(caplog, lambda: fit(config, workdir=workdir / "half", track=False, progress=True,
+    resumed = _progress_lines(caplog, lambda: fit(config, workdir=workdir / "half", tracking=None, progress=True,
                                                   resume_from=str(checkpoint)))
     assert resumed[0].startswith("step 7/20 (35%)") and resumed[-1].startswith("step 20/20 (100%)")
-    assert _progress_lines(caplog, lambda: fit(config, workdir=workdir / "quiet", track=False,
+    assert _progress_lines(caplog, lambda: fit(config, workdir=workdir / "quiet", tracking=None,
                                                progress=False)) == []
 
 
