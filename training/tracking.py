@@ -204,10 +204,16 @@ def log_registered_model(tracking_uri: str, run_id: str, value_model: Path, iden
     signature = infer_signature(example, pd.DataFrame({"V1": [0.0], "V2": [0.0]}))
     requirements = [f"{name}=={importlib.metadata.version(name)}" for name in ("mlflow", "torch", "pandas")]
     name = registered_model_name(identity)
+    client = mlflow.MlflowClient(tracking_uri)
+    run = client.get_run(run_id)
+    # made here in the run's experiment: left to Model.log, the logged model goes to the fluent API's active
+    # experiment (Default, whose artifacts live in ./mlruns of whatever directory the process runs in)
+    logged = client.create_logged_model(experiment_id=run.info.experiment_id, name="value_model",
+                                        source_run_id=run_id, params=dict(run.data.params))
     with global_tracking_uri_kept():
         mlflow.set_tracking_uri(tracking_uri)  # Model.log finds the store through the global URI only
-        info = Model.log(artifact_path=None, name="value_model", flavor=mlflow.pyfunc, run_id=run_id,
-                         python_model=mlflow_model.__file__, artifacts={ARTIFACT_KEY: str(value_model)},
+        info = Model.log(artifact_path=None, name="value_model", model_id=logged.model_id, flavor=mlflow.pyfunc,
+                         run_id=run_id, python_model=mlflow_model.__file__, artifacts={ARTIFACT_KEY: str(value_model)},
                          signature=signature, input_example=example, pip_requirements=requirements,
                          registered_model_name=name)
     return f"models:/{name}/{info.registered_model_version}"

@@ -69,8 +69,12 @@ def test_a_trained_run_logs_params_once_and_registers_a_model_that_evaluate_load
 
     uri = f"sqlite:///{workdir / 'mlflow.db'}"
     monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)  # registering must leave it as it was, for the next run
+    elsewhere = workdir.parent / "cwd"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
     assert main(["train", PRESET, "--data", str(intersection_data), "--workdir", str(workdir), "--set", *QUICK]) == 0
     assert os.environ["MLFLOW_TRACKING_URI"] == uri
+    assert not list(elsewhere.iterdir())  # nothing (no ./mlruns) in the directory the command ran in
     (run,) = _runs(uri)
     run_id, params, tags = run.info.run_id, run.data.params, run.data.tags
     assert not [k for k in params if k.startswith("config")], sorted(params)  # Lightning's copy is gone
@@ -83,6 +87,13 @@ def test_a_trained_run_logs_params_once_and_registers_a_model_that_evaluate_load
     client = MlflowClient(uri)
     version = client.get_model_version(name, "1")
     assert version.run_id == run_id
+    # the logged model belongs to the run's experiment (the Models tab of `nashlab`, not of Default), its
+    # files in the work directory's artifact store
+    (logged,) = client.search_logged_models(experiment_ids=[run.info.experiment_id])
+    assert run.info.experiment_id != "0" and logged.source_run_id == run_id
+    assert not client.search_logged_models(experiment_ids=["0"])
+    assert logged.artifact_location.startswith(workdir.as_uri()) or \
+        logged.artifact_location.startswith(str(workdir)), logged.artifact_location
     client.set_registered_model_alias(name, "champion", "1")
 
     # the MLflow model itself: a signature over t and the state names, V1 and V2 out
