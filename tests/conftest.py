@@ -17,6 +17,9 @@ import os
 import uuid
 
 import pytest
+from checkout_guard import pytest_sessionfinish, pytest_sessionstart  # noqa: F401 - the hooks, see its docstring
+
+pytest_plugins = ("pytester",)
 
 #: this machine's PostgreSQL server (trust auth), as tests reach it
 POSTGRES = "postgresql://postgres@127.0.0.1:5432"
