@@ -4,6 +4,12 @@ A preset is ``configs/presets/<name>.yaml`` (``name`` may contain ``/``, e.g. ``
 or a path to any YAML file. A preset may start with ``extends: <other preset>``: the other preset is read
 first and this file's keys are merged into it (mappings recursively, everything else replaced).
 
+A preset is one method and schedule; ``types`` (``"a,na"``; ``nashlab train PRESET --types a,na``, a spec's
+``types``) picks a type configuration of a game that has them: ``configs/presets/<game>/types.yaml`` (the
+game's type table, not a preset) holds per configuration and method the output scale and normalisers, merged
+over the preset as an ``extends`` child is, and ``game.params.types`` is set. The former per-configuration
+copies (``intersection/hl-fast-a-na``) are refused naming this spelling.
+
 Overrides are ``key.sub=value`` strings; the value is parsed as YAML (``3``, ``2.0e-5``, ``2e-5``, ``l1``,
 ``[a, na]``, ``{kind: cosine, start: 1e-3, end: 1e-5, steps: 5000}``, ``null``).
 
@@ -50,9 +56,40 @@ def parse_value(text: str) -> Any:
             from None
 
 
+#: the file of a game's preset folder that holds its type configurations (``types``), not a preset
+TYPE_TABLE = "types.yaml"
+
+
 def list_presets() -> list[str]:
     """Names of all shipped presets."""
-    return sorted(str(p.relative_to(PRESET_DIR).with_suffix("")) for p in PRESET_DIR.rglob("*.yaml"))
+    return sorted(str(p.relative_to(PRESET_DIR).with_suffix("")) for p in PRESET_DIR.rglob("*.yaml")
+                  if p.name != TYPE_TABLE)
+
+
+def _read_yaml(path: Path) -> dict:
+    try:
+        raw = yaml.load(path.read_text(), Loader=_Loader) or {}
+    except yaml.YAMLError as exc:
+        raise ValueError(f"preset: {path} is not valid YAML: {exc}") from None
+    if not isinstance(raw, dict):
+        raise ValueError(f"preset: {path} must hold a mapping at the top level")
+    return raw
+
+
+def type_table(game: str | None) -> dict[str, dict] | None:
+    """``{"a,na": {method name: overlay}}``: the type configurations of ``game``'s presets, or None when the
+    game has none (its player types are fixed, or in the state as in ``intersection_types``)."""
+    path = PRESET_DIR / str(game) / TYPE_TABLE
+    return _read_yaml(path) if game and path.is_file() else None
+
+
+def _retired(name: str) -> tuple[str, str] | None:
+    """``(preset, types)`` when ``name`` is a former per-configuration copy of a preset (``<preset>-a-na``)."""
+    for preset in list_presets():
+        pair = name.removeprefix(preset + "-").replace("-", ",")
+        if name.startswith(preset + "-") and pair in (type_table(read_preset(preset)["game"]["name"]) or {}):
+            return preset, pair
+    return None
 
 
 def _preset_path(name: str) -> Path:
@@ -60,10 +97,25 @@ def _preset_path(name: str) -> Path:
     if path.suffix in (".yaml", ".yml") and path.exists():
         return path
     shipped = PRESET_DIR / f"{name}.yaml"
-    if shipped.exists():
+    if shipped.exists() and shipped.name != TYPE_TABLE:
         return shipped
+    if shipped.name == TYPE_TABLE and shipped.exists():
+        raise ValueError(f"preset: {name!r} is the type table of {shipped.parent.name}'s presets, not a preset; "
+                         f"pick a type configuration with types, e.g. --types a,na")
+    retired = _retired(name)
+    if retired is not None:
+        preset, pair = retired
+        raise ValueError(f"preset: {name!r} is no longer a preset of its own; write {preset} with types {pair} "
+                         f"(nashlab train {preset} --types {pair}; a spec names {preset} and lists {pair} in its "
+                         f"types)")
     close = [p for p in list_presets() if name.split("/")[-1] in p] or list_presets()
     raise ValueError(f"preset: {name!r} is neither a shipped preset nor a YAML file; choose one of {close}")
+
+
+def check_preset(name: str) -> None:
+    """Refuse, as loading would, a name that is neither a shipped preset nor a YAML file (specs check theirs
+    when they are read)."""
+    _preset_path(name)
 
 
 def _merge(base: dict, top: dict) -> dict:
@@ -73,21 +125,46 @@ def _merge(base: dict, top: dict) -> dict:
     return out
 
 
-def read_preset(name: str, _chain: tuple[str, ...] = ()) -> dict:
-    """The raw mapping of a preset with its ``extends`` chain resolved."""
+def _read(name: str, chain: tuple[str, ...]) -> dict:
     path = _preset_path(name)
-    if str(path) in _chain:
-        raise ValueError(f"preset: {name!r} extends itself through {' -> '.join(_chain)}; break the cycle")
-    try:
-        raw = yaml.load(path.read_text(), Loader=_Loader) or {}
-    except yaml.YAMLError as exc:
-        raise ValueError(f"preset: {path} is not valid YAML: {exc}") from None
-    if not isinstance(raw, dict):
-        raise ValueError(f"preset: {path} must hold a mapping at the top level")
+    if str(path) in chain:
+        raise ValueError(f"preset: {name!r} extends itself through {' -> '.join(chain)}; break the cycle")
+    raw = _read_yaml(path)
     parent = raw.pop("extends", None)
     if parent is not None:
-        raw = _merge(read_preset(parent, (*_chain, str(path))), raw)
+        raw = _merge(_read(parent, (*chain, str(path))), raw)
     return raw
+
+
+def read_preset(name: str, types: str | None = None) -> dict:
+    """The raw mapping of a preset with its ``extends`` chain resolved and, with ``types`` (``"a,na"``), that
+    type configuration applied (:func:`with_types`)."""
+    raw = _read(name, ())
+    return raw if types is None else with_types(raw, types, name)
+
+
+def with_types(raw: dict, types: str, preset: str = "the preset") -> dict:
+    """``raw`` at the type configuration ``types``: ``game.params.types`` set and the game's type table's
+    section for the preset's method merged over it (output scale, normalisers); the description names the
+    configuration instead of the preset's own."""
+    game = (raw.get("game") or {}).get("name")
+    table = type_table(game)
+    if table is None:
+        raise ValueError(f"types: {preset} is a {game} preset, whose game has no type configurations to pick; "
+                         f"leave types out")
+    pair = ",".join(t.strip() for t in str(types).split(","))
+    if pair not in table:
+        raise ValueError(f"types: {types!r} is not a type configuration of {game}; choose one of {', '.join(table)}")
+    method = (raw.get("method") or {}).get("name")
+    out = _merge(raw, (table[pair] or {}).get(method) or {})
+    out = _merge(out, {"game": {"params": {"types": pair.split(",")}}})
+    own = ((raw.get("game") or {}).get("params") or {}).get("types")
+    description = str(raw.get("description", ""))
+    if own is not None and f"({','.join(own)})" in description:
+        out["description"] = description.replace(f"({','.join(own)})", f"({pair})")
+    elif description and own != pair.split(","):
+        out["description"] = f"{description}, types ({pair})"
+    return out
 
 
 def apply_overrides(raw: dict, overrides: typing.Iterable[str]) -> dict:
@@ -178,9 +255,10 @@ def validate(raw: dict) -> ExperimentConfig:
         raise ValueError("invalid config: " + "; ".join(lines)) from None
 
 
-def load_config(preset: str, overrides: typing.Iterable[str] = ()) -> ExperimentConfig:
-    """Read ``preset``, apply ``overrides`` and validate; the config's ``name`` defaults to the preset's."""
-    raw = read_preset(preset)
+def load_config(preset: str, overrides: typing.Iterable[str] = (), types: str | None = None) -> ExperimentConfig:
+    """Read ``preset`` at the type configuration ``types`` (None: the preset's own), apply ``overrides`` and
+    validate; the config's ``name`` defaults to the preset's."""
+    raw = read_preset(preset, types)
     raw.setdefault("name", preset)
     return validate(apply_overrides(raw, overrides))
 

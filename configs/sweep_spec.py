@@ -26,9 +26,10 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import Field, ValidationError, model_validator
+from pydantic import Field, ValidationError, field_validator, model_validator
 
 from configs.budget import Budget
+from configs.loader import check_preset
 from configs.schedules import Frozen
 
 METRICS = ("value_mae", "value_median_ae", "control_mae", "avoidable_collision_rate", "collision_rate")
@@ -82,6 +83,16 @@ class IntRange(_Param):
 
 
 Param = Annotated[Choice | FloatRange | IntRange, Field(discriminator="kind")]
+
+
+def _shipped_or_file(name: str) -> str:
+    """``name`` if it is a shipped preset or a YAML file; else the loader's refusal (a former per-configuration
+    preset is refused naming its new spelling), without its ``preset:`` prefix (the field names it)."""
+    try:
+        check_preset(name)
+    except ValueError as exc:
+        raise ValueError(str(exc).removeprefix("preset: ")) from None
+    return name
 
 
 class SamplerSpec(Frozen):
@@ -161,7 +172,8 @@ class SweepSpec(_Spec):
 
     kind: Literal["sweep"] = "sweep"
     base: str
-    #: player types for games that have them (``a,a``); None = the base preset's
+    #: the type configuration of games that have them (``a,na``: types, output scale and normalisers,
+    #: ``configs/presets/<game>/types.yaml``); None = the base preset's own
     types: str | None = None
     #: fixed ``--set`` overrides of every trial (config paths -> values), applied before the sampled ones
     overrides: dict[str, Any] = Field(default_factory=dict)
@@ -176,8 +188,24 @@ class SweepSpec(_Spec):
     trials: int = Field(gt=0, le=10_000)
     budget: Budget
 
+    @field_validator("base")
+    @classmethod
+    def _known_base(cls, name: str) -> str:
+        return _shipped_or_file(name)
+
     @model_validator(mode="after")
     def _consistent(self):
+        choice = self.search_space.get(PRESET_KEY)
+        for i, name in enumerate(choice.values if isinstance(choice, Choice) else ()):
+            try:
+                _shipped_or_file(str(name))
+            except ValueError as exc:
+                raise ValueError(f"search_space.{PRESET_KEY}.values[{i}]: {exc}") from None
+        for name in self.preset_overrides:
+            try:
+                _shipped_or_file(name)
+            except ValueError as exc:
+                raise ValueError(f"preset_overrides.{name}: {exc}") from None
         for key, param in self.search_space.items():
             for other in param.when:
                 if other not in self.search_space:
@@ -222,15 +250,28 @@ class GroundTruthRule(Frozen):
 
 class MethodEntry(Frozen):
     label: str = Field(max_length=20)
+    #: the method's preset; each type configuration of the spec's ``types`` runs it at those types, with that
+    #: configuration's output scale and normalisers (``configs/presets/<game>/types.yaml``)
     preset: str
-    #: the preset of a type configuration whose normalisers and output scale differ (``"a,na": "intersection/
-    #: sl-fast-a-na"``); the types not named here take ``preset`` with their types set
-    presets_by_types: dict[str, str] = Field(default_factory=dict)
     #: extra ``--set`` overrides for this method (config paths -> values)
     overrides: dict[str, Any] = Field(default_factory=dict)
     #: the type configurations this method runs on (a subset of the spec's ``types``); empty: all of them.
     #: A spec that completes a table measured in parts names only the missing cells this way.
     types: list[str] = Field(default_factory=list)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _retired_keys(cls, raw):
+        if isinstance(raw, dict) and "presets_by_types" in raw:
+            raise ValueError("presets_by_types: no longer a key: a type configuration's output scale and "
+                             "normalisers come with the spec's types (configs/presets/<game>/types.yaml); delete it "
+                             "and name the method's one preset")
+        return raw
+
+    @field_validator("preset")
+    @classmethod
+    def _known_preset(cls, name: str) -> str:
+        return _shipped_or_file(name)
 
 
 class ComparisonSpec(_Spec):
@@ -260,10 +301,6 @@ class ComparisonSpec(_Spec):
         if len(set(self.types)) != len(self.types):
             raise ValueError(f"types: must be unique, got {self.types}")
         for method in self.methods:
-            stray = sorted(set(method.presets_by_types) - set(self.types))
-            if stray:
-                raise ValueError(f"methods.{method.label}.presets_by_types: {stray[0]!r} is not one of types "
-                                 f"{self.types}; remove it or add it to types")
             stray = [t for t in method.types if t not in self.types]
             if stray:
                 raise ValueError(f"methods.{method.label}.types: {stray[0]!r} is not one of types {self.types}; "

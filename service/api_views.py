@@ -80,10 +80,7 @@ def utc_now() -> str:
 def _presets(spec) -> dict[str, str]:
     """``{field: preset name}`` of every base preset the spec names."""
     if isinstance(spec, ComparisonSpec):
-        out = {f"methods[{i}].preset": m.preset for i, m in enumerate(spec.methods)}
-        out.update({f"methods[{i}].presets_by_types.{t}": p for i, m in enumerate(spec.methods)
-                    for t, p in m.presets_by_types.items()})
-        return out
+        return {f"methods[{i}].preset": m.preset for i, m in enumerate(spec.methods)}
     out = {"base": spec.base}
     choice = spec.search_space.get(PRESET_KEY)
     if choice is not None:

@@ -1,4 +1,4 @@
-"""``nashlab train PRESET [--set key=value ...] [--max-time 20m] [--tracking-uri URI] [--workdir DIR] [--data DIR]``.
+"""``nashlab train PRESET [--types T1,T2] [--set key=value ...] [--max-time 20m] [--workdir DIR] [--data DIR]``.
 
 Trains one value network with :func:`training.fit.fit` and tracks it in MLflow (:mod:`training.tracking` says
 what is logged). This module only parses the arguments, prints the result and sets the exit code.
@@ -60,7 +60,7 @@ def _run(args) -> int:
     overrides = list(args.set or [])
     if args.data:
         overrides.append(f"data.dataset={args.data}")
-    config = load_config(args.preset, overrides)
+    config = load_config(args.preset, overrides, types=args.types)
     if args.steps is not None:  # after the overrides: --set edits the preset, --steps rescales the result
         config = scale_to_steps(config, args.steps)
     max_time = parse_duration(args.max_time) if args.max_time else None
@@ -92,8 +92,13 @@ def add_parser(subparsers) -> None:
 
     parser = subparsers.add_parser(
         "train", help="train a value network (SL, SSL, HL, VH) and track it in MLflow",
-        description=__doc__.splitlines()[0], epilog="presets: " + ", ".join(list_presets()))
+        description=__doc__.splitlines()[0], epilog="presets: " + ", ".join(list_presets()) + ". Other type "
+        "configurations of an intersection preset: --types a,na (na,a, na,na; their output scale and normalisers: "
+        "configs/presets/intersection/types.yaml).")
     parser.add_argument("preset", help="a shipped preset name (see below) or a YAML file")
+    parser.add_argument("--types", metavar="T1,T2",
+                        help="the type configuration (e.g. a,na) of a game that has them: sets game.params.types and "
+                             "that configuration's output scale and normalisers (before --set)")
     parser.add_argument("--set", action="extend", nargs="+", metavar="KEY=VALUE",
                         help="override config fields, e.g. --set network.activation=gelu data.supervised_batch=512")
     parser.add_argument("--steps", type=int, metavar="N",

@@ -68,13 +68,12 @@ def afford(seconds: list[float], budget_seconds: float, rule: GroundTruthRule) -
 
 
 def cell_config(spec: ComparisonSpec, cell: dict, datasets: dict[str, str], trajectories: int | None = None):
-    """The cell's config before budgeting: the method's preset, types, seed and data."""
+    """The cell's config before budgeting: the method's preset at the cell's type configuration (its types,
+    output scale and normalisers), the method's overrides, seed and data."""
     method = next(m for m in spec.methods if m.label == cell["method"])
     types = cell["types"] or None
-    preset = method.presets_by_types.get(types or "", method.preset)
+    preset = method.preset
     overrides = [f"{k}={json.dumps(v)}" for k, v in method.overrides.items()]
-    if types:
-        overrides.append(f"game.params.types={json.dumps(types.split(','))}")
     key = types or "-"
     overrides += [f"trainer.seed={cell['seed']}", f"data.dataset={json.dumps(datasets['data/' + key])}"]
     validation = datasets.get(f"validation/{key}")
@@ -82,7 +81,7 @@ def cell_config(spec: ComparisonSpec, cell: dict, datasets: dict[str, str], traj
         overrides.append(f"data.validation_dataset={json.dumps(validation)}")
     if trajectories is not None:
         overrides.append(f"data.max_trajectories={trajectories}")
-    config = load_config(preset, overrides)
+    config = load_config(preset, overrides, types=types)
     if config.game.name != spec.game:
         raise ValueError(f"methods.{method.label}.preset: {preset} is a {config.game.name} preset, the "
                          f"comparison's game is {spec.game}")

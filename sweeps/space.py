@@ -87,12 +87,10 @@ def trial_raw(spec: SweepSpec, values: dict[str, Any], *, seed: int | None = Non
               dataset: str | None = None, validation_dataset: str | None = None) -> dict:
     """The raw config mapping of a trial, before validation."""
     base = values.get(PRESET_KEY, spec.base)
-    raw = read_preset(base)
+    raw = read_preset(base, spec.types)
     raw.setdefault("name", base)
     fixed = {**spec.overrides, **spec.preset_overrides.get(base, {})}
     overrides = [f"{k}={json.dumps(v)}" for k, v in fixed.items()] + overrides_for(values)
-    if spec.types is not None:
-        overrides.append(f"game.params.types={json.dumps(spec.types.split(','))}")
     if seed is not None:
         overrides.append(f"trainer.seed={seed}")
     if dataset is not None:

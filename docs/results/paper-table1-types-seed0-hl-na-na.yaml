@@ -1,5 +1,8 @@
 # The spec behind part 3 of docs/results/paper-table1-types.md: paper-table1's HL, seed 0, on (na,na), the
 # last of the twelve cells beyond (a,a).
+# Written with presets_by_types naming the per-configuration presets intersection/<method>-fast-<types>;
+# those are gone (issue 28): the spec's types give the same configs, name and description aside
+# (tests/configs/test_presets.py).
 kind: comparison
 name: paper-table1-types-seed0-hl-na-na
 description: paper-table1, seed 0, HL on (na,na)
@@ -7,7 +10,6 @@ game: intersection
 methods:
   - label: HL
     preset: intersection/hl-fast
-    presets_by_types: {"na,na": intersection/hl-fast-na-na}
 types: ["na,na"]
 seeds: [0]
 budget: {preset: true}

@@ -1,6 +1,9 @@
 # The spec behind HL (na,a) in docs/results/paper-table1-types.md: paper-table1's HL, seed 0, on (na,a), the
 # pair whose cell the first part stopped part-way (run in the same work directory as
 # paper-table1-types-seed0-rest, whose data sets it shares).
+# Written with presets_by_types naming the per-configuration presets intersection/<method>-fast-<types>;
+# those are gone (issue 28): the spec's types give the same configs, name and description aside
+# (tests/configs/test_presets.py).
 kind: comparison
 name: paper-table1-types-seed0-hl
 description: paper-table1, seed 0, HL on (na,a)
@@ -8,7 +11,6 @@ game: intersection
 methods:
   - label: HL
     preset: intersection/hl-fast
-    presets_by_types: {"na,a": intersection/hl-fast-na-a}
 types: ["na,a"]
 seeds: [0]
 budget: {preset: true}

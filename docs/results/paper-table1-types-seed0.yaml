@@ -1,5 +1,8 @@
 # The spec behind docs/results/paper-table1-types.md: paper-table1 on (a,na), (na,a) and (na,na), seed 0,
 # methods longest first so that two workers pack well (one session's share of Table I).
+# Written with presets_by_types naming the per-configuration presets intersection/<method>-fast-<types>;
+# those are gone (issue 28): the spec's types give the same configs, name and description aside
+# (tests/configs/test_presets.py).
 kind: comparison
 name: paper-table1-types-seed0
 description: paper-table1 on the three type configurations other than (a,a), seed 0 (one session's share)
@@ -7,20 +10,12 @@ game: intersection
 methods:
   - label: VH
     preset: intersection/vh-fast
-    presets_by_types: {"a,na": intersection/vh-fast-a-na, "na,a": intersection/vh-fast-na-a,
-                       "na,na": intersection/vh-fast-na-na}
   - label: HL
     preset: intersection/hl-fast
-    presets_by_types: {"a,na": intersection/hl-fast-a-na, "na,a": intersection/hl-fast-na-a,
-                       "na,na": intersection/hl-fast-na-na}
   - label: SL
     preset: intersection/sl-fast
-    presets_by_types: {"a,na": intersection/sl-fast-a-na, "na,a": intersection/sl-fast-na-a,
-                       "na,na": intersection/sl-fast-na-na}
   - label: SSL
     preset: intersection/ssl-fast
-    presets_by_types: {"a,na": intersection/ssl-fast-a-na, "na,a": intersection/ssl-fast-na-a,
-                       "na,na": intersection/ssl-fast-na-na}
 types: ["a,na", "na,a", "na,na"]
 seeds: [0]
 budget: {preset: true}

@@ -1,6 +1,9 @@
 # The spec behind HL's Table III row in docs/results/paper-table3.md: HL on all four type pairs, seed 0, each
-# on its full intersection/hl-fast-<types> schedule (the models Table III's belief experiment acts with).
+# on intersection/hl-fast's full schedule at its types (the models Table III's belief experiment acts with).
 # The same cells as paper-table1's HL, so its Table I cells double as a check against earlier runs.
+# Written with presets_by_types naming the per-configuration presets intersection/<method>-fast-<types>;
+# those are gone (issue 28): the spec's types give the same configs, name and description aside
+# (tests/configs/test_presets.py).
 kind: comparison
 name: paper-table3-hl-seed0
 description: HL on the four type pairs, seed 0 (Table III's HL models)
@@ -8,8 +11,6 @@ game: intersection
 methods:
   - label: HL
     preset: intersection/hl-fast
-    presets_by_types: {"a,na": intersection/hl-fast-a-na, "na,a": intersection/hl-fast-na-a,
-                       "na,na": intersection/hl-fast-na-na}
 types: ["a,a", "a,na", "na,a", "na,na"]
 seeds: [0]
 budget: {preset: true}

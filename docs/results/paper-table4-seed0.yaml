@@ -7,19 +7,15 @@ game: narrow_road
 methods:
 - label: SL
   preset: narrow_road/sl-fast
-  presets_by_types: {}
   overrides: {}
 - label: SSL
   preset: narrow_road/ssl-fast
-  presets_by_types: {}
   overrides: {}
 - label: HL
   preset: narrow_road/hl-fast
-  presets_by_types: {}
   overrides: {}
 - label: VH
   preset: narrow_road/vh-fast
-  presets_by_types: {}
   overrides: {}
 types: []
 seeds:

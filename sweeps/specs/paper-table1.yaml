@@ -1,29 +1,17 @@
 # Table I of the paper on all four type configurations: SL, SSL, HL and VH, each trained on its own `fast`
 # schedule in full (budget: preset, the paper's protocol: every method as published, not an equal budget),
-# three seeds per configuration, evaluated on 600 X_GT and 500 X_XP starts. Each type configuration takes
-# its own presets (their output scales and normalisers differ). 48 cells: hours on a 2-core CPU; rerunning
-# the command resumes (finished cells never rerun).
+# three seeds per configuration, evaluated on 600 X_GT and 500 X_XP starts. Each type configuration runs the
+# method's preset with its own output scale and normalisers (configs/presets/intersection/types.yaml). 48
+# cells: hours on a 2-core CPU; rerunning the command resumes (finished cells never rerun).
 kind: comparison
 name: paper-table1
 description: Table I, Case 1, all four type configurations, each method on its full fast schedule
 game: intersection
 methods:
-  - label: SL
-    preset: intersection/sl-fast
-    presets_by_types: {"a,na": intersection/sl-fast-a-na, "na,a": intersection/sl-fast-na-a,
-                       "na,na": intersection/sl-fast-na-na}
-  - label: SSL
-    preset: intersection/ssl-fast
-    presets_by_types: {"a,na": intersection/ssl-fast-a-na, "na,a": intersection/ssl-fast-na-a,
-                       "na,na": intersection/ssl-fast-na-na}
-  - label: HL
-    preset: intersection/hl-fast
-    presets_by_types: {"a,na": intersection/hl-fast-a-na, "na,a": intersection/hl-fast-na-a,
-                       "na,na": intersection/hl-fast-na-na}
-  - label: VH
-    preset: intersection/vh-fast
-    presets_by_types: {"a,na": intersection/vh-fast-a-na, "na,a": intersection/vh-fast-na-a,
-                       "na,na": intersection/vh-fast-na-na}
+  - {label: SL, preset: intersection/sl-fast}
+  - {label: SSL, preset: intersection/ssl-fast}
+  - {label: HL, preset: intersection/hl-fast}
+  - {label: VH, preset: intersection/vh-fast}
 types: ["a,a", "a,na", "na,a", "na,na"]
 seeds: [0, 1, 2]
 budget: {preset: true}

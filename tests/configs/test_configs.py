@@ -30,7 +30,7 @@ def test_reference_presets_hold_the_reference_numbers():
     assert (hl.data.collocation_points, hl.data.terminal_points, hl.network.output_scale) == (30_000, 1000, 1.0)
     assert hl.optimiser.learning_rate.value_at(123_456) == 2e-5 and hl.data.supervised_batch is None
     assert hl.network.width == 64 and hl.network.depth == 4 and hl.network.activation == "tanh"
-    ssl = load_config("intersection/ssl-reference-na-na")
+    ssl = load_config("intersection/ssl-reference", types="na,na")
     assert (ssl.network.output_scale, ssl.method.boundary_norm, ssl.trainer.max_steps) == (0.1, "l1", 270_000)
     assert (ssl.method.normalisers.boundary.value, ssl.method.normalisers.hji.value) == (2.5, 200)
     assert (ssl.data.time_window.start_step, ssl.data.time_window.growth_steps) == (10_000, 260_000)
@@ -39,7 +39,7 @@ def test_reference_presets_hold_the_reference_numbers():
     assert gamma.levels()[0] == 0.001 and gamma.levels()[-1] == 5.0 and len(gamma.levels()) == 50
     assert gamma.value_at(5399) == 0.001 and gamma.value_at(5400) == pytest.approx(0.001 + 4.999 / 49)
     assert gamma.value_at(269_999) == 5.0 and gamma.end_step == vh.trainer.max_steps
-    sl = load_config("intersection/sl-reference-na-na")
+    sl = load_config("intersection/sl-reference", types="na,na")
     assert (sl.method.normalisers.value.value, sl.network.output_scale) == (80, 0.1)
     nr = load_config("narrow_road/vh-reference")
     assert nr.method.hardening_gamma.steps_per_value == 7200 and nr.data.time_window.growth_steps == 6200

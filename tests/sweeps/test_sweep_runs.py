@@ -33,12 +33,10 @@ def _children(stores, parent_id):
 def test_every_shipped_spec_runs_two_tiny_trials(name, stores):
     # 60 steps: VH presets hold 50 gamma levels and the VH space up to 60, each needs a step
     spec = shrink(name, seeds=[0], trials=2)
-    if spec.kind == "comparison":  # two methods, one seed, at most two type configurations (one with its own preset)
+    if spec.kind == "comparison":  # two methods, one seed, at most two type configurations ((a,a) and (a,na))
         raw = spec.model_dump(mode="json")
         raw["methods"] = raw["methods"][:2]
         raw["types"] = raw["types"][:2]
-        for method in raw["methods"]:
-            method["presets_by_types"] = {t: p for t, p in method["presets_by_types"].items() if t in raw["types"]}
         spec = parse_spec(raw)
     summary, done, _ = launch(spec, stores, workers=1, poll_seconds=1)
     assert done

@@ -243,7 +243,7 @@ def test_a_spec_of_the_other_kind_names_the_right_command():
         load_spec("table2-activation", "comparison")
 
 
-def test_each_type_configuration_of_a_comparison_takes_its_own_preset():
+def test_each_type_configuration_of_a_comparison_takes_its_own_output_scale_and_normalisers():
     from configs import load_config
     from sweeps.compare import cell_config
 
@@ -253,22 +253,57 @@ def test_each_type_configuration_of_a_comparison_takes_its_own_preset():
         if cell["method"] != "HL":
             continue
         config = cell_config(spec, cell, datasets)
-        suffix = "" if cell["types"] == "a,a" else "-" + cell["types"].replace(",", "-")
-        reference = load_config(f"intersection/hl-reference{suffix}")
+        reference = load_config("intersection/hl-reference", types=cell["types"])
         assert list(config.game.params["types"]) == cell["types"].split(",")
         # the type configuration's own output scale and normalisers, on the fast schedule
         assert config.network.output_scale == reference.network.output_scale
         assert config.method.normalisers == reference.method.normalisers
         assert config.trainer.max_steps == load_config("intersection/hl-fast").trainer.max_steps
-    na_na = load_config("intersection/sl-fast-na-na")
+        assert config.name == "intersection/hl-fast"
+    na_na = load_config("intersection/sl-fast", types="na,na")
     assert na_na.method.normalisers.value.value_at(0) == 80 and na_na.network.output_scale == 0.1
 
 
-def test_a_preset_for_types_the_comparison_does_not_have_is_refused():
+def test_a_sweep_at_other_types_takes_their_output_scale_and_normalisers():
+    raw = load_spec("table2-activation").model_dump(mode="json")
+    raw["types"] = "na,na"
+    spec = parse_spec(raw)
+    for preset, scale, normalisers in (("intersection/hl-fast", 0.1, [80, 120, 2.5, 200]),
+                                       ("intersection/ssl-fast", 0.1, [2.5, 200])):
+        config = trial_config(spec, {"preset": preset, "network.activation": "gelu"}, None)
+        assert list(config.game.params["types"]) == ["na", "na"] and config.network.output_scale == scale
+        assert [s.value_at(0) for _, s in config.method.normalisers] == normalisers
+        assert config.network.activation == "gelu"
+
+
+@pytest.mark.parametrize("change, words", [
+    ({"presets_by_types": {"na,na": "intersection/sl-fast-na-na"}}, "methods.0: presets_by_types: no longer a key"),
+    ({"preset": "intersection/sl-fast-na-na"}, "methods.0.preset: 'intersection/sl-fast-na-na' is no longer a preset "
+                                               "of its own; write intersection/sl-fast with types na,na"),
+    ({"preset": "intersection/sl-fats"}, "methods.0.preset: 'intersection/sl-fats' is neither a shipped preset"),
+])
+def test_a_comparison_naming_a_retired_or_unknown_preset_is_refused_when_read(change, words):
     raw = load_spec("compare-default").model_dump(mode="json")
-    raw["methods"][0]["presets_by_types"] = {"na,na": "intersection/sl-fast-na-na"}
-    with pytest.raises(ValueError, match=r"methods\.SL\.presets_by_types: 'na,na' is not one of types"):
+    raw["methods"][0].update(change)
+    with pytest.raises(ValueError) as err:
         parse_spec(raw)
+    assert str(err.value).startswith(words), str(err.value)
+
+
+@pytest.mark.parametrize("change, words", [
+    ({"base": "intersection/hl-fast-a-na"}, "base: 'intersection/hl-fast-a-na' is no longer a preset of its own; "
+                                            "write intersection/hl-fast with types a,na"),
+    ({"search_space": {"preset": {"kind": "choice", "values": ["intersection/hl-fast", "intersection/ssl-fast-a-na"]},
+                       "network.activation": {"kind": "choice", "values": ["tanh"]}}, "trials": 2},
+     "search_space.preset.values[1]: 'intersection/ssl-fast-a-na' is no longer a preset of its own"),
+    ({"preset_overrides": {"intersection/sl-fast-na-a": {}}}, "preset_overrides.intersection/sl-fast-na-a: "),
+])
+def test_a_sweep_naming_a_retired_preset_is_refused_when_read(change, words):
+    raw = load_spec("table2-activation").model_dump(mode="json")
+    raw.update(change)
+    with pytest.raises(ValueError) as err:
+        parse_spec(raw)
+    assert str(err.value).startswith(words), str(err.value)
 
 
 def test_a_method_restricted_to_some_types_runs_only_those_cells():

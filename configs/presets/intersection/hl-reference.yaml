@@ -3,6 +3,7 @@
 # Phase 2: 100 000 steps of SL + ||D||_2 / 15 + sum|r| / 200 with 30 000 collocation points per step
 # (1 000 pinned at t = T), the window growing over K = 100 000 steps from the start of phase 2; the HJI
 # residual covers supervised and collocation rows, the Dirichlet term collocation rows only. s = 1.
+# The other type configurations: this preset with --types a,na, na,a or na,na (types.yaml: their s, normalisers).
 description: HL, intersection (a,a), reference schedule
 game:
   name: intersection

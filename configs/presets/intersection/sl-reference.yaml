@@ -1,6 +1,7 @@
 # Supervised learning (SL), Case 1, types (a,a): the reference schedule (docs/reference-protocol.md#normalisation to #supervised).
 # 100 000 full-batch iterations on every training trajectory (the reference: 1 700 trajectories,
 # 105.4 k player rows), Adam lr 2e-5, E_v / 40 + E_lambda / 120 (sums over points, not means), s = 1.
+# The other type configurations: this preset with --types a,na, na,a or na,na (types.yaml: their s, normalisers).
 description: SL, intersection (a,a), reference schedule
 game:
   name: intersection

@@ -2,6 +2,7 @@
 # 61 000 collocation points per step (122 k player rows), uniform in X_HJ; 10 000 boundary-only
 # pre-training steps (all points at t = T), then the time window grows linearly to the full horizon over
 # K = 260 000 steps with 1 000 points pinned at t = T. sum|D| / 10 + sum|r| / 200 (L1 Dirichlet), s = 0.1.
+# The other type configurations: this preset with --types a,na, na,a or na,na (types.yaml: their s, normalisers).
 description: SSL, intersection (a,a), reference schedule
 game:
   name: intersection

@@ -3,6 +3,7 @@
 # penalty's sigmoid shape gamma stepping through 50 evenly spaced values 0.001 -> 5, 5 400 steps each
 # (270 000 in all), warm-started (one continuous run keeps the Adam state). Pre-training (1 000 steps) and
 # the window's growth (K = 4 400) happen inside the first gamma step only, as in the reference.
+# The other type configurations: this preset with --types a,na, na,a or na,na (types.yaml: their s, normalisers).
 description: VH, intersection (a,a), reference schedule
 game:
   name: intersection

@@ -1,7 +1,0 @@
-# HL, Case 1 (a, na): intersection/hl-fast (the fast schedule for a 2-core CPU) with this type
-# configuration's types, output scale and loss normalisers, as intersection/hl-reference-a-na sets them.
-extends: intersection/hl-fast
-description: HL, intersection (a, na), fast schedule for a 2-core CPU
-game: {params: {types: [a, na]}}
-network: {output_scale: 0.1}
-method: {normalisers: {value: 40, costate: 120, boundary: 5, hji: 200}}

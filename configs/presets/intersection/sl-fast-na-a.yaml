@@ -1,7 +1,0 @@
-# SL, Case 1 (na, a): intersection/sl-fast (the fast schedule for a 2-core CPU) with this type
-# configuration's types, output scale and loss normalisers, as intersection/sl-reference-na-a sets them.
-extends: intersection/sl-fast
-description: SL, intersection (na, a), fast schedule for a 2-core CPU
-game: {params: {types: [na, a]}}
-network: {output_scale: 0.1}
-method: {normalisers: {value: 40, costate: 120}}

@@ -1,5 +1,0 @@
-# VH, Case 1, types (a, na): the (a,a) reference with this configuration's normalisers (s = 0.1 for all).
-extends: intersection/vh-reference
-description: VH, intersection (a, na), reference schedule
-game: {params: {types: [a, na]}}
-method: {normalisers: {boundary: 5, hji: 100}}
