@@ -3,7 +3,7 @@
     python bench/parametric.py --workdir DIR [--steps 12000] [--n 600] [--parallel 2]
 
 Trains ``intersection_types/pr-fast`` once (the player types in the state, drawn anywhere in [1, 5]) and
-``intersection/pr-fast``, ``pr-fast-a-na``, ``pr-fast-na-a``, ``pr-fast-na-na`` once each (the same network,
+``intersection/pr-fast`` once at each fixed type pair (``--types a,a`` ... ``--types na,na``: the same network,
 normalisers and schedule at fixed types), every one with ``nashlab train --steps STEPS`` (the schedule
 rescaled, never cut), ``--parallel`` at a time, one torch thread each. Then it evaluates the parametric model
 on an X_GT test set of each fixed type pair (``intersection_types`` domain ``gt-T1-T2``) and each
@@ -33,8 +33,9 @@ PAIRS = ("a-a", "a-na", "na-a", "na-na")
 PARAMETRIC = "intersection_types/pr-fast"
 
 
-def per_config_preset(pair: str) -> str:
-    return "intersection/pr-fast" if pair == "a-a" else f"intersection/pr-fast-{pair}"
+def per_config(pair: str) -> str:
+    """The per-configuration model of ``pair`` (``a-na``) as ``nashlab train`` arguments."""
+    return f"intersection/pr-fast --types {pair.replace('-', ',')}"
 
 
 
@@ -54,13 +55,15 @@ def test_sets(work: Path, n: int, env: dict, logs: Path) -> dict[tuple[str, str]
     return out
 
 
-def train(preset: str, steps: int, env: dict, logs: Path) -> dict:
-    stem = preset.replace("/", "_")
+def train(model: str, steps: int, env: dict, logs: Path) -> dict:
+    """Train ``model`` (``nashlab train`` arguments: a preset, perhaps with ``--types``) once."""
+    stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", model)
     record = logs / f"train-{stem}.json"
     if record.exists():
         return json.loads(record.read_text())
-    seconds, stdout = run_step([*CLI, "train", preset, "--steps", str(steps)], env, logs / f"train-{stem}.log")
-    result = {"preset": preset, "steps": steps, "train_seconds": seconds,
+    seconds, stdout = run_step([*CLI, "train", *model.split(), "--steps", str(steps)], env,
+                               logs / f"train-{stem}.log")
+    result = {"model": model, "steps": steps, "train_seconds": seconds,
               "run_id": re.findall(r"^mlflow_run_id=(\S+)$", stdout, flags=re.M)[-1]}
     write_json(record, result)
     return result
@@ -97,12 +100,12 @@ def main(argv=None) -> int:
     env.pop("MLFLOW_TRACKING_URI", None)
 
     tests = test_sets(work, args.n, env, logs)
-    presets = [PARAMETRIC] + [per_config_preset(pair) for pair in PAIRS]
+    models = [PARAMETRIC] + [per_config(pair) for pair in PAIRS]
     with ThreadPoolExecutor(max_workers=max(1, args.parallel)) as pool:
-        trained = dict(zip(presets, pool.map(lambda preset: train(preset, args.steps, env, logs), presets)))
+        trained = dict(zip(models, pool.map(lambda model: train(model, args.steps, env, logs), models)))
     rows = []
     for pair in PAIRS:
-        single = trained[per_config_preset(pair)]
+        single = trained[per_config(pair)]
         m_par = evaluate(trained[PARAMETRIC]["run_id"], tests["intersection_types", pair], f"parametric-{pair}", env,
                          logs)
         m_one = evaluate(single["run_id"], tests["intersection", pair], f"per-config-{pair}", env, logs)
