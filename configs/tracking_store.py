@@ -10,9 +10,10 @@ runs whose process died.
 * ``sqlite:///`` stores: the schema is created once under a file lock (:func:`initialise_tracking_store`);
 * every store: RUNNING runs whose owner process is dead are marked FAILED (:func:`reap_dead_runs`).
 
-A run's owner is recorded when it starts (:func:`owner_tags`): host name, boot id, pid and the process's
-start time (so a pid reused after the owner died is not mistaken for it). Only runs owned on this host
-can be checked; others are left alone.
+A run's owner is recorded when it starts (:func:`owner_tags`): host name, boot time, pid and the process's
+creation time (so a pid reused after the owner died is not mistaken for it), all read through psutil, so
+the check means the same on Linux and macOS. Only runs owned on this host can be checked; others are left
+alone.
 """
 
 from __future__ import annotations
@@ -25,8 +26,8 @@ from pathlib import Path
 
 log = logging.getLogger(__name__)
 
-OWNER_HOST, OWNER_BOOT, OWNER_PID, OWNER_START = ("nashlab.owner.host", "nashlab.owner.boot_id", "nashlab.owner.pid",
-                                                  "nashlab.owner.start_ticks")
+OWNER_HOST, OWNER_BOOT, OWNER_PID, OWNER_START = ("nashlab.owner.host", "nashlab.owner.boot_time", "nashlab.owner.pid",
+                                                  "nashlab.owner.create_time")
 FAILED_REASON = "nashlab.failed_reason"
 #: tag of a run that tabulates others (a report, a study's parent run): their run ids, a JSON list
 RUNS_TAG = "nashlab.runs"
@@ -34,44 +35,57 @@ PROBE_TIMEOUT_S = 3.0
 #: the MLflow client's http retry settings nashlab uses unless the user set them (its defaults back off for minutes)
 HTTP_DEFAULTS = {"MLFLOW_HTTP_REQUEST_MAX_RETRIES": "2", "MLFLOW_HTTP_REQUEST_TIMEOUT": "10",
                  "MLFLOW_HTTP_REQUEST_BACKOFF_FACTOR": "1"}
+#: seconds by which the process now holding an owner's pid must postdate the owner to count as another process.
+#: psutil's creation times are wall-clock (1/100 s on Linux); the margin absorbs rounding and small clock
+#: corrections, and only a later start counts, so a clock set back never fails a live owner
+REUSE_MARGIN_S = 1.0
 
 
-def _boot_id() -> str:
+def _create_time(pid: int) -> float | None:
+    """The process's creation time (seconds since the epoch); None if it is gone, a zombie (killed, not yet
+    reaped by its parent) included, or not ours to look at."""
+    import psutil
+
     try:
-        return Path("/proc/sys/kernel/random/boot_id").read_text().strip()
-    except OSError:
-        return ""
-
-
-def _start_ticks(pid: int) -> str | None:
-    """The process's start time in clock ticks since boot (``/proc/PID/stat`` field 22); None if it is gone,
-    a zombie (killed, not yet reaped by its parent) included."""
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
+        proc = psutil.Process(pid)
+        if proc.status() == psutil.STATUS_ZOMBIE:
+            return None
+        return proc.create_time()
+    except (psutil.NoSuchProcess, psutil.AccessDenied):
         return None
-    fields = stat.rsplit(")", 1)[1].split()  # the command name may hold spaces; fields after it are plain
-    return None if fields[0] in ("Z", "X") else fields[19]
 
 
 def owner_tags(pid: int | None = None) -> dict[str, str]:
-    """Tags that identify the process owning a run (this one by default)."""
+    """Tags that identify the process owning a run (this one by default). The boot time is for the reader: the
+    creation time alone tells a pid reused after the owner died, across a reboot too."""
+    import psutil
+
     pid = os.getpid() if pid is None else pid
-    return {OWNER_HOST: socket.gethostname(), OWNER_BOOT: _boot_id(), OWNER_PID: str(pid),
-            OWNER_START: _start_ticks(pid) or ""}
+    created = _create_time(pid)
+    return {OWNER_HOST: socket.gethostname(), OWNER_BOOT: f"{psutil.boot_time():.0f}", OWNER_PID: str(pid),
+            OWNER_START: "" if created is None else f"{created:.2f}"}
 
 
 def owner_dead(tags: dict) -> str | None:
-    """Why the owner recorded in ``tags`` is known to be dead (None: alive, or not checkable from here)."""
+    """Why the owner recorded in ``tags`` is known to be dead (None: alive, or not checkable from here).
+
+    Runs recorded before the creation time was (``nashlab.owner.start_ticks``) are judged by their pid alone."""
+    import psutil
+
     if tags.get(OWNER_HOST) != socket.gethostname() or not tags.get(OWNER_PID):
         return None
     pid, host = int(tags[OWNER_PID]), tags[OWNER_HOST]
-    if tags.get(OWNER_BOOT) and tags[OWNER_BOOT] != _boot_id():
-        return f"owner process {pid} on {host} died: the machine rebooted"
-    ticks = _start_ticks(pid)
-    if ticks is None:
+    try:
+        proc = psutil.Process(pid)
+        gone = proc.status() == psutil.STATUS_ZOMBIE  # killed, not yet reaped by its parent
+        created = proc.create_time()
+    except psutil.NoSuchProcess:
+        gone = True
+    except psutil.AccessDenied:  # the platform hides the process from us: not ours to judge
+        return None
+    if gone:
         return f"owner process {pid} on {host} died (no such process)"
-    if tags.get(OWNER_START) and ticks != tags[OWNER_START]:
+    if tags.get(OWNER_START) and created > float(tags[OWNER_START]) + REUSE_MARGIN_S:
         return f"owner process {pid} on {host} died (its pid now belongs to another process)"
     return None
 
