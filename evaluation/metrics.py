@@ -23,27 +23,25 @@ Shapes: ``N`` trajectories, ``T`` samples per trajectory, ``n`` state components
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
 
-Z95 = 1.959963984540054
-
 
 # --------------------------------------------------------------------------- rates
-def wilson_interval(k: int, n: int, z: float = Z95) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion ``k / n`` (``(nan, nan)`` for ``n = 0``)."""
+@functools.lru_cache(maxsize=4096)  # binomtest computes a p-value too (1-3 ms); tables ask for the same counts often
+def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion ``k / n`` (scipy's ``binomtest(k, n).proportion_ci``;
+    ``(nan, nan)`` for ``n = 0``)."""
     if n <= 0:
         return math.nan, math.nan
-    p = k / n
-    denom = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z / denom * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    lo = 0.0 if k == 0 else max(0.0, centre - half)  # exact at the ends (rounding would leave ~1e-19)
-    hi = 1.0 if k == n else min(1.0, centre + half)
-    return lo, hi
+    from scipy.stats import binomtest
+
+    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=confidence, method="wilson")
+    return float(ci.low), float(ci.high)
 
 
 @dataclass(frozen=True)
