@@ -9,8 +9,9 @@ ENV PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1 \
 WORKDIR /opt/nashlab
 
 COPY requirements.lock .
-# torch's CPU build first (2.13.0+cpu satisfies the lock's torch==2.13.0), then the lock as it is
-RUN pip install --index-url https://download.pytorch.org/whl/cpu torch==2.13.0 \
+# torch's CPU build first (the lock's torch==2.13.0+cpu, installed, is not fetched again), then the lock as it is
+# (hashes: pip checks every file it downloads)
+RUN pip install --index-url https://download.pytorch.org/whl/cpu torch==2.13.0+cpu \
  && pip install -r requirements.lock
 
 COPY pyproject.toml README.md ./

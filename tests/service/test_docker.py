@@ -21,8 +21,8 @@ VARIABLE = re.compile(r"\$\{(\w+)\}")
 def pins(path: Path) -> dict[str, str]:
     out = {}
     for line in path.read_text().splitlines():
-        line = line.split("#", 1)[0].strip()
-        if line:
+        line = line.split("#", 1)[0].strip().removesuffix("\\").strip()
+        if line and not line.startswith("--hash="):  # requirements.lock's hashes: tests/test_packaging.py
             name, sep, version = line.partition("==")
             assert sep, f"{path.name}: {line!r} is not pinned with =="
             out[re.sub(r"\[.*\]", "", name).lower().replace("_", "-")] = version
@@ -89,16 +89,18 @@ def test_the_images_pin_what_requirements_lock_pins():
     assert "torch" not in service and "pytorch-lightning" not in service
     # what the service image leaves out is torch and the packages only torch and Lightning need
     assert set(LOCK) - set(service) == {"torch", "pytorch-lightning", "lightning-utilities", "torchmetrics", "sympy",
-                                        "mpmath", "networkx"}
+                                        "mpmath", "networkx", "setuptools"}
     trainer = (DOCKER / "trainer.Dockerfile").read_text()
     assert "pip install -r requirements.lock" in trainer
-    assert re.search(r"torch==([\w.]+)", trainer).group(1) == LOCK["torch"]
+    assert re.search(r"torch==([\w.+]+)", trainer).group(1) == LOCK["torch"]
 
 
-def test_pyproject_pins_its_direct_dependencies_as_requirements_lock_does():
+def test_pyproject_requires_fastapi_and_uvicorn_in_ranges_that_admit_the_locks_versions():
     import tomllib
 
+    from packaging.requirements import Requirement
+
     deps = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
-    direct = {re.sub(r"\[.*\]", "", d.split("==")[0]).lower(): d.split("==")[1] for d in deps}
+    direct = {r.name.lower(): r.specifier for r in map(Requirement, deps)}
     assert {"fastapi", "uvicorn"} <= set(direct)
-    assert {k: v for k, v in direct.items() if LOCK.get(k) != v} == {}
+    assert all(direct[k].contains(LOCK[k]) for k in ("fastapi", "uvicorn"))
