@@ -15,6 +15,12 @@ geometric), which rebuild ``method.hardening_gamma`` so that the levels share th
 schedule, and ``preset``, a choice of base presets (the trial's preset replaces ``base``). A parameter
 with ``when: {path: value}`` is sampled only when that other parameter took that value
 (``network.sine_omega_0`` only for ``network.activation: sine``).
+
+Preset names (``base``, the ``preset`` choices and ``preset_overrides`` keys of a sweep, each method's
+``preset`` of a comparison) are checked when the spec is read: one that is neither shipped nor a YAML file is
+refused naming the field, and a former per-configuration name (``intersection/hl-fast-a-na``) naming its new
+spelling. ``types`` (a sweep's one, a comparison's list) picks type configurations as ``nashlab train
+--types`` does: the types and each configuration's output scale and normalisers.
 """
 
 from __future__ import annotations
