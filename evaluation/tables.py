@@ -93,10 +93,11 @@ def _md(text) -> str:
 
 
 def to_markdown(df: pd.DataFrame) -> str:
-    cols = [_md(c) for c in df.columns]
-    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
-    lines += ["| " + " | ".join(_md(v) for v in row) + " |" for row in df.itertuples(index=False)]
-    return "\n".join(lines) + "\n"
+    """A pipe table (pandas' ``to_markdown``, through tabulate): every cell as formatted here, unpadded and not
+    re-parsed as a number (``"1.10"`` stays ``"1.10"``), a cell's own ``|`` escaped (tabulate leaves it)."""
+    shown = df.map(_md)
+    shown.columns = [_md(c) for c in df.columns]
+    return shown.to_markdown(index=False, tablefmt="pipe", stralign=None, numalign=None, disable_numparse=True) + "\n"
 
 
 _TEX_HEADERS = {"|V - V̂|": r"$|V - \hat V|$", "median |V - V̂|": r"median $|V - \hat V|$",
