@@ -1,8 +1,9 @@
 """``scipy.integrate.solve_bvp`` for problems with separated boundary conditions, with a banded Newton solve.
 
-This is scipy's solver (version pinned in pyproject.toml; its helpers ``create_spline`` and ``modify_mesh``
-are reused as they are, ``collocation_fun``'s formulas are copied into a generator, :func:`_collocation_fun`,
-so that its two evaluations can be answered side by side with other solves'): the same 4th-order
+This is scipy's solver (version pinned in pyproject.toml; its spline, mesh refinement, result and messages
+are in :mod:`games.pmp.bvp_parts`, scipy keeping them private; ``collocation_fun``'s formulas are copied into
+a generator, :func:`_collocation_fun`, so that its two evaluations can be answered side by side with other
+solves'): the same 4th-order
 collocation, the same damped Newton iteration with the same constants, the same residual estimate and mesh
 refinement, the same termination statuses. Three things differ, none of which changes an iterate beyond
 floating-point rounding:
@@ -38,8 +39,9 @@ import itertools
 import time
 
 import numpy as np
-from scipy.integrate._bvp import TERMINATION_MESSAGES, BVPResult, create_spline, modify_mesh
 from scipy.linalg import lapack
+
+from games.pmp.bvp_parts import TERMINATION_MESSAGES, BVPResult, hermite_spline, refine_mesh
 
 
 class _BandedJacobian:
@@ -320,7 +322,7 @@ def bvp_steps(fun, bc, x, y, *, fun_jac, bc_jac, n_left: int, tol: float = 1e-3,
         iteration += 1
         max_bc_res = np.max(abs(bc_res))
         r_middle = 1.5 * col_res / h
-        sol = create_spline(y, f, x, h)
+        sol = hermite_spline(y, f, x, h)
         rms_res = yield from _rms_residuals(fun, sol, x, h, r_middle, f_middle)
         if singular:
             status = 2
@@ -332,7 +334,7 @@ def bvp_steps(fun, bc, x, y, *, fun_jac, bc_jac, n_left: int, tol: float = 1e-3,
             status = 1
             break
         if nodes_added > 0:
-            x = modify_mesh(x, insert_1, insert_2)
+            x = refine_mesh(x, insert_1, insert_2)
             h = np.diff(x)
             y = sol(x)
         elif max_bc_res <= bc_tol:
