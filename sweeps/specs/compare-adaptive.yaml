@@ -1,4 +1,4 @@
-# Residual-adaptive collocation against uniform collocation (docs/results/adaptive-collocation.md): SSL, VH
+# Residual-adaptive collocation against uniform collocation (docs/results/compare-adaptive/): SSL, VH
 # and HL on Case 1 (a,a), each with its fast preset's uniform collocation and with the same preset plus
 # data.adaptive (half of the non-terminal collocation points drawn in proportion to |HJI residual|), three
 # seeds. The budget, data and test sets are compare-default's, so its uniform rows are comparable with that

@@ -142,7 +142,7 @@ def test_the_activation_choices_are_the_registry():
 
 
 def test_vh_fast_is_its_former_12000_step_schedule_rescaled_to_48000_steps():
-    """``intersection/vh-fast`` went from 240 to 960 steps a gamma level (docs/results/value-hardening.md): it must
+    """``intersection/vh-fast`` went from 240 to 960 steps a gamma level (docs/results/value-hardening/): it must
     be exactly the former preset under ``--steps 48000``, and ``--steps 12000`` must give the former preset back,
     so the measurements of either schedule reproduce from the one preset."""
     from configs.budget import scale_to_steps

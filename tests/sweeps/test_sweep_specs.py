@@ -47,10 +47,10 @@ def test_the_adaptive_comparison_pairs_each_uniform_preset_with_its_adaptive_twi
                            "data.adaptive.refresh_steps", "data.adaptive.power"}, label
 
 
-RESULT_SPECS = sorted((Path(__file__).resolve().parents[2] / "docs" / "results").glob("*.yaml"))
+RESULT_SPECS = sorted((Path(__file__).resolve().parents[2] / "docs" / "results").glob("*/spec.yaml"))
 
 
-@pytest.mark.parametrize("path", RESULT_SPECS, ids=lambda p: p.name)
+@pytest.mark.parametrize("path", RESULT_SPECS, ids=lambda p: p.parent.name)
 def test_the_specs_behind_docs_results_still_load(path):
     """A results page names the spec that made it: the spec must still run as written."""
     spec = load_spec(str(path))

@@ -3,7 +3,7 @@
 # inside the first gamma step, as in the reference; cosine learning rate over the whole run. 960 steps a
 # level is what makes VH collision-aware here: at 240 a level (12 000 steps, this preset before, now
 # `--steps 12000`) it learns SSL's collision-unaware value (82% avoidable collisions on X_GT); at 960 it
-# ends at 0.50-1.17% on three seeds (docs/results/value-hardening.md).
+# ends at 0.50-1.17% on three seeds (docs/results/value-hardening/).
 extends: intersection/vh-reference
 description: VH, intersection (a,a), fast schedule for a 2-core CPU
 method:
