@@ -163,9 +163,10 @@ def worker_command(stores: Stores, study_name: str, threads: int | None) -> list
 def launch(spec, stores: Stores, *, workers: int = 1, threads: int | None = None, report=None,
            poll_seconds: float = 10.0, tabulate=None) -> tuple[pd.DataFrame, bool, list[Path]]:
     """Run (or resume) ``spec`` to the end with ``workers`` local processes; ``(summary, done, files)``, the
-    files being what ``tabulate(summary)`` wrote (logged to the parent run with the summary). ``workers=0``
-    launches it only (data, parent run, cells), for ``nashlab worker`` processes elsewhere; run again with
-    0 once they are done, it writes the summary and the table."""
+    files being what ``tabulate(summary)`` wrote (logged to the parent run with the summary); ``done``: every
+    trial finished and every local worker exited 0 (a worker that failed fails the command, its trials' work
+    kept). ``workers=0`` launches it only (data, parent run, cells), for ``nashlab worker`` processes elsewhere;
+    run again with 0 once they are done, it writes the summary and the table."""
     from sweeps.parent import ensure_parent_run, finish_parent_run
 
     report = report or log.info
@@ -201,13 +202,17 @@ def launch(spec, stores: Stores, *, workers: int = 1, threads: int | None = None
                f"--storage {st.mask(stores.storage_url)} --study {spec.name} --tracking-uri {stores.tracking_uri} "
                f"--workdir {stores.workdir}; rerun this command once they are done for the summary")
         return trials_summary(study), False, []
+    failed_workers: list[int] = []
     for _ in range(1 + st.MAX_RETRY):  # a round more when a dead worker's cells were put back
         if not _has_work(study, spec):
             break
-        _run_workers(spec, stores, study, storage, workers, threads, report, poll_seconds)
+        failed_workers += _run_workers(spec, stores, study, storage, workers, threads, report, poll_seconds)
     report(progress(study, spec))
+    if failed_workers:  # its error is on the console above; the command fails even if the others finished the work
+        report(f"{spec.name}: {len(failed_workers)} local worker(s) failed (exit status "
+               f"{', '.join(map(str, failed_workers))}); see their messages above; rerun this command to resume")
     summary = trials_summary(study)
-    done = remaining(study, spec) == 0
+    done = remaining(study, spec) == 0 and not failed_workers
     runs = [r for r in summary.get("mlflow_run_id", pd.Series(dtype=str)).dropna().tolist()]
     files = list(tabulate(summary)) if tabulate is not None else []
     finish_parent_run(stores.tracking_uri, parent, study, summary, runs, done, extra=files)
@@ -230,7 +235,8 @@ def _requeue(study: optuna.Study, storage, stores: Stores) -> None:
     st.reap(study, storage, stores.tracking_uri)
 
 
-def _run_workers(spec, stores: Stores, study, storage, workers: int, threads, report, poll_seconds) -> None:
+def _run_workers(spec, stores: Stores, study, storage, workers: int, threads, report, poll_seconds) -> list[int]:
+    """Run ``workers`` local worker processes until they all exit; the exit statuses of those that failed."""
     procs = [subprocess.Popen(worker_command(stores, spec.name, threads), preexec_fn=die_with_parent,
                               env={**os.environ, "PYTHONUNBUFFERED": "1"}) for _ in range(workers)]
     try:
@@ -243,9 +249,7 @@ def _run_workers(spec, stores: Stores, study, storage, workers: int, threads, re
             p.terminate()
         raise
     _requeue(study, storage, stores)
-    failed = [p.returncode for p in procs if p.returncode != 0]
-    if failed:
-        log.warning("%d worker(s) exited with %s", len(failed), failed)
+    return [p.returncode for p in procs if p.returncode != 0]
 
 
 def trials_summary(study: optuna.Study) -> pd.DataFrame:

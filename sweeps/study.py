@@ -274,6 +274,24 @@ def retry(study: optuna.Study, trial) -> bool:
     return True
 
 
+def tell(study: optuna.Study, trial, values, state: TrialState) -> None:
+    """``study.tell`` of an ask-and-tell worker (``skip_if_finished``: a retried write finds it told).
+
+    ``GridSampler.after_trial`` calls ``study.stop()`` once every grid point has been taken, which only
+    ``study.optimize`` can honour; told outside it, Optuna documents that ``tell`` raises ``RuntimeError`` after
+    the last grid point, the trial's state already written (tell writes it whatever the sampler does). A
+    worker decides itself when a study is over (its trial counts, and a retry may still be waiting), so that
+    one error is dropped once the trial is seen finished; any other goes on."""
+    try:
+        study.tell(trial, values, state=state, skip_if_finished=True)
+    except RuntimeError as exc:
+        grid_stop = isinstance(study.sampler, optuna.samplers.GridSampler) and "Study.stop" in str(exc)
+        if not (grid_stop and study._storage.get_trial(trial._trial_id).state.is_finished()):
+            raise
+        log.debug("study %s: trial %d told; the grid sampler's stop left to the worker", study.study_name,
+                  trial.number)
+
+
 # ------------------------------------------------------------------------------------ outages
 def storage_error(exc: BaseException) -> bool:
     """True for a failure of the storage itself (a lost connection, a restarting server), not of a trial."""

@@ -8,7 +8,9 @@ The worker asks for, runs and tells each trial itself rather than through ``stud
 * the result is told :func:`~sweeps.study.durable`-ly: a trial that finishes while PostgreSQL restarts
   keeps its result;
 * a failed trial is retried (same settings, at most ``MAX_RETRY`` times) by the worker that ran it; a dead
-  worker's trial by whoever reaps it first (every worker reaps before each trial and while it waits).
+  worker's trial by whoever reaps it first (every worker reaps before each trial and while it waits);
+* the worker, not the sampler, decides when a study is over: the grid sampler's own stop, which only
+  ``study.optimize`` can take, is left out (:func:`sweeps.study.tell`).
 
 :func:`work` is the supervisor: after a storage error it reconnects and restarts the loop, logging the
 storage's own message, and gives up after ``patience`` seconds of outage; the trial it was running when the
@@ -222,8 +224,7 @@ class _Loop:
         if failure is not None:
             st.durable(lambda: storage.set_trial_user_attr(trial._trial_id, "failure", failure), "recording a failure",
                        patience)
-        st.durable(lambda: study.tell(trial, value, state=state, skip_if_finished=True),
-                   f"recording trial {trial.number}", patience)
+        st.durable(lambda: st.tell(study, trial, value, state), f"recording trial {trial.number}", patience)
         if state == TrialState.FAIL:
             st.durable(lambda: st.retry(study, storage.get_trial(trial._trial_id)), "retrying a trial", patience)
 
