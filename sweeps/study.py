@@ -8,17 +8,19 @@ Storage (``--storage``):
   (a trial whose worker stops beating is failed after the grace period) and failed-trial retry. Its schema
   is created once, under a PostgreSQL advisory lock, so workers starting together do not race.
 
-Every trial records its owner (host, boot, pid, process start time, as an MLflow run does). :func:`reap`
+Every trial records its owner (host, boot, pid, process creation time, as an MLflow run does). :func:`reap`
 fails the RUNNING trials whose owner on this host is gone, and (RDB stores) those whose heartbeat stopped
 for the grace period, whatever host they ran on; each failed trial is retried once by whoever failed it
-(:func:`retry`: same cell or same params, at most ``MAX_RETRY`` times), so the launcher, every worker and
-the API's monitor can all reap without duplicating a retry: only the process whose state change wins
-retries. A storage outage (PostgreSQL restarting) is :func:`storage_error`; :func:`durable` retries a
-write until the storage is back, so a finished trial's result is never lost to one.
+(:func:`retry`: same cell or same params, at most ``MAX_RETRY`` times, re-created by Optuna's
+``RetryHeartbeatStaleTrialCallback``), so the launcher, every worker and the API's monitor can all reap
+without duplicating a retry: only the process whose state change wins retries. A storage outage
+(PostgreSQL restarting) is :func:`storage_error`; :func:`durable` retries a write until the storage is back,
+so a finished trial's result is never lost to one.
 """
 
 from __future__ import annotations
 
+import copy
 import datetime
 import json
 import logging
@@ -83,7 +85,8 @@ def _rdb_storage(url: str, **kwargs):
 
 
 def _rdb(url: str, grace_period: int):
-    # stale trials are failed and retried by reap(), not by Optuna's callback: one retry rule for every store
+    # no heartbeat_stale_trial_callback: reap() fails stale trials itself (see _stale_ids) and retries them as
+    # it retries every failed trial (retry())
     kwargs = dict(engine_kwargs={"pool_pre_ping": True}, heartbeat_interval=heartbeat_interval(grace_period),
                   grace_period=int(grace_period))
     if not url.startswith("postgresql"):
@@ -180,13 +183,23 @@ def load_study(name: str, storage) -> tuple[optuna.Study, SweepSpec | Comparison
 # in the trial's user attribute ``owner``, and judged by the same check.
 
 
-def _stale_ids(study: optuna.Study, storage) -> set[int]:
-    """Trial ids whose heartbeat stopped for the grace period (RDB stores with heartbeats; else empty)."""
-    from optuna.storages._heartbeat import is_heartbeat_enabled
+def heartbeats_every(storage) -> int | None:
+    """Seconds between a running trial's heartbeats in ``storage`` (an RDB store, or a study's cached view
+    of one); None for a store without heartbeats (the journal file)."""
+    interval = getattr(storage, "get_heartbeat_interval", None)
+    return interval() if interval is not None else None
 
-    if not is_heartbeat_enabled(storage):
+
+def _stale_ids(study: optuna.Study, storage) -> set[int]:
+    """Trial ids whose heartbeat stopped for the grace period (RDB stores with heartbeats; else empty).
+
+    Not Optuna's ``fail_stale_trials``, which fails these trials itself: a finished trial takes no more
+    attributes, so the reason (whose heartbeat, for how long) could not be written on it, and the trial's
+    MLflow run would stay RUNNING. :func:`reap` writes the reason, then fails, then retries, as for a dead owner
+    (a check Optuna has no counterpart of: it works on the journal store too, and finds a local worker's death
+    at once rather than after the grace period). The stale ids themselves are the storage's own answer."""
+    if heartbeats_every(storage) is None:
         return set()
-    # Optuna's own fail_stale_trials() would also run its retry callback; nashlab retries in one place (retry())
     return set(storage._get_stale_trial_ids(study._study_id))
 
 
@@ -257,21 +270,35 @@ def _fail_run(tracking_uri: str, run_id: str, why: str) -> None:
 
 def retry(study: optuna.Study, trial) -> bool:
     """Enqueue a failed trial again with the same settings (a comparison's cell, a sweep trial's params), at
-    most ``MAX_RETRY`` times; True when enqueued. Call it only from the process that failed the trial."""
+    most ``MAX_RETRY`` times; True when enqueued. Call it only from the process that failed the trial.
+
+    Optuna's ``RetryHeartbeatStaleTrialCallback`` re-creates it (WAITING, with its params and distributions,
+    its sampler's attributes, a grid point's included, and Optuna's ``retry_history``); it is handed a copy
+    whose user attributes are the ones a retry carries: the cell, ``attempt`` and ``retry_of``, not the dead
+    attempt's owner, MLflow run, results or failure. ``attempt`` also counts the cell's earlier trials the
+    launcher enqueued again (:func:`enqueue_cells`), which Optuna's history does not see, so the limit is
+    checked here as well; a surplus trial (no work found) is never retried."""
     attempt = int(trial.user_attrs.get("attempt", 1))
     if attempt > MAX_RETRY or trial.user_attrs.get("surplus"):
         return False
     cell = trial.user_attrs.get("cell")
-    attrs = {"attempt": attempt + 1, "retry_of": trial.number}
-    if cell is not None:
-        study.enqueue_trial({}, user_attrs={"slot": cell["slot"], "cell": cell, **attrs})
-    elif trial.params:
-        study.enqueue_trial(dict(trial.params), user_attrs=attrs)
-    else:
+    if cell is None and not trial.params:
         return False
+    again = copy.deepcopy(trial)  # the callback extends the trial's retry history in place
+    again.user_attrs = {**({"slot": cell["slot"], "cell": cell} if cell is not None else {}),
+                        "attempt": attempt + 1, "retry_of": trial.number}
+    _retry_callback()(study, again)
     log.warning("study %s: trial %d (attempt %d) retried with the same settings", study.study_name, trial.number,
                 attempt)
     return True
+
+
+def _retry_callback():
+    from optuna.storages import RetryHeartbeatStaleTrialCallback
+
+    with warnings.catch_warnings():  # Optuna calls it experimental, on the console of every process that retries
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        return RetryHeartbeatStaleTrialCallback(max_retry=MAX_RETRY)
 
 
 def tell(study: optuna.Study, trial, values, state: TrialState) -> None:

@@ -23,6 +23,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+import warnings
 from dataclasses import dataclass
 
 import optuna
@@ -55,10 +56,8 @@ class Heartbeat:
     """A trial's heartbeat thread that keeps beating through storage errors (RDB stores; else nothing)."""
 
     def __init__(self, storage, trial_id: int):
-        from optuna.storages._heartbeat import is_heartbeat_enabled
-
         self.storage, self.trial_id = storage, trial_id
-        self.interval = storage.get_heartbeat_interval() if is_heartbeat_enabled(storage) else None
+        self.interval = st.heartbeats_every(storage)
         self.stopping = threading.Event()
         self.thread = threading.Thread(target=self._beat, name=f"heartbeat-{trial_id}", daemon=True)
 
@@ -189,7 +188,11 @@ class _Loop:
         attrs = study.user_attrs
         ctx = TrialContext(self.stores.workdir, self.stores.tracking_uri, self.stores.experiment, attrs[DATASETS_ATTR],
                            attrs[PARENT_ATTR], self.options.device, patience=self.options.patience)
-        trial = study.ask()
+        with warnings.catch_warnings():
+            # Optuna says heartbeats are meant for study.optimize, whose thread beats for the trial; here the
+            # worker's own Heartbeat does, through storage outages (the module docstring says why)
+            warnings.filterwarnings("ignore", message="Heartbeat of storage is supposed to be used with Study.optimize")
+            trial = study.ask()
         self.in_hand = (study.study_name, trial._trial_id)
         started = time.monotonic()
         log.info("study %s: trial %d started%s", study.study_name, trial.number,

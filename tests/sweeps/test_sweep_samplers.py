@@ -21,6 +21,7 @@ from optuna.trial import TrialState
 
 from configs.sweep_spec import SamplerSpec, parse_spec
 from sweeps import study as st
+from tests.conftest import POSTGRES, fresh_postgres_database
 from tests.sweeps.conftest import shrink
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -53,6 +54,8 @@ def _sweep_with_two_workers(spec, stores, tmp_path, *storage: str) -> optuna.Stu
     assert done.returncode == 0, done.stderr[-4000:]  # and so did both workers: a failed one fails the command
     assert "Traceback" not in done.stderr, done.stderr[-4000:]
     assert "worker(s) failed" not in done.stderr
+    # Optuna's advice for ask-and-tell with heartbeats, which the workers' own heartbeat makes moot
+    assert "Heartbeat of storage is supposed to be used" not in done.stderr
     study = optuna.load_study(study_name=spec.name, storage=st.open_storage(storage[-1] if storage else
                                                                             stores.storage_url))
     counted = [t for t in study.get_trials() if not t.user_attrs.get("surplus")]
@@ -64,6 +67,14 @@ def _sweep_with_two_workers(spec, stores, tmp_path, *storage: str) -> optuna.Stu
 def test_a_sweep_with_two_workers_ends_clean(sampler, stores, tmp_path):
     study = _sweep_with_two_workers(_spec(sampler), stores, tmp_path)
     if sampler == "grid":  # each grid point once
+        assert sorted(t.params["method.boundary_norm"] for t in study.get_trials()) == ["l1", "l2"]
+
+
+def test_a_grid_sweep_on_postgresql_with_two_workers_ends_clean(stores, tmp_path):
+    """The same with heartbeats (PostgreSQL): no traceback, and no warning about them either."""
+    with fresh_postgres_database() as name:
+        url = f"{POSTGRES.replace('postgresql://', 'postgresql+psycopg://')}/{name}"
+        study = _sweep_with_two_workers(_spec("grid"), stores, tmp_path, "--storage", url)
         assert sorted(t.params["method.boundary_norm"] for t in study.get_trials()) == ["l1", "l2"]
 
 
@@ -94,6 +105,31 @@ def test_telling_the_last_grid_point_outside_optimize_is_no_error(tmp_path):
     with pytest.raises(RuntimeError, match="Study.stop"):
         again.tell(trials[1], 2.0)
     assert trials[1].study.get_trials()[1].state == TrialState.COMPLETE  # told all the same
+
+
+def test_a_failed_grid_trial_is_retried_on_its_own_grid_point_with_the_retry_attributes_only(tmp_path):
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    storage, study = _grid_study(tmp_path)
+    trial = study.ask()
+    x = trial.suggest_categorical("x", [0, 1])
+    for key, value in {"owner": {"nashlab.owner.pid": "1"}, "mlflow_run_id": "r", "failure": "boom"}.items():
+        trial.set_user_attr(key, value)
+    st.tell(study, trial, None, TrialState.FAIL)
+    assert st.retry(study, study.get_trials()[0])
+    waiting = study.get_trials(states=(TrialState.WAITING,))
+    assert len(waiting) == 1 and waiting[0].params == {"x": x}
+    assert waiting[0].user_attrs == {"attempt": 2, "retry_of": trial.number}  # not the dead attempt's own
+    assert waiting[0].system_attrs["grid_id"] == study.get_trials()[0].system_attrs["grid_id"]
+    assert waiting[0].system_attrs["retry_history"] == [trial.number]  # Optuna's own record of the retry
+    again = study.ask()  # the retry: its own point, whatever the grid has left
+    assert again.number == waiting[0].number and again.suggest_categorical("x", [0, 1]) == x
+    st.tell(study, again, None, TrialState.FAIL)
+    assert st.retry(study, study.get_trials()[again.number])  # attempt 3, the last
+    third = study.ask()
+    third.suggest_categorical("x", [0, 1])
+    st.tell(study, third, None, TrialState.FAIL)
+    assert not st.retry(study, study.get_trials()[third.number])
+    assert study.get_trials()[third.number].user_attrs["attempt"] == st.MAX_RETRY + 1
 
 
 def test_a_worker_that_fails_fails_the_command(stores, monkeypatch, tmp_path):
