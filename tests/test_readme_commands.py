@@ -1,12 +1,14 @@
-"""Every command the README shows runs as written.
+"""Every command the README and the docs pages show runs as written.
 
-The README's fenced ``bash`` blocks are split into simple commands (continuation lines joined, comments
+The fenced ``bash`` blocks of README.md and of every page under docs/ (results pages included; a block may be
+indented, as in a list item) are split into simple commands (continuation lines joined, comments
 dropped, ``&&``, ``|``, ``;`` and ``&`` separating commands, leading ``VAR=value`` assignments and the loop
 keywords dropped). Each command is then checked by what it runs:
 
 * ``nashlab ...``: parsed by the real command-line parser (an unknown option or a missing argument fails);
-  every subcommand's ``--help`` runs in a fresh process; a sweep or comparison of a shipped spec is validated
-  for real (``--validate-only``);
+  every subcommand's ``--help`` runs in a fresh process; a sweep or comparison of a shipped spec, or of a spec
+  file of the repository (``docs/results/*/spec.yaml``), is validated for real (``--validate-only``); a spec
+  path that is not in the repository must be a user's own (not under ``docs/`` or ``sweeps/``);
 * ``python bench/X.py ...``: the bench script itself runs in a fresh process and stops right after its own
   argument parser accepted the README's arguments (the benchmarks take minutes);
 * ``python -m json.tool``: runs for real on a JSON document;
@@ -32,15 +34,17 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
+DOCS = [README, *sorted((ROOT / "docs").rglob("*.md"))]
 NOT_CHECKED = {"createdb"}
 SEPARATORS = {"&&", "||", "|", ";", "&"}
 
 
 def shell_commands(markdown: str) -> list[list[str]]:
     """The simple commands of the fenced bash blocks of ``markdown``, as argv lists."""
-    blocks = re.findall(r"^```bash\n(.*?)^```", markdown, flags=re.S | re.M)
+    blocks = re.findall(r"^([ \t]*)```bash\n(.*?)^[ \t]*```", markdown, flags=re.S | re.M)
     commands: list[list[str]] = []
-    for block in blocks:
+    for indent, block in blocks:
+        block = "\n".join(line.removeprefix(indent) for line in block.splitlines())
         for line in block.replace("\\\n", " ").splitlines():
             current: list[str] = []
             for token in _tokens(line):
@@ -72,7 +76,8 @@ def _simple(argv: list[str]) -> list[str]:
     return argv
 
 
-COMMANDS = shell_commands(README.read_text())
+README_COMMANDS = shell_commands(README.read_text())
+COMMANDS = [c for doc in DOCS for c in shell_commands(doc.read_text())]
 
 
 def _of(program: str, first: str | None = None) -> list[list[str]]:
@@ -88,12 +93,21 @@ def _id(argv: list[str]) -> str:
     return " ".join(argv)[:80]
 
 
-def test_the_readme_shows_the_commands_this_test_checks():
+def test_the_docs_show_the_commands_this_test_checks():
     programs = {c[0] for c in COMMANDS}
     checked = {"nashlab", "python", "bash", ".", "mlflow", "curl"}
-    assert programs - checked <= NOT_CHECKED, f"give these README commands a check here: {programs - checked}"
-    assert len(_of("nashlab")) >= 20 and len(_of("python", "bench/")) >= 7  # the extraction finds the blocks
+    assert programs - checked <= NOT_CHECKED, f"give these commands of the docs a check here: {programs - checked}"
+    assert len(_of("nashlab")) >= 60 and len(_of("python", "bench/")) >= 15  # the extraction finds the blocks
     assert ["nashlab", "serve"] in COMMANDS and ["python", "-m", "json.tool"] in COMMANDS
+
+
+def test_the_readme_starts_with_set_up_tests_and_the_main_job():
+    """A fresh machine: the README's first commands are the set-up, the tests and the main job, in that order."""
+    assert [c[:2] for c in README_COMMANDS[:3]] == [["bash", "scripts/setup.sh"], ["bash", "scripts/test.sh"],
+                                                    ["bash", "scripts/main_job.sh"]]
+    assert [c[:2] for c in README_COMMANDS[3:8]] == [["nashlab", "generate"], ["nashlab", "generate"],
+                                                     ["nashlab", "train"], ["nashlab", "evaluate"],
+                                                     ["nashlab", "report"]]  # the quickstart
 
 
 @pytest.mark.parametrize("argv", _of("nashlab"), ids=_id)
@@ -111,12 +125,24 @@ def test_every_nashlab_subcommand_shown_has_help():
         assert done.returncode == 0 and "usage: nashlab" in done.stdout, (sub, done.stderr[-2000:])
 
 
+def _spec_files_shown() -> list[list[str]]:
+    return [c for c in _of("nashlab") if c[1] in ("sweep", "compare") and c[2].endswith((".yaml", ".yml"))]
+
+
 @pytest.mark.parametrize("argv", [c for c in _of("nashlab") if c[1] in ("sweep", "compare")
-                                  and not c[2].endswith((".yaml", ".yml"))], ids=_id)
-def test_sweeps_and_comparisons_of_shipped_specs_validate(argv):
+                                  and not c[2].endswith((".yaml", ".yml"))]
+                         + [c for c in _spec_files_shown() if (ROOT / c[2]).is_file()], ids=_id)
+def test_sweeps_and_comparisons_shown_validate(argv):
+    """A shipped spec by name, or a spec file of the repository, validates as the command is written."""
     done = subprocess.run([sys.executable, "-m", "service.cli", *argv[1:], "--validate-only"], cwd=ROOT,
                           env=_env(), capture_output=True, text=True, timeout=120)
     assert done.returncode == 0 and "valid" in done.stdout, done.stderr[-2000:]
+
+
+def test_spec_paths_shown_exist_or_are_the_users_own():
+    for argv in _spec_files_shown():
+        if not (ROOT / argv[2]).is_file():
+            assert not argv[2].startswith(("docs/", "sweeps/")), f"{' '.join(argv)}: no such spec in the repository"
 
 
 #: runs a bench script as ``python bench/X.py ARGS`` does, but exits 0 as soon as its top-level argument
