@@ -40,6 +40,14 @@ def default_artifact_root(workdir: Path) -> str:
     return (Path(workdir) / "mlartifacts").as_uri()
 
 
+def experiment_artifact_location(tracking_uri: str, workdir: Path) -> str | None:
+    """Where a new experiment keeps artifacts: the work directory for an embedded store (left to MLflow, a
+    sqlite store's experiments keep them in ./mlruns of whatever directory the process runs in); a tracking
+    server's own choice otherwise (``mlflow-artifacts:`` with ``--serve-artifacts``, so its UI shows every
+    artifact)."""
+    return default_artifact_root(workdir) if tracking_uri.startswith(("sqlite:", "file:")) else None
+
+
 def initialise_tracking_store(tracking_uri: str) -> None:
     """Create an embedded (sqlite) MLflow store's schema once, under a file lock.
 

@@ -461,7 +461,8 @@ class Studies:
         from configs.tracking_store import OWNER_BOOT, OWNER_HOST, OWNER_PID, OWNER_START
         from sweeps.parent import ensure_parent_run
 
-        run = ensure_parent_run(self.stores.tracking_uri, self.stores.experiment, study, spec)
+        run = ensure_parent_run(self.stores.tracking_uri, self.stores.experiment, study, spec,
+                                    self.stores.workdir)
         client = MlflowClient(tracking_uri=self.stores.tracking_uri)
         # the API does not own the study's work: without an owner the parent run is not failed when the API
         # stops (the study goes on with its workers); the finishing job closes it

@@ -18,12 +18,15 @@ log = logging.getLogger(__name__)
 PARENT_ATTR = "mlflow_parent_run_id"
 
 
-def ensure_parent_run(tracking_uri: str, experiment: str, study, spec) -> str:
-    """The study's parent run id, created on first use and recorded in the study's user attributes."""
+def ensure_parent_run(tracking_uri: str, experiment: str, study, spec, workdir: Path) -> str:
+    """The study's parent run id, created on first use and recorded in the study's user attributes; the
+    experiment, when this makes it, keeps its artifacts as a training run's would (in ``workdir`` for an
+    embedded store)."""
     from mlflow.entities import Param
     from mlflow.tracking import MlflowClient
 
     from configs.tracking_store import open_tracking_store, owner_tags
+    from configs.workdir import experiment_artifact_location
     from sweeps.study import spec_record
 
     open_tracking_store(tracking_uri)  # checks a server answers, creates an embedded schema once, reaps dead runs
@@ -35,7 +38,8 @@ def ensure_parent_run(tracking_uri: str, experiment: str, study, spec) -> str:
             client.set_tag(run_id, key, value)
         return run_id
     found = client.get_experiment_by_name(experiment)
-    experiment_id = found.experiment_id if found else client.create_experiment(experiment)
+    experiment_id = found.experiment_id if found else client.create_experiment(
+        experiment, artifact_location=experiment_artifact_location(tracking_uri, workdir))
     run = client.create_run(experiment_id, run_name=spec.name, tags={
         "nashlab.role": "study", "nashlab.study": spec.name, "nashlab.kind": spec.kind,
         **owner_tags(),

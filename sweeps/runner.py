@@ -191,7 +191,7 @@ def launch(spec, stores: Stores, *, workers: int = 1, threads: int | None = None
     # the cells first, then the datasets and the parent run: a worker takes the study up only when both are
     # recorded (sweeps.worker), so it never finds a launched comparison with no cells and leaves
     study.set_user_attr(DATASETS_ATTR, datasets)
-    parent = ensure_parent_run(stores.tracking_uri, stores.experiment, study, spec)
+    parent = ensure_parent_run(stores.tracking_uri, stores.experiment, study, spec, stores.workdir)
     if not remaining(study, spec):
         report(f"{spec.name}: nothing left to run")
     elif workers == 0:  # launched only: workers elsewhere pull it; rerunning this afterwards writes the summary

@@ -101,14 +101,6 @@ def log_once_created(call, attempts: int = 3):
             time.sleep(0.2 * (attempt + 1))
 
 
-def _artifact_location(tracking_uri: str, workdir: Path) -> str | None:
-    """Where a new experiment keeps artifacts: the work directory for an embedded store; a tracking server's
-    own choice otherwise (``mlflow-artifacts:`` with ``--serve-artifacts``, so its UI shows every artifact)."""
-    from configs.workdir import default_artifact_root
-
-    return default_artifact_root(workdir) if tracking_uri.startswith(("sqlite:", "file:")) else None
-
-
 def start_tracking(config, datamodule, workdir: Path, tracking_uri: str | None, experiment: str, run_params: dict,
                    resume=None, *, identity, run_name: str | None = None, run_tags: dict | None = None,
                    params: dict | None = None):
@@ -117,7 +109,7 @@ def start_tracking(config, datamodule, workdir: Path, tracking_uri: str | None, 
     tracked run) the checkpoint's own run is reopened instead: same id, RUNNING again, this process its owner."""
     from configs.loader import flatten
     from configs.tracking_store import open_tracking_store, owner_tags
-    from configs.workdir import resolve_tracking_uri
+    from configs.workdir import experiment_artifact_location, resolve_tracking_uri
 
     tracking_uri = resolve_tracking_uri(tracking_uri, workdir)
     reopen = resume is not None and resume.run_id is not None
@@ -128,7 +120,8 @@ def start_tracking(config, datamodule, workdir: Path, tracking_uri: str | None, 
         return _reopen(resume, tracking_uri)
     preset = config.name.replace("/", "-")
     logger = MLFlowLogger(experiment_name=experiment, run_name=run_name or preset,
-                          tracking_uri=tracking_uri, artifact_location=_artifact_location(tracking_uri, workdir),
+                          tracking_uri=tracking_uri,
+                          artifact_location=experiment_artifact_location(tracking_uri, workdir),
                           tags={**_tags(identity), **owner_tags(), **(run_tags or {}),
                                 NOTE: describe_run(config, identity, run_params)})
     with global_tracking_uri_kept():

@@ -48,6 +48,9 @@ def test_every_shipped_spec_runs_two_tiny_trials(name, stores):
     assert {r.info.run_id for r in children} == set(complete["mlflow_run_id"])
     client = MlflowClient(tracking_uri=stores.tracking_uri)
     assert client.get_run(parent).info.status == "FINISHED"
+    # the study made the experiment: its artifacts in the work directory, not in ./mlruns of the current one
+    experiment = client.get_experiment(client.get_run(parent).info.experiment_id)
+    assert experiment.artifact_location.startswith(stores.workdir.as_uri()), experiment.artifact_location
     artifacts = {a.path for a in client.list_artifacts(parent)}
     assert {"spec.json", "summary.csv", "optuna_trials.csv", "runs.json"} <= artifacts
     for run in children:
