@@ -73,7 +73,8 @@ def test_relative_links_of_the_docs_resolve():
 
 
 def test_the_heading_anchors_are_github_s():
-    page = "# A page\n## Residual-adaptive collocation (`data.adaptive`)\n## What is tracked (MLflow)\n## Usage\n## Usage\n"
+    page = ("# A page\n## Residual-adaptive collocation (`data.adaptive`)\n## What is tracked (MLflow)\n"
+            "## Usage\n## Usage\n")
     assert {"a-page", "residual-adaptive-collocation-dataadaptive", "what-is-tracked-mlflow", "usage",
             "usage-1"} <= heading_anchors(page)
 
