@@ -53,7 +53,7 @@ def main(argv=None) -> int:
     parser.add_argument("--collision-free", action="store_true", help="only starts whose ground truth does not collide")
     parser.add_argument("--iterations", type=int, default=200, help="Adam iterations per best response (default 200)")
     parser.add_argument("--dt", type=float, default=0.02)
-    parser.add_argument("--steps", type=int, help="closed-loop steps (default: horizon / dt)")
+    parser.add_argument("--rollout-steps", type=int, help="closed-loop steps (default: horizon / dt)")
     parser.add_argument("--integrator", default="semi_implicit")
     parser.add_argument("--gamma", type=float, help="soft-penalty shape (default: the game's)")
     parser.add_argument("--device", default="cpu")
@@ -77,7 +77,7 @@ def main(argv=None) -> int:
         check_compatible(test, model.info)
         check_state_dimension(model.module, test.game, device=args.device)
         print(f"model {args.model} ({model.info.method or 'method unknown'})")
-        metrics = nash_gap_metrics(game, model.module, test.starts, horizon_steps=args.steps, dt=args.dt,
+        metrics = nash_gap_metrics(game, model.module, test.starts, horizon_steps=args.rollout_steps, dt=args.dt,
                                    iterations=args.iterations, gamma=args.gamma, integrator=args.integrator,
                                    device=args.device)
         _print("feedback Nash gap of the model:", metrics, "nash_gap")

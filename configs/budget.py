@@ -24,11 +24,17 @@ A :class:`Budget` is one of ``steps``, ``seconds`` (wall clock, converted to ste
 :func:`steps_for_seconds`) or ``points`` (points seen, converted by the config's points per step:
 :func:`points_per_step`). A "point" is one joint state, as in :mod:`configs.experiment` (with the swap
 network each point is two network rows, for every method alike).
+
+The command line writes durations and budgets in one grammar (:func:`parse_duration`, :func:`parse_budget`):
+``train --max-time`` and ``sweep|compare|paper --budget`` both take ``1h30m``, ``20m``, ``450s``, ``2d`` and
+``01:30:00``; a budget may also be ``300steps`` (or a bare ``300``), ``steps=300``, ``points=5e6``,
+``seconds=600`` or ``preset``.
 """
 
 from __future__ import annotations
 
 import math
+import re
 from typing import Any, Literal
 
 from pydantic import Field, model_validator
@@ -37,6 +43,71 @@ from configs.experiment import ExperimentConfig, uses_collocation, uses_rollouts
 from configs.schedules import Frozen, TimeWindow, _Span, _Staircase
 
 MODES = ("steps", "seconds", "points", "preset")
+
+_NUMBER = r"(\d+(?:\.\d+)?)"
+_DURATION = re.compile(rf"^(?:{_NUMBER}d)?\s*(?:{_NUMBER}h)?\s*(?:{_NUMBER}m)?\s*(?:{_NUMBER}s)?$")
+#: what a duration may look like, for error messages
+DURATION_FORMS = "1h30m, 20m, 450s, 2d or 01:30:00 (units d, h, m, s; or HH:MM:SS)"
+_BUDGET_FORMS = "a duration such as 1h30m, 20m, 450s or 01:30:00 (units d, h, m, s), 2000steps, points=5000000 or preset"
+
+
+def parse_duration(text: str, flag: str = "--max-time") -> float:
+    """Seconds of a duration: ``1h30m``, ``20m``, ``450s``, ``2d``, ``1.5h`` or ``HH:MM:SS`` (``01:30:00``); anything
+    else (a bare number, an unknown unit, zero) is a ``ValueError`` starting with ``flag`` that lists the units."""
+    text = str(text).strip()
+    if re.fullmatch(r"\d+:\d{1,2}:\d{1,2}", text):
+        h, m, s = map(int, text.split(":"))
+        seconds = float(3600 * h + 60 * m + s)
+    else:
+        match = _DURATION.match(text.replace(" ", ""))
+        if not (text and match and any(match.groups())):
+            steps = " (a number of steps is --steps N)" if flag == "--max-time" and text.endswith("steps") else ""
+            raise ValueError(f"{flag}: {text!r} is not a duration; write e.g. {DURATION_FORMS}{steps}")
+        d, h, m, s = (float(g) if g else 0.0 for g in match.groups())
+        seconds = 86400 * d + 3600 * h + 60 * m + s
+    if not seconds > 0:
+        raise ValueError(f"{flag}: {text!r} is no time at all; give a positive duration, e.g. {DURATION_FORMS}")
+    return seconds
+
+
+_COUNT = re.compile(r"^(?:(steps|points)\s*=\s*([0-9.eE+]+)|([0-9.eE+]+)\s*(steps|points)?)$")
+
+
+def parse_budget(text: str, flag: str = "--budget") -> dict:
+    """A :class:`Budget` mapping from the command line: a duration (:func:`parse_duration`'s grammar, or
+    ``seconds=600``) is wall-clock seconds; ``300steps``, ``300`` or ``steps=300`` optimiser steps; ``points=5e6``
+    or ``5e6points`` points seen; ``preset`` each preset's own schedule. Refusals start with ``flag``."""
+    text = str(text).strip()
+    forms = _BUDGET_FORMS
+    if text == "preset":
+        return {"preset": True}
+    if text.startswith("seconds="):
+        number = text.removeprefix("seconds=").strip()
+        try:
+            value = float(number)
+        except ValueError:
+            value = math.nan
+        if not (value > 0 and math.isfinite(value)):
+            raise ValueError(f"{flag}: {text!r}: seconds must be a positive number; write e.g. seconds=600")
+        return {"seconds": value}
+    match = _COUNT.match(text)
+    if not match:
+        try:
+            return {"seconds": parse_duration(text, flag)}
+        except ValueError:
+            raise ValueError(f"{flag}: {text!r} is not a budget; write {forms}") from None
+    mode = match.group(1) or match.group(4) or "steps"
+    number = match.group(2) or match.group(3)
+    try:
+        value = float(number)
+    except ValueError:
+        raise ValueError(f"{flag}: {number!r} is not a number; write {forms}") from None
+    if not value > 0:
+        raise ValueError(f"{flag}: {text!r} must be positive")
+    if value != int(value):
+        raise ValueError(f"{flag}: {mode} must be a whole number, got {number}")
+    return {mode: int(value)}
+
 CADENCES = ("validate_every_steps", "checkpoint_every_steps", "log_every_steps")
 
 

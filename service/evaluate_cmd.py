@@ -12,6 +12,7 @@ import argparse
 import logging
 
 from configs.workdir import resolve_tracking_uri, resolve_workdir
+from service.args import add_device, add_threads, positive_int, refused
 from evaluation.choices import INTEGRATORS, VALUE_RULES
 from games.registry import make_game
 
@@ -112,7 +113,8 @@ def run(args) -> int:
     else:
         game = _game_for_csv(args, models[0].info)
         tests = [select(starts_from_csv(args.initial_states, game, label=args.label), args.collision_free, args.limit)]
-    settings = EvalSettings(dt=args.dt, steps=args.steps, integrator=args.integrator, hold=not args.rk4_feedback,
+    settings = EvalSettings(dt=args.dt, steps=args.rollout_steps, integrator=args.integrator,
+                            hold=not args.rk4_feedback,
                             value_rule=args.value_rule, continuous=not args.no_continuous, device=args.device,
                             costate_gain=args.costate_gain)
     results = evaluate_models(models, tests, settings, workdir=workdir, out=args.out, tracking_uri=tracking_uri,
@@ -149,7 +151,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                  "evaluations OUT/MODEL-LABEL-HASH); must be new, empty or an earlier evaluation "
                                  "of the same model on the same test set")
     p.add_argument("--dt", type=float, default=0.02, help="closed-loop step in seconds (default 0.02)")
-    p.add_argument("--steps", type=int, help="closed-loop steps (default horizon/dt: 150)")
+    p.add_argument("--rollout-steps", type=positive_int("--rollout-steps"), metavar="N",
+                   help="closed-loop steps of each rollout (default horizon/dt: 150)")
+    p.add_argument("--steps", nargs="?", help=argparse.SUPPRESS,
+                   action=refused("--rollout-steps N", "renamed: --steps counts training steps only (nashlab train); "
+                                  "the closed-loop steps of a rollout are --rollout-steps"))
     p.add_argument("--integrator", choices=INTEGRATORS, default="semi_implicit",
                    help="semi_implicit (reference, default), euler, rk4, trapezoid")
     p.add_argument("--rk4-feedback", action="store_true", help="with rk4: recompute controls at every stage")
@@ -172,9 +178,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--nash-gap-iterations", metavar="K",
                    help="with --nash-gap: Adam iterations per best response (default 200; each start stops "
                         "earlier when converged)")
-    p.add_argument("--device", default="cpu", help="torch device (cpu, cuda, cuda:1, ...)")
-    p.add_argument("--threads", type=int, help="torch intra-op threads (default: torch's; 1 is much faster for "
-                                               "rollouts on a machine whose cores are busy)")
+    add_device(p, "torch device of the rollouts")
+    add_threads(p, "torch intra-op CPU threads")
     p.add_argument("--force", action="store_true", help="evaluate even if the test set shares starts with training")
     p.add_argument("--no-log", action="store_true", help="do not log to the model's MLflow run")
     p.add_argument("--no-figure", action="store_true", help="do not draw the figure")

@@ -9,39 +9,16 @@ from __future__ import annotations
 
 import argparse
 import logging
-import re
 import sys
 
 log = logging.getLogger(__name__)
 
-_BUDGET = re.compile(r"^\s*(?:(steps|points|seconds)\s*=\s*)?([0-9.eE+]+)\s*(steps|points|s|m|h)?\s*$")
-
-
 def parse_budget(text: str) -> dict:
-    """``--budget``: ``500s``, ``10m``, ``1h`` (wall-clock), ``2000steps``, ``steps=2000``, ``points=5e6``, ``preset``
-    (each preset's own schedule)."""
-    if str(text).strip() == "preset":
-        return {"preset": True}
-    match = _BUDGET.match(str(text))
-    if not match:
-        raise ValueError(f"--budget: {text!r}; write e.g. 600s, 10m, 2000steps, points=5000000 or preset")
-    mode, number, unit = match.groups()
-    try:
-        value = float(number)
-    except ValueError:
-        raise ValueError(f"--budget: {number!r} is not a number") from None
-    if value <= 0:
-        raise ValueError(f"--budget: {text!r} must be positive")
-    if unit in ("s", "m", "h"):
-        if mode not in (None, "seconds"):
-            raise ValueError(f"--budget: {text!r} mixes {mode} with a time unit")
-        return {"seconds": value * {"s": 1, "m": 60, "h": 3600}[unit]}
-    mode = mode or unit or "steps"
-    if mode == "seconds":
-        return {"seconds": value}
-    if value != int(value):
-        raise ValueError(f"--budget: {mode} must be a whole number, got {number}")
-    return {mode: int(value)}
+    """``--budget``: :func:`configs.budget.parse_budget` (``1h30m``, ``450s``, ``01:30:00``, ``2000steps``,
+    ``steps=2000``, ``points=5e6``, ``preset``), the grammar ``train --max-time`` shares."""
+    from configs.budget import parse_budget as parse
+
+    return parse(text, "--budget")
 
 
 def load(args, kind: str):

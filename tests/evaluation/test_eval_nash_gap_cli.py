@@ -20,7 +20,7 @@ from service.cli import main
 
 STATS = ("mean", "median", "max", "rel_mean", "rel_median", "rel_max")
 #: a short closed loop and few iterations keep the test quick; the gap is still that of the real pipeline
-FAST = ("--steps", "20", "--no-figure", "--threads", "1")
+FAST = ("--rollout-steps", "20", "--no-figure", "--threads", "1")
 
 
 def _run(client, exp_id, tmp_path, method, seed):
