@@ -48,7 +48,8 @@ _NUMBER = r"(\d+(?:\.\d+)?)"
 _DURATION = re.compile(rf"^(?:{_NUMBER}d)?\s*(?:{_NUMBER}h)?\s*(?:{_NUMBER}m)?\s*(?:{_NUMBER}s)?$")
 #: what a duration may look like, for error messages
 DURATION_FORMS = "1h30m, 20m, 450s, 2d or 01:30:00 (units d, h, m, s; or HH:MM:SS)"
-_BUDGET_FORMS = "a duration such as 1h30m, 20m, 450s or 01:30:00 (units d, h, m, s), 2000steps, points=5000000 or preset"
+_BUDGET_FORMS = ("a duration such as 1h30m, 20m, 450s or 01:30:00 (units d, h, m, s), 2000steps, points=5000000 "
+                 "or preset")
 
 
 def parse_duration(text: str, flag: str = "--max-time") -> float:

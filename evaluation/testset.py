@@ -132,6 +132,7 @@ def starts_from_csv(path, game, label: str | None = None) -> TestSet:
     from games.pmp.generate import read_initial_states
 
     starts = np.asarray(read_initial_states(path, game), dtype=float)
+    game.check_starts(starts, "initial-states")  # a start outside the game's physical domain (a negative speed)
     return TestSet(game=game, label=sanitise_label(label or "initial_states"), starts=starts,
                    traj_id=np.arange(len(starts)), path=Path(path))
 

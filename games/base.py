@@ -114,6 +114,9 @@ class DifferentialGame(abc.ABC):
     horizon: float
     gamma: float = 5.0
     domains: dict[str, Box]
+    #: the physical domain of the state: ``{state name: (lower, upper, why)}`` for the states that have one (a
+    #: speed is never negative); starts outside it are refused (:meth:`check_starts`), not solved as if valid
+    physical_bounds: dict[str, tuple[float, float, str]] = {}
     #: default guess strategies of the Pontryagin solver for this game (see games.pmp.solve)
     pmp_strategies: tuple[str, ...] = ("consistent",)
     pmp_fallback: tuple[str, ...] = ("homotopy", "reference")
@@ -434,6 +437,39 @@ class DifferentialGame(abc.ABC):
         lo, hi = np.asarray(box.lower), np.asarray(box.upper)
         strata = (rng.permuted(np.tile(np.arange(n), (len(lo), 1)), axis=1).T + rng.random((n, len(lo)))) / n
         return lo + strata * (hi - lo)
+
+    @staticmethod
+    def _bound_text(name: str, lo: float, hi: float) -> str:
+        if math.isinf(hi):
+            return f"{name} >= {lo:g}"
+        if math.isinf(lo):
+            return f"{name} <= {hi:g}"
+        return f"{lo:g} <= {name} <= {hi:g}"
+
+    #: why a speed has a lower bound, for :attr:`physical_bounds`
+    NO_REVERSING = "a speed is never negative: the cars do not reverse"
+
+    def check_starts(self, starts, field: str = "initial_states") -> None:
+        """Refuse starts (``[N, state_dim]``) outside :attr:`physical_bounds`, naming the first one, the state and
+        its bound (a ``ValueError`` starting with ``field``)."""
+        x = np.asarray(starts, dtype=float)
+        for name, (lo, hi, why) in self.physical_bounds.items():
+            j = self.state_names.index(name)
+            bad = np.flatnonzero((x[:, j] < lo) | (x[:, j] > hi))
+            if bad.size:
+                i = int(bad[0])
+                raise ValueError(f"{field}: start {i + 1} has {name} = {x[i, j]:g}, outside {self.name}'s physical "
+                                 f"domain {self._bound_text(name, lo, hi)} ({why}); {bad.size} of {len(x)} starts "
+                                 f"lie outside it: fix or drop them")
+
+    def check_box(self, lower, upper, field: str = "box") -> None:
+        """Refuse a start box that reaches outside :attr:`physical_bounds`, naming the state and its bound."""
+        for name, (lo, hi, why) in self.physical_bounds.items():
+            j = self.state_names.index(name)
+            if lower[j] < lo or upper[j] > hi:
+                raise ValueError(f"{field}: the range {lower[j]:g}:{upper[j]:g} of {name} reaches outside "
+                                 f"{self.name}'s physical domain {self._bound_text(name, lo, hi)} ({why}); give a "
+                                 f"range within it")
 
     def domain(self, name: str) -> Box:
         if name not in self.domains:

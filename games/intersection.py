@@ -58,6 +58,8 @@ class Intersection(DifferentialGame):
     distances = (0, 2)  # the state indices of d1, d2 (the collision test's coordinates)
     paper_tables = ("table1", "table2", "table3")
     figure_prefix = ""  # the paper's names: trajectories_a_a_gt.png
+    physical_bounds = {"v1": (0.0, math.inf, DifferentialGame.NO_REVERSING),
+                       "v2": (0.0, math.inf, DifferentialGame.NO_REVERSING)}
     domains = {
         "gt": Box((15, 18, 15, 18), (20, 25, 20, 25)),
         "xp": Box((15, 18, 15, 18), (30, 25, 30, 25)),

@@ -14,6 +14,7 @@ Case 1's (tested); the ``theta`` costates are ``dV_i/dtheta``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,6 +60,10 @@ class IntersectionTypes(DifferentialGame):
     driven_states = ((1,), (1,))
     projection = (0, 3)
     distances = (0, 3)
+    physical_bounds = {"v1": (0.0, math.inf, DifferentialGame.NO_REVERSING),
+                       "v2": (0.0, math.inf, DifferentialGame.NO_REVERSING),
+                       "theta1": (1.0, 5.0, "a type lies between a (theta 1) and na (theta 5)"),
+                       "theta2": (1.0, 5.0, "a type lies between a (theta 1) and na (theta 5)")}
     domains = _domains()
     # the windows and their sigmoids are Case 1's, with theta an array (read from the state) or a number
     window = Intersection.window

@@ -52,6 +52,8 @@ class NarrowRoad(DifferentialGame):
     figure_prefix = ""  # the paper's names: distance_gt.png
     pmp_strategies = ("planned",)
     pmp_fallback = ("homotopy", "reference")
+    physical_bounds = {"v1": (0.0, math.inf, DifferentialGame.NO_REVERSING),
+                       "v2": (0.0, math.inf, DifferentialGame.NO_REVERSING)}
     domains = {"gt": Box((15, 34.25, -math.pi / 180, 18) * 2, (20, 35.75, math.pi / 180, 25) * 2),
                "hj": Box((15, 32, -0.15, 18) * 2, (90, 38, 0.18, 25) * 2)}
 

@@ -78,7 +78,7 @@ class _Overrides(argparse.Action):
         for value in values:
             (items if "=" in value else strays).append(value)
         setattr(namespace, self.dest, items)
-        setattr(namespace, "_set_strays", strays)
+        namespace._set_strays = strays
 
 
 def add_preset_and_overrides(parser: Parser, preset_help: str) -> None:

@@ -1,4 +1,4 @@
-"""The nashlab command line: nashlab generate|train|config|evaluate|report|sweep|compare|paper|worker|serve ...
+"""The nashlab command line: nashlab generate|train|config|evaluate|report|sweep|compare|paper|worker|serve|ui ...
 
 Each subcommand lives in its own module exposing ``add_parser(subparsers)`` (which sets
 ``func`` on its parser) so that commands stay independent. Input errors (``ValueError``,
@@ -20,9 +20,10 @@ from pathlib import Path
 from service.args import Parser, add_log_level
 
 #: subcommand modules, in the order ``nashlab --help`` lists them
-COMMANDS = ("service.generate_cmd", "service.train_cmd", "service.config_cmd", "service.evaluate_cmd", "service.report_cmd",
+COMMANDS = ("service.generate_cmd", "service.train_cmd", "service.config_cmd", "service.evaluate_cmd",
+            "service.report_cmd",
             "service.sweep_cmd", "service.compare_cmd", "service.paper_cmd", "service.worker_cmd",
-            "service.serve_cmd")
+            "service.serve_cmd", "service.ui_cmd")
 
 
 def build_parser(only: str | None = None) -> Parser:
@@ -80,7 +81,7 @@ def disk_error(exc: OSError, fallback: str | None) -> str | None:
     if code not in DISK_ERRORS:
         return None
     where = exc.filename or fallback or "a file"
-    return f"{where}: {os.strerror(code)} ({DISK_ERRORS[code]}); nothing was certified or finished there"
+    return f"{where}: {os.strerror(code)} ({DISK_ERRORS[code]})"
 
 
 def _outputs(args) -> list[Path]:

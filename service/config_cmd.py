@@ -44,6 +44,7 @@ def add_parser(sub) -> None:
     p.add_argument("--steps", type=positive_int("--steps"), metavar="N",
                    help="every schedule rescaled to N steps, as train --steps N does")
     p.add_argument("--data", help="ground-truth dataset directory (sets data.dataset), as for train")
-    p.add_argument("--threads", type=positive_int("--threads"), metavar="N", help="sets trainer.cpu_threads, as for train")
+    p.add_argument("--threads", type=positive_int("--threads"), metavar="N",
+                   help="sets trainer.cpu_threads, as for train")
     p.add_argument("--device", help="sets trainer.accelerator, as for train")
     p.set_defaults(func=run)

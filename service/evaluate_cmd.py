@@ -12,9 +12,9 @@ import argparse
 import logging
 
 from configs.workdir import resolve_tracking_uri, resolve_workdir
-from service.args import add_device, add_threads, positive_int, refused
 from evaluation.choices import INTEGRATORS, VALUE_RULES
 from games.registry import make_game
+from service.args import add_device, add_threads, positive_int, refused
 
 log = logging.getLogger(__name__)
 

@@ -109,7 +109,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--fallback", help="strategies tried only where none converged (default: the game's, "
                    "homotopy,reference for both cases; '' for none)")
     p.add_argument("--shard-size", type=int, default=25, help="starts per shard (default 25)")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="processes solving shards of starts in parallel (default 1; -1 one per core). Not "
+                        "--workers, which counts the trial workers of sweep, compare and paper")
     p.add_argument("--backend", default="loky", help="joblib backend (default loky)")
     p.add_argument("--scheduler", help="dask.distributed scheduler address: run the shards on that cluster")
     p.add_argument("--out", required=True, help="output dataset directory")

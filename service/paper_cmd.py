@@ -72,7 +72,8 @@ def run(args) -> int:
     runs, unfinished = [], []
     for spec in specs:
         t0, started = time.perf_counter(), datetime.now(UTC).isoformat(timespec="seconds")
-        summary, done, _ = launch(spec, stores, workers=args.workers, threads=args.threads, report=report,
+        summary, done, _ = launch(spec, stores, workers=args.workers, threads=args.threads, device=args.device,
+                                  report=report,
                                   poll_seconds=args.progress_seconds)
         _append_timing(timings, {"spec": spec.name, "started": started, "seconds": time.perf_counter() - t0,
                                  "done": done, "workers": args.workers, "threads": args.threads,
@@ -98,17 +99,21 @@ def run(args) -> int:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
+    from service.args import add_device, add_threads
     from service.sweep_cmd import add_store_arguments
 
     p = sub.add_parser("paper", help="every table of the paper: its comparisons, then the report (resumable)",
                        description=__doc__.splitlines()[0], epilog="default specs: " + ", ".join(PAPER_SPECS))
     p.add_argument("--specs", nargs="+", default=list(PAPER_SPECS), metavar="SPEC",
                    help="comparison specs to run, in order (default: " + " ".join(PAPER_SPECS) + ")")
-    p.add_argument("--workers", type=int, default=1, help="local worker processes (default 1)")
-    p.add_argument("--threads", type=int, help="torch threads per worker (1 on a shared machine)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="local trial worker processes, each training one cell at a time (default 1)")
+    add_threads(p, "torch intra-op CPU threads per worker")
+    add_device(p, "torch device of each cell's evaluation")
     add_store_arguments(p)
     p.add_argument("--budget", help="replace every spec's budget (default: each method's own schedule, the "
-                                    "paper's protocol): 600s, 10m, 2000steps, points=5000000")
+                                    "paper's protocol): a duration (1h30m, 450s, 01:30:00), 2000steps, "
+                                    "points=5000000")
     p.add_argument("--out", help="report directory (default WORKDIR/paper); must be new, empty or an earlier report")
     p.add_argument("--no-belief", action="store_true", help="skip Table III (incomplete information)")
     p.add_argument("--belief-n", type=int, default=150, help="Table III starts (default 150, as the paper)")

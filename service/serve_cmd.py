@@ -120,7 +120,9 @@ def add_parser(sub) -> None:
     p.add_argument("--monitor-only", action="store_true",
                    help="run only the monitor (no HTTP): where the API runs from an image without torch, the "
                         "monitor's finishing job (Table I) needs one with it")
-    p.add_argument("--jobs", type=int, default=1, help="ground-truth processes when preparing a study")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="processes solving ground truth when preparing a study (as generate --jobs; the trials "
+                        "run in nashlab worker processes)")
     p.add_argument("--status-max-age", type=float, default=1.0,
                    help="seconds one read of a study answers status requests (default 1; 0: every request reads "
                         "the stores)")

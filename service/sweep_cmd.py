@@ -11,6 +11,8 @@ import argparse
 import logging
 import sys
 
+from service.args import add_device, add_threads
+
 log = logging.getLogger(__name__)
 
 def parse_budget(text: str) -> dict:
@@ -92,7 +94,8 @@ def run_study(args, kind: str) -> int:
         def tabulate(summary):
             return comparison_tables(stores, spec, summary)
 
-    summary, done, files = launch(spec, stores, workers=args.workers, threads=args.threads, report=report,
+    summary, done, files = launch(spec, stores, workers=args.workers, threads=args.threads, device=args.device,
+                                  report=report,
                                   poll_seconds=args.progress_seconds, tabulate=tabulate)
     if args.workers == 0 and not done:
         return 0  # launched for workers elsewhere
@@ -127,11 +130,14 @@ def add_store_arguments(parser: argparse.ArgumentParser, storage_required: bool 
 
 def add_study_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, default=1,
-                        help="local worker processes (default 1; 0 launches the study for nashlab worker processes "
-                             "elsewhere)")
+                        help="local trial worker processes, each training one trial at a time (default 1; 0 "
+                             "launches the study for nashlab worker processes elsewhere). Not --jobs, which "
+                             "counts the processes solving ground truth (generate, serve)")
     add_store_arguments(parser)
-    parser.add_argument("--budget", help="replace the spec's budget: 600s, 10m, 2000steps, points=5000000, preset")
-    parser.add_argument("--threads", type=int, help="torch threads per worker (1 on a shared machine)")
+    parser.add_argument("--budget", help="replace the spec's budget: a duration (1h30m, 450s, 01:30:00; the grammar of "
+                                         "train --max-time), 2000steps, points=5000000 or preset")
+    add_threads(parser, "torch intra-op CPU threads per worker")
+    add_device(parser, "torch device of each trial's evaluation")
     parser.add_argument("--progress-seconds", type=float, default=30.0, help="seconds between progress lines")
     parser.add_argument("--validate-only", action="store_true", help="check the spec and stop")
 

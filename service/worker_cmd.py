@@ -31,6 +31,7 @@ def run(args) -> int:
 
 
 def add_parser(sub) -> None:
+    from service.args import add_device, add_threads
     from service.sweep_cmd import add_store_arguments
 
     p = sub.add_parser("worker", help="pull and run trials of launched sweeps and comparisons",
@@ -42,8 +43,8 @@ def add_parser(sub) -> None:
     p.add_argument("--wait", action="store_true",
                    help="with --study: wait until it is submitted and launched, end when it is done; with --all: "
                         "wait for new studies forever (a long-lived service worker)")
-    p.add_argument("--threads", type=int, help="torch threads (1 on a shared machine)")
-    p.add_argument("--device", default="cpu", help="torch device for evaluation (cpu, cuda)")
+    add_threads(p, "torch intra-op CPU threads")
+    add_device(p, "torch device of each trial's evaluation")
     p.add_argument("--max-trials", type=int, help="stop after this many trials")
     p.add_argument("--poll-seconds", type=float, default=5.0,
                    help="seconds between looks at the studies while waiting (default 5)")

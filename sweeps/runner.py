@@ -151,22 +151,24 @@ def die_with_parent() -> None:
     libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
 
 
-def worker_command(stores: Stores, study_name: str, threads: int | None) -> list[str]:
+def worker_command(stores: Stores, study_name: str, threads: int | None, device: str | None = None) -> list[str]:
     level = logging.getLevelName(logging.getLogger().getEffectiveLevel())  # the launcher's --log-level
     cmd = [sys.executable, "-m", "service.cli", "--log-level", level, "worker", "--storage", stores.storage_url,
            "--study", study_name, "--workdir", str(stores.workdir), "--tracking-uri", stores.tracking_uri,
            "--experiment", stores.experiment, "--grace-period", str(stores.grace_period)]
-    return cmd + (["--threads", str(threads)] if threads else [])
+    return cmd + (["--threads", str(threads)] if threads else []) + (["--device", device] if device else [])
 
 
 # ------------------------------------------------------------------------------------ launch
 def launch(spec, stores: Stores, *, workers: int = 1, threads: int | None = None, report=None,
-           poll_seconds: float = 10.0, tabulate=None) -> tuple[pd.DataFrame, bool, list[Path]]:
+           poll_seconds: float = 10.0, tabulate=None,
+           device: str | None = None) -> tuple[pd.DataFrame, bool, list[Path]]:
     """Run (or resume) ``spec`` to the end with ``workers`` local processes; ``(summary, done, files)``, the
     files being what ``tabulate(summary)`` wrote (logged to the parent run with the summary); ``done``: every
     trial finished and every local worker exited 0 (a worker that failed fails the command, its trials' work
-    kept). ``workers=0`` launches it only (data, parent run, cells), for ``nashlab worker`` processes elsewhere;
-    run again with 0 once they are done, it writes the summary and the table."""
+    kept); ``threads`` and ``device`` are the local workers' ``--threads`` and ``--device``. ``workers=0``
+    launches it only (data, parent run, cells), for ``nashlab worker`` processes elsewhere; run again with 0
+    once they are done, it writes the summary and the table."""
     from sweeps.parent import ensure_parent_run, finish_parent_run
 
     report = report or log.info
@@ -206,7 +208,7 @@ def launch(spec, stores: Stores, *, workers: int = 1, threads: int | None = None
     for _ in range(1 + st.MAX_RETRY):  # a round more when a dead worker's cells were put back
         if not _has_work(study, spec):
             break
-        failed_workers += _run_workers(spec, stores, study, storage, workers, threads, report, poll_seconds)
+        failed_workers += _run_workers(spec, stores, study, storage, workers, threads, report, poll_seconds, device)
     report(progress(study, spec))
     if failed_workers:  # its error is on the console above; the command fails even if the others finished the work
         report(f"{spec.name}: {len(failed_workers)} local worker(s) failed (exit status "
@@ -235,9 +237,10 @@ def _requeue(study: optuna.Study, storage, stores: Stores) -> None:
     st.reap(study, storage, stores.tracking_uri)
 
 
-def _run_workers(spec, stores: Stores, study, storage, workers: int, threads, report, poll_seconds) -> list[int]:
+def _run_workers(spec, stores: Stores, study, storage, workers: int, threads, report, poll_seconds,
+                 device: str | None = None) -> list[int]:
     """Run ``workers`` local worker processes until they all exit; the exit statuses of those that failed."""
-    procs = [subprocess.Popen(worker_command(stores, spec.name, threads), preexec_fn=die_with_parent,
+    procs = [subprocess.Popen(worker_command(stores, spec.name, threads, device), preexec_fn=die_with_parent,
                               env={**os.environ, "PYTHONUNBUFFERED": "1"}) for _ in range(workers)]
     try:
         while any(p.poll() is None for p in procs):

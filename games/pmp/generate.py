@@ -63,8 +63,12 @@ class GenerationConfig:
                 if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
                     raise ValueError(f"box: the range {lo}:{hi} of {name} is empty, inverted or not finite; "
                                      "give finite lo < hi for every state")
+            game.check_box(*self.box)
         else:
             game.domain(self.domain)
+        if self.initial_states is not None and len(self.initial_states) \
+                and all(len(x) == game.state_dim for x in self.initial_states):
+            game.check_starts(self.initial_states)
         if not (0 < self.dt <= game.horizon):
             raise ValueError(f"dt: {self.dt} must be in (0, {game.horizon}]")
         steps = game.horizon / self.dt
