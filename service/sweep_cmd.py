@@ -130,9 +130,10 @@ def add_store_arguments(parser: argparse.ArgumentParser, storage_required: bool 
 
 def add_study_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, default=1,
-                        help="local trial worker processes, each training one trial at a time (default 1; 0 "
-                             "launches the study for nashlab worker processes elsewhere). Not --jobs, which "
-                             "counts the processes solving ground truth (generate, serve)")
+                        help="local trial worker processes, each training one trial at a time, and as many "
+                             "processes solve the study's ground truth first (default 1; 0 launches the study for "
+                             "nashlab worker processes elsewhere). generate and serve call their ground-truth "
+                             "processes --jobs")
     add_store_arguments(parser)
     parser.add_argument("--budget", help="replace the spec's budget: a duration (1h30m, 450s, 01:30:00; the grammar of "
                                          "train --max-time), 2000steps, points=5000000 or preset")
