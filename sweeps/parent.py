@@ -9,13 +9,26 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 import tempfile
+import time
 import warnings
 from pathlib import Path
 
 log = logging.getLogger(__name__)
 
 PARENT_ATTR = "mlflow_parent_run_id"
+
+#: a comparison table's pooled columns (the ``numbers`` CSV of Table I, IV or a game's own table) and the name
+#: each is logged under on the parent run, the name the trials' ``eval/<test set>/...`` metrics carry
+POOLED = {"avoidable_rate": "avoidable_collision_rate", "avoidable_lo": "avoidable_collision_rate_lo",
+          "avoidable_hi": "avoidable_collision_rate_hi",
+          "avoidable_continuous_rate": "avoidable_collision_continuous_rate",
+          "collision_rate": "collision_rate", "collision_lo": "collision_rate_lo", "collision_hi": "collision_rate_hi",
+          "avoidable_n": "n_starts", "collision_n": "n_starts", "value_mae": "value_mae", "control_mae": "control_mae",
+          "runs": "runs"}
+#: the tables pooled per method (Table II's columns are activations, not methods)
+POOLED_TABLES = re.compile(r"^(table1|table4|table_\w+)\.csv$")
 
 
 def ensure_parent_run(tracking_uri: str, experiment: str, study, spec, workdir: Path) -> str:
@@ -115,9 +128,38 @@ def _plots(study, out: Path) -> list[Path]:
     return plots
 
 
+def _metric_part(text) -> str:
+    """A table cell as part of an MLflow metric name (letters, digits and ``_-.`` only): ``a,a`` -> ``a_a``,
+    ``HL (L2)`` -> ``HL-L2``."""
+    return re.sub(r"[^\w.\-]", "_", str(text).replace(" (", "-").replace(")", ""))
+
+
+def pooled_metrics(files) -> dict[str, float]:
+    """The pooled numbers of a comparison's tables among ``files``, one metric per method, test set and player
+    types: ``SL/gt/a_a/avoidable_collision_rate`` (Table I), ``SL/gt/collision_rate`` (Table IV, no types)."""
+    import pandas as pd
+
+    metrics: dict[str, float] = {}
+    for path in files:
+        if not POOLED_TABLES.match(Path(path).name):
+            continue
+        frame = pd.read_csv(path, dtype={"method": str, "domain": str, "types": str})
+        if not {"method", "domain"} <= set(frame.columns):
+            continue
+        for row in frame.to_dict("records"):
+            prefix = "/".join(_metric_part(row[k]) for k in ("method", "domain", "types") if k in row)
+            for column, name in POOLED.items():
+                value = row.get(column)
+                if value is not None and not pd.isna(value):
+                    metrics.setdefault(f"{prefix}/{name}", float(value))
+    return metrics
+
+
 def finish_parent_run(tracking_uri: str, run_id: str, study, summary, tabulated: list[str], done: bool,
                       extra: list[Path] = ()) -> None:
-    """Log the summary table, trial history and plots to the parent run; FINISHED once every trial is done."""
+    """Log the summary table, trial history and plots to the parent run, and a comparison's pooled numbers as its
+    metrics (:func:`pooled_metrics`: the runs table sorts studies by them); FINISHED once every trial is done."""
+    from mlflow.entities import Metric
     from mlflow.tracking import MlflowClient
 
     from configs.tracking_store import RUNS_TAG
@@ -130,6 +172,10 @@ def finish_parent_run(tracking_uri: str, run_id: str, study, summary, tabulated:
         (out / "runs.json").write_text(json.dumps(tabulated))
         for path in [out / "summary.csv", out / "optuna_trials.csv", out / "runs.json", *_plots(study, out), *extra]:
             client.log_artifact(run_id, str(path))
+    now = int(time.time() * 1000)
+    metrics = [Metric(k, v, now, 0) for k, v in sorted(pooled_metrics(extra).items())]
+    for i in range(0, len(metrics), 1000):  # MLflow takes 1000 metrics a batch
+        client.log_batch(run_id, metrics=metrics[i:i + 1000])
     runs = json.dumps(tabulated)  # a tag holds 8000 characters at most: the full list is the runs.json artifact
     client.set_tag(run_id, RUNS_TAG, runs if len(runs) <= 8000 else "see the runs.json artifact")
     if done:

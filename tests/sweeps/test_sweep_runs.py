@@ -114,6 +114,16 @@ def test_comparison_with_two_workers_gives_one_complete_trial_per_cell_and_a_tab
     assert (frame["avoidable_min"] <= frame["avoidable_rate"] + 1e-12).all()
     assert (frame["avoidable_rate"] <= frame["avoidable_max"] + 1e-12).all()
     assert (frame["avoidable_n"] == 2 * 4).all()  # two seeds x four test starts
+    # the same pooled rates on the parent run, a column of the runs table to sort the studies by
+    from sweeps.parent import _metric_part
+
+    study = optuna.load_study(study_name=spec.name, storage=st.open_storage(stores.storage_url))
+    parent = study.user_attrs["mlflow_parent_run_id"]
+    metrics = MlflowClient(tracking_uri=stores.tracking_uri).get_run(parent).data.metrics
+    for row in frame.itertuples():
+        prefix = "/".join(_metric_part(p) for p in (row.method, row.domain, row.types))
+        assert metrics[f"{prefix}/avoidable_collision_rate"] == pytest.approx(row.avoidable_rate)
+        assert metrics[f"{prefix}/runs"] == 2
 
 
 def test_a_comparison_killed_mid_run_resumes_to_the_same_cells(stores, tmp_path):
@@ -265,3 +275,40 @@ def test_opening_a_postgresql_study_store_warns_nothing(postgres_url):
     storage.engine.dispose()
     assert interval == 2
     assert not [str(w.message) for w in caught if issubclass(w.category, optuna.exceptions.ExperimentalWarning)]
+
+
+def test_a_comparisons_pooled_numbers_are_metrics_of_its_parent_run(tmp_path):
+    """Table I's (and IV's) pooled rates per method, test set and player types land on the parent run under the
+    trials' metric names, so the runs table sorts the studies by them; Table II (columns per activation) does not."""
+    import pandas as pd
+
+    from sweeps.parent import finish_parent_run
+
+    report = tmp_path / "report"
+    report.mkdir()
+    pd.DataFrame([{"domain": "gt", "types": "a,a", "method": "SL", "value_mae": 0.5, "control_mae": 0.1,
+                   "avoidable_count": 1, "avoidable_n": 8, "avoidable_rate": 0.125, "avoidable_lo": 0.02,
+                   "avoidable_hi": 0.47, "avoidable_continuous_rate": 0.25, "collision_rate": 0.25, "runs": 2},
+                  {"domain": "xp", "types": "a,na", "method": "HL (L2)", "value_mae": 0.7, "control_mae": None,
+                   "avoidable_count": 0, "avoidable_n": 8, "avoidable_rate": 0.0, "avoidable_lo": 0.0,
+                   "avoidable_hi": 0.32, "avoidable_continuous_rate": 0.0, "collision_rate": 0.0, "runs": 2}
+                  ]).to_csv(report / "table1.csv", index=False)
+    pd.DataFrame([{"domain": "gt", "method": "VH", "collision_rate": 0.5, "collision_n": 4, "runs": 1}]).to_csv(
+        report / "table4.csv", index=False)
+    pd.DataFrame([{"method": "SL", "activation_tanh_rate": 0.9}]).to_csv(report / "table2.csv", index=False)
+    tracking_uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    client = MlflowClient(tracking_uri=tracking_uri)
+    parent = client.create_run(client.create_experiment("nashlab", tmp_path.as_uri())).info.run_id
+    finish_parent_run(tracking_uri, parent, optuna.create_study(), pd.DataFrame(), [], done=True,
+                      extra=sorted(report.glob("*.csv")))
+    metrics = client.get_run(parent).data.metrics
+    assert metrics["SL/gt/a_a/avoidable_collision_rate"] == 0.125
+    assert metrics["SL/gt/a_a/avoidable_collision_rate_hi"] == 0.47
+    assert metrics["SL/gt/a_a/n_starts"] == 8 and metrics["SL/gt/a_a/runs"] == 2
+    assert metrics["HL-L2/xp/a_na/avoidable_collision_rate"] == 0.0 and "HL-L2/xp/a_na/control_mae" not in metrics
+    assert metrics["VH/gt/collision_rate"] == 0.5 and metrics["VH/gt/n_starts"] == 4
+    assert not [k for k in metrics if "activation" in k]
+    # sortable: the store orders the studies by a pooled rate
+    found = client.search_runs([client.get_run(parent).info.experiment_id],
+                               order_by=["metrics.`SL/gt/a_a/avoidable_collision_rate` ASC"])
+    assert [r.info.run_id for r in found] == [parent]
