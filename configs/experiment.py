@@ -18,7 +18,8 @@ Sections:
 * ``data``: ground-truth dataset, validation split (by trajectory), point counts per step, time window,
   and optionally residual-adaptive collocation (``data.adaptive``, off by default).
 * ``optimiser``: Adam with a learning-rate schedule, optional gradient clipping.
-* ``trainer``: steps, seed, validation / checkpoint / logging cadence, accelerator.
+* ``trainer``: steps, seed, validation / checkpoint / logging cadence, accelerator, CPU threads, and
+  ``reproducible`` (the same weights on any x86-64 CPU, :mod:`training.reproducible`).
 
 Counting convention: a "point" is one joint state ``(t, x_1, x_2)``. With the swap network each point
 gives two network rows (ego 1 and ego 2), so the reference's "61 000 per player (122 k)" is
@@ -248,6 +249,17 @@ class TrainerConfig(Frozen):
     #: keep every periodic checkpoint (``step-N.ckpt``), not only the newest: to evaluate a run along its
     #: schedule (VH at the end of each gamma level: ``bench/vh_levels.py``); each is a full checkpoint
     keep_checkpoints: bool = False
+    #: bit-identical weights for the same config and seed on any x86-64 CPU (:mod:`training.reproducible`):
+    #: torch's baseline CPU kernels (ATEN_CPU_CAPABILITY=default), MKL's COMPATIBLE code path, deterministic
+    #: algorithms, a fixed thread count (cpu_threads, else 1); trains on the CPU. Slower (docs/learning.md)
+    reproducible: bool = False
+
+    @model_validator(mode="after")
+    def _reproducible_on_cpu(self):
+        if self.reproducible and self.accelerator == "gpu":
+            raise ValueError("trainer.reproducible: pins the CPU's kernels and trains on the CPU; set "
+                             "trainer.accelerator=cpu (or auto), or trainer.reproducible=false to train on the GPU")
+        return self
 
 
 # ---------------------------------------------------------------------------- experiment

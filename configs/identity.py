@@ -7,8 +7,9 @@ A :class:`RunIdentity` is built once from the run's config and its datamodule's 
   ``nashlab.types`` (``a,na``; empty when the game has none), ``nashlab.method`` (the config's method name,
   e.g. ``hybrid``), ``nashlab.preset``, ``nashlab.activation``, ``nashlab.boundary_norm`` (empty for SL),
   ``nashlab.seed``, ``nashlab.training_data`` (JSON list), ``nashlab.collocation`` (``uniform``, or ``adaptive``
-  with ``data.adaptive``; absent on older runs, read as ``uniform``); plus the plain ``game``, ``types``, ``method`` and
-  ``preset`` tags users filter on in the MLflow UI;
+  with ``data.adaptive``; absent on older runs, read as ``uniform``), ``nashlab.numerics`` (JSON: what the run
+  computed with, :func:`training.reproducible.numerics`; absent on older runs, read as empty); plus the plain
+  ``game``, ``types``, ``method`` and ``preset`` tags users filter on in the MLflow UI;
 * JSON (:meth:`to_json` / :meth:`from_json`), stored as the TorchScript extra file ``nashlab.json`` of the
   exported interchange model;
 * a Lightning checkpoint: its hyper-parameters hold the config, and ``nashlab train`` stores the dataset
@@ -30,7 +31,9 @@ METHOD_LABELS = {"supervised": "SL", "self_supervised": "SSL", "hybrid": "HL", "
 _FIELDS = ("game", "game_params", "types", "method", "preset", "activation", "boundary_norm", "seed",
            "training_data")
 #: fields added later, with the value a record written before them has
-_OPTIONAL = {"collocation": "uniform"}
+_OPTIONAL = {"collocation": "uniform", "numerics": {}}
+#: fields written as JSON in the tags
+_JSON_TAGS = ("game_params", "training_data", "numerics")
 
 
 @dataclass(frozen=True)
@@ -57,19 +60,30 @@ class RunIdentity:
     training_data: tuple[TrainingData, ...] = ()
     #: "uniform" collocation, or "adaptive" (``data.adaptive``: residual-adaptive); a label of its own in the tables
     collocation: str = "uniform"
+    #: what the run's numbers depend on beyond its config and data (torch, its CPU kernel level, BLAS and MKL's
+    #: code path, threads, device, CPU, ``reproducible``, and their ``key``: runs of the same config, seed and
+    #: data with equal keys should be bit-identical), as sorted pairs; :attr:`numerics_dict` as a dict; empty
+    #: for a run recorded before the field, or one not from :func:`training.fit.fit`
+    numerics: tuple[tuple[str, str], ...] = ()
 
     # ------------------------------------------------------------------------ building
     @classmethod
-    def from_config(cls, config, training_data: dict | None = None) -> RunIdentity:
+    def from_config(cls, config, training_data: dict | None = None, numerics: dict | None = None) -> RunIdentity:
         """The identity of a run of ``config`` (an :class:`configs.experiment.ExperimentConfig`);
-        ``training_data`` is ``datamodule.dataset_summary()``: ``{role: {path, content_hash, trajectories}}``."""
+        ``training_data`` is ``datamodule.dataset_summary()``: ``{role: {path, content_hash, trajectories}}``;
+        ``numerics`` is :func:`training.reproducible.numerics` of the process that trained it."""
         params = dict(config.game.params)
         types = params.get("types") or getattr(config.game.build(), "types", None) or None
         return cls(game=config.game.name, game_params=_frozen_params(params),
                    types=tuple(types) if types else None, method=config.method.name, preset=config.name,
                    activation=config.network.activation, boundary_norm=getattr(config.method, "boundary_norm", None),
                    seed=int(config.trainer.seed), training_data=_training_data(training_data or {}),
-                   collocation="adaptive" if getattr(config.data, "adaptive", None) is not None else "uniform")
+                   collocation="adaptive" if getattr(config.data, "adaptive", None) is not None else "uniform",
+                   numerics=_numerics(numerics or {}))
+
+    @property
+    def numerics_dict(self) -> dict[str, str]:
+        return dict(self.numerics)
 
     @property
     def params(self) -> dict:
@@ -89,6 +103,7 @@ class RunIdentity:
         out = asdict(self)
         out["game_params"] = self.params
         out["types"] = list(self.types) if self.types else None
+        out["numerics"] = self.numerics_dict
         return out
 
     def to_json(self) -> str:
@@ -107,7 +122,8 @@ class RunIdentity:
                                                     content_hash=str(d["content_hash"]),
                                                     trajectories=int(d["trajectories"]))
                                        for d in data["training_data"]),
-                   collocation=str(data.get("collocation") or _OPTIONAL["collocation"]))
+                   collocation=str(data.get("collocation") or _OPTIONAL["collocation"]),
+                   numerics=_numerics(data.get("numerics") or {}))
 
     @classmethod
     def from_json(cls, text: str | bytes) -> RunIdentity:
@@ -125,7 +141,7 @@ class RunIdentity:
     # ------------------------------------------------------------------------ MLflow tags
     def to_tags(self) -> dict[str, str]:
         data = self.to_dict()
-        tags = {TAG_PREFIX + k: json.dumps(data[k], sort_keys=True) if k in ("game_params", "training_data")
+        tags = {TAG_PREFIX + k: json.dumps(data[k], sort_keys=True) if k in _JSON_TAGS
                 else ",".join(data[k]) if k == "types" and data[k] else "" if data[k] is None else str(data[k])
                 for k in (*_FIELDS, *_OPTIONAL)}
         # the plain tags users filter on (``tags.method = 'hybrid'``) keep their names
@@ -141,6 +157,7 @@ class RunIdentity:
         try:
             data = {**raw, "game_params": json.loads(raw["game_params"] or "{}"),
                     "training_data": json.loads(raw["training_data"] or "[]"),
+                    "numerics": json.loads(raw["numerics"] or "{}"),
                     "types": raw["types"].split(",") if raw["types"] else None}
             return cls.from_dict(data)
         except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
@@ -149,6 +166,12 @@ class RunIdentity:
 
 def _frozen_params(params: dict) -> tuple[tuple[str, object], ...]:
     return tuple(sorted((str(k), tuple(v) if isinstance(v, list | tuple) else v) for k, v in params.items()))
+
+
+def _numerics(record: dict) -> tuple[tuple[str, str], ...]:
+    if not isinstance(record, dict):
+        raise ValueError(f"identity: numerics is not an object ({record!r})")
+    return tuple(sorted((str(k), str(v)) for k, v in record.items()))
 
 
 def _training_data(summary: dict) -> tuple[TrainingData, ...]:

@@ -118,16 +118,17 @@ def load_torchscript(path: Path, device="cpu") -> tuple[torch.nn.Module, RunIden
 
 
 def _checkpoint_identity(path: Path) -> RunIdentity | None:
-    """A ``nashlab train`` checkpoint's identity: its hyper-parameters' config and its stored dataset summary."""
+    """A ``nashlab train`` checkpoint's identity: its hyper-parameters' config, its stored dataset summary and
+    numerics."""
     from configs.loader import validate
-    from modules.export import CHECKPOINT_TRAINING_DATA
+    from modules.export import CHECKPOINT_NUMERICS, CHECKPOINT_TRAINING_DATA
 
     ckpt = torch.load(path, map_location="cpu", weights_only=False)
     config = validate(ckpt["hyper_parameters"]["config"])
     summary = ckpt.get(CHECKPOINT_TRAINING_DATA)
     if summary is None and config.data.dataset:  # written before checkpoints stored it: the config's path
         summary = {"training": {"path": config.data.dataset, "content_hash": "", "trajectories": 0}}
-    return RunIdentity.from_config(config, training_data=summary)
+    return RunIdentity.from_config(config, training_data=summary, numerics=ckpt.get(CHECKPOINT_NUMERICS))
 
 
 def _file_key(path: Path) -> str:

@@ -10,7 +10,8 @@ start (not time to go), physical state units, values in physical units with the 
 
 What the model is travels with it (:class:`configs.identity.RunIdentity`): :func:`export_value_model` writes it
 as the TorchScript extra file ``nashlab.json``; :class:`StoreTrainingData` puts the run's dataset summary
-into every checkpoint under ``nashlab_training_data`` (the config is already in its hyper-parameters).
+into every checkpoint under ``nashlab_training_data`` and what the run computed with (its identity's ``numerics``)
+under ``nashlab_numerics`` (the config is already in its hyper-parameters).
 """
 
 from __future__ import annotations
@@ -55,6 +56,7 @@ def interchange_model(problem) -> torch.jit.ScriptModule:
 
 IDENTITY_FILE = "nashlab.json"
 CHECKPOINT_TRAINING_DATA = "nashlab_training_data"
+CHECKPOINT_NUMERICS = "nashlab_numerics"
 
 
 def export_value_model(problem, path: str | Path, identity=None) -> Path:
@@ -72,13 +74,16 @@ def export_value_model(problem, path: str | Path, identity=None) -> Path:
 
 class StoreTrainingData(pl.Callback):
     """Keeps the run's dataset summary (``datamodule.dataset_summary()``) in every checkpoint it writes, so a
-    checkpoint alone says what it was trained on (evaluation's train/test overlap check reads it)."""
+    checkpoint alone says what it was trained on (evaluation's train/test overlap check reads it), and what it
+    computed with (``numerics``, :func:`training.reproducible.numerics`)."""
 
-    def __init__(self, summary: dict):
-        self.summary = summary
+    def __init__(self, summary: dict, numerics: dict | None = None):
+        self.summary, self.numerics = summary, numerics
 
     def on_save_checkpoint(self, trainer, pl_module, checkpoint: dict) -> None:
         checkpoint[CHECKPOINT_TRAINING_DATA] = self.summary
+        if self.numerics is not None:
+            checkpoint[CHECKPOINT_NUMERICS] = self.numerics
 
 
 def _is_torchscript(path: Path) -> bool:

@@ -4,7 +4,8 @@
 Trains one value network with :func:`training.fit.fit` and tracks it in MLflow (:mod:`training.tracking` says
 what is logged). This module only parses the arguments, prints the result and sets the exit code. The preset,
 the overrides and ``--max-time`` are checked before torch and Lightning are imported (seconds and hundreds of
-MB on a loaded machine), so a typo costs nothing.
+MB on a loaded machine), so a typo costs nothing; with ``--set trainer.reproducible=true`` the process's CPU numerics
+are pinned then too (:func:`training.reproducible.pin_environment`: torch and MKL read them once).
 """
 
 from __future__ import annotations
@@ -72,6 +73,10 @@ def _run(args) -> int:
     config = load_config(args.preset, overrides, types=args.types)
     if args.steps is not None:  # after the overrides: --set edits the preset, --steps rescales the result
         config = scale_to_steps(config, args.steps)
+    if config.trainer.reproducible:  # torch and MKL read these once: before torch is imported (fit() checks)
+        from training.reproducible import pin_environment
+
+        pin_environment()
     max_time = parse_duration(args.max_time) if args.max_time else None
     check_tracking_uri(args.tracking_uri or os.environ.get("MLFLOW_TRACKING_URI", ""))
     from training.fit import Tracking, fit

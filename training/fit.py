@@ -84,6 +84,8 @@ def build_trainer(config, *, logger, checkpoint_dir: Path, max_time: timedelta |
     import pytorch_lightning as pl
     from pytorch_lightning.callbacks import ModelCheckpoint, TQDMProgressBar
 
+    from training.reproducible import run_accelerator
+
     trainer_config = config.trainer
     max_steps = trainer_config.max_steps
     if stop_after_steps is not None:
@@ -106,7 +108,7 @@ def build_trainer(config, *, logger, checkpoint_dir: Path, max_time: timedelta |
         val_check_interval=min(trainer_config.validate_every_steps, trainer_config.max_steps),
         check_val_every_n_epoch=None, num_sanity_val_steps=0, log_every_n_steps=trainer_config.log_every_steps,
         gradient_clip_val=config.optimiser.gradient_clip_norm, gradient_clip_algorithm="norm",
-        accelerator=trainer_config.accelerator, devices=1, enable_model_summary=False,
+        accelerator=run_accelerator(config), devices=1, enable_model_summary=False,
         default_root_dir=str(checkpoint_dir.parent))
 
 
@@ -141,7 +143,23 @@ def fit(config, workdir=None, *, tracking: Tracking | None = DEFAULT_TRACKING, m
     nothing (``already_done``). SIGINT and SIGTERM raise :class:`~training.interrupt.TrainingInterrupted`
     naming the checkpoint to resume from (see :mod:`training.interrupt`); the run is then KILLED in MLflow,
     as it is when an Optuna pruner stops it. ``callbacks`` are added to the Trainer's; ``export`` False skips
-    the interchange model (step-rate measurements)."""
+    the interchange model (step-rate measurements).
+
+    ``trainer.reproducible`` pins the process's CPU numerics for the run (:mod:`training.reproducible`; refused
+    with the fix where the process already computes otherwise); what the run computed with is recorded in its
+    identity either way (``numerics``)."""
+    from training.reproducible import pin
+
+    unpin = pin(config)  # first of all: torch chooses its kernel level at this process's first kernel
+    try:
+        return _fit(config, workdir, tracking=tracking, max_time=max_time, stop_after_steps=stop_after_steps,
+                    resume_from=resume_from, progress=progress, callbacks=callbacks, export=export)
+    finally:
+        unpin()
+
+
+def _fit(config, workdir, *, tracking, max_time, stop_after_steps, resume_from, progress, callbacks,
+         export) -> FitResult:
     import pytorch_lightning as pl
 
     from configs.experiment import TOY_GAME
@@ -152,6 +170,7 @@ def fit(config, workdir=None, *, tracking: Tracking | None = DEFAULT_TRACKING, m
     from modules.export import StoreTrainingData, export_value_model
     from modules.learners import build_learner
     from training.interrupt import StopOnSignal, TrainingInterrupted
+    from training.reproducible import numerics
     from training.resume import RecordRun, read_resume_point
     from training.tracking import end_tracking, finish_tracking, start_tracking
 
@@ -174,9 +193,10 @@ def fit(config, workdir=None, *, tracking: Tracking | None = DEFAULT_TRACKING, m
         game = config.game.build()
         learner = build_learner(config, game)
         datamodule = build_datamodule(config, game)  # reads and checks the data before any run exists
-        identity = RunIdentity.from_config(config, training_data=datamodule.dataset_summary())
+        identity = RunIdentity.from_config(config, training_data=datamodule.dataset_summary(),
+                                           numerics=numerics(config))
         (workdir / "checkpoints").mkdir(exist_ok=True)
-        extra = [stopper, StoreTrainingData(datamodule.dataset_summary())]
+        extra = [stopper, StoreTrainingData(datamodule.dataset_summary(), identity.numerics_dict)]
         if tracking is not None:
             logger = start_tracking(config, datamodule, workdir, tracking_uri, tracking.experiment,
                                     {"max_time": max_time, "stop_after_steps": stop_after_steps,
@@ -219,9 +239,11 @@ def _train(trainer, learner, datamodule, config, checkpoint_dir: Path, resume, s
     """Fit, validate once more, save ``final.ckpt``; say so when the budget stopped the schedule short."""
     import torch
 
+    from training.reproducible import run_threads
+
     threads = torch.get_num_threads()
-    if config.trainer.cpu_threads is not None:
-        torch.set_num_threads(config.trainer.cpu_threads)
+    if run_threads(config) is not None:
+        torch.set_num_threads(run_threads(config))
     try:
         with warnings.catch_warnings():
             # Lightning cannot see that the batches are functions of the global step (the datamodule keeps no

@@ -12,10 +12,11 @@
 * the same interchange model as an MLflow model (``mlflow.pyfunc``, :mod:`modules.mlflow_model`, with a
   signature), registered as :func:`registered_model_name` (``nashlab-intersection-a_a-hl``): a new version
   per run, loadable as ``models:/NAME/VERSION``;
-* tags: game, types, method, preset, git commit (``mlflow.source.git.commit``), the owner process
-  (``nashlab.owner.*``, see :mod:`configs.tracking_store`), the description shown in the UI
-  (``mlflow.note.content``), and ``nashlab.stopped_early``, ``nashlab.interrupted``, ``nashlab.resumed``
-  when they apply.
+* tags: game, types, method, preset, what the run computed with (``nashlab.numerics``: torch, CPU kernel level,
+  BLAS and MKL's path, threads, device, CPU, ``trainer.reproducible`` and their ``key``), git commit
+  (``mlflow.source.git.commit``), the owner process (``nashlab.owner.*``, see :mod:`configs.tracking_store`),
+  the description shown in the UI (``mlflow.note.content``), and ``nashlab.stopped_early``,
+  ``nashlab.interrupted``, ``nashlab.resumed`` when they apply.
 
 Lightning's own hyper-parameter logging is off (``save_hyperparameters(logger=False)``), so every config
 field is a param once, flattened. A run is named ``<preset>-s<seed>-<first 6 hex of its id>`` unless the
@@ -168,9 +169,13 @@ def describe_run(config, identity, run_params: dict) -> str:
               f"stop after step {run_params['stop_after_steps']}" if run_params.get("stop_after_steps") else "",
               f"resumed from {run_params['resume_from']}" if run_params.get("resume_from") else ""]
     budget = "; ".join(x for x in [f"{config.trainer.max_steps} steps", *limits] if x)
+    n = identity.numerics_dict
+    numerics = (f"\n\nnumerics: {'reproducible' if n.get('reproducible') == 'true' else 'not pinned'}; torch "
+                f"{n.get('torch')}, {n.get('cpu_capability')} kernels, {n.get('blas')} ({n.get('mkl_branch')}), "
+                f"{n.get('threads')} threads, {n.get('device')}, {n.get('cpu')}; key {n.get('key')}" if n else "")
     return (f"**{identity.method_label}** ({identity.method}) on **{identity.game}** types {types}, preset "
             f"`{identity.preset}`, seed {identity.seed}, activation {identity.activation}\n\n"
-            f"data: {data}\n\nbudget: {budget}")
+            f"data: {data}\n\nbudget: {budget}{numerics}")
 
 
 def registered_model_name(identity) -> str:

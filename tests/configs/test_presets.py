@@ -35,6 +35,11 @@ def snapshot() -> dict[str, dict]:
     return {name: resolved(name) for name in list_presets()}
 
 
+#: config fields added after the fixture was written, with their defaults: at its default, such a field is what
+#: every config had before it existed, so the fixture's lack of it is no difference
+ADDED_LATER = {"trainer.reproducible": False}
+
+
 def _differences(got: dict, want: dict, prefix: str = "") -> list[str]:
     """Dotted paths where two resolved configs differ (field by field, so a failure names the field)."""
     out = []
@@ -43,6 +48,8 @@ def _differences(got: dict, want: dict, prefix: str = "") -> list[str]:
         a, b = got.get(key, "<absent>"), want.get(key, "<absent>")
         if isinstance(a, dict) and isinstance(b, dict):
             out += _differences(a, b, path + ".")
+        elif b == "<absent>" and path in ADDED_LATER and a == ADDED_LATER[path]:
+            continue
         elif a != b:
             out.append(f"{path}: {a!r} != {b!r}")
     return out
