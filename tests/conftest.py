@@ -64,6 +64,9 @@ def _one_torch_thread():
 
 
 def pytest_collection_modifyitems(config, items):
+    # slow tests first: pytest-xdist hands out tests in this order, so the long ones start while short ones
+    # fill the gaps, instead of one long test running alone at the end
+    items.sort(key=lambda item: "slow" not in item.keywords)
     if "gpu" in (config.getoption("-m") or ""):
         return
     skip = pytest.mark.skip(reason="gpu test: select with -m gpu on a machine with CUDA")

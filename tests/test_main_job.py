@@ -7,11 +7,14 @@ import os
 import subprocess
 from pathlib import Path
 
+import pytest
+
 from tests.sweeps.conftest import shrink
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.slow
 def test_main_job_runs_the_default_comparison_and_prints_table_1(tmp_path):
     spec = shrink("compare-default", seeds=[0])
     raw = spec.model_dump(mode="json")

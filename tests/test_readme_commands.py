@@ -161,6 +161,7 @@ raise SystemExit(f"{sys.argv[0]} never parsed its arguments")
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("argv", _of("python", "bench/"), ids=_id)
 def test_bench_commands_parse(argv):
     assert (ROOT / argv[1]).is_file(), argv[1]

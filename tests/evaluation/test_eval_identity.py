@@ -57,6 +57,7 @@ def trained(real_test_set, tmp_path_factory):
     return workdir, run_id
 
 
+@pytest.mark.slow
 def test_every_model_form_carries_the_same_identity(trained, real_test_set):
     from mlflow.tracking import MlflowClient
 

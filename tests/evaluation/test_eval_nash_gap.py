@@ -93,6 +93,7 @@ def lq_model(lq):
 STARTS = np.array([[1.0, -0.5], [0.3, 0.8], [-1.2, 0.1]])
 
 
+@pytest.mark.slow
 def test_lq_nash_feedback_has_only_the_discretisation_gap(lq, lq_model):
     results = nash_gap(lq, lq_model, STARTS, horizon_steps=STEPS, dt=DT, iterations=300)
     for i, br in enumerate(results):
@@ -106,6 +107,7 @@ def test_lq_nash_feedback_has_only_the_discretisation_gap(lq, lq_model):
         assert (br.gap_raw >= -1e-12).all()
 
 
+@pytest.mark.slow
 def test_lq_perturbed_feedback_gap_is_the_riccati_best_response(lq, lq_model):
     """Player 1 uses half its Nash gain; its gain from deviating is the distance to the Riccati optimum, which is
     also the single-player optimal control (player 1's cost does not depend on player 2)."""
@@ -157,6 +159,7 @@ class Tracking(torch.nn.Module):
         return torch.stack([self.lq_model(t, x)[:, 0], self.lq_model(t, shifted)[:, 1]], dim=1)
 
 
+@pytest.mark.slow
 def test_best_response_anticipates_the_opponents_feedback():
     """The best response to a feedback that reacts to player 1's state is a two-state Riccati problem, and it
     differs from the best response to the same opponent taken as not reacting (the test would catch a rollout
@@ -216,6 +219,7 @@ def test_refused_settings_name_their_field(lq, lq_model, options, field):
         nash_gap_metrics(lq, lq_model, STARTS, **kwargs)
 
 
+@pytest.mark.slow
 def test_pmp_ground_truth_has_a_small_open_loop_gap(real_test_set):
     """The PMP trajectories are open-loop equilibria: holding one player's ground-truth controls, the other gains
     little by deviating on the rollout's 0.02 s grid (about 1% of its cost on these starts, the discretisation:

@@ -39,6 +39,7 @@ def _rows(md: str) -> list[list[str]]:
             for line in lines]  # a cell's own "|" is escaped
 
 
+@pytest.mark.slow
 def test_nash_gap_is_logged_written_and_tabulated(tracking_uri, real_test_set, tmp_path, capsys):
     from mlflow.tracking import MlflowClient
 

@@ -36,6 +36,7 @@ def two_runs(tracking_uri, tmp_path):
                     "SL": _make_run(client, exp_id, tmp_path, "supervised", 1, {})}
 
 
+@pytest.mark.slow
 def test_evaluate_runs_then_report_fills_every_cell(two_runs, tracking_uri, real_test_set, tmp_path, capsys):
     client, runs = two_runs
     workdir = tmp_path / "wd"
@@ -157,6 +158,7 @@ def test_hardening_and_training_curves(tracking_uri, tmp_path):
     assert all(p.stat().st_size > 1000 for p in paths)
 
 
+@pytest.mark.slow
 def test_report_builds_table3_from_runs_of_all_four_type_pairs(tracking_uri, tmp_path):
     from mlflow.tracking import MlflowClient
 
@@ -260,6 +262,7 @@ def _exported(tmp_path, method="hybrid", pairs=PAIRS, seed0=0, sub="exported"):
             for k, p in enumerate(pairs)]
 
 
+@pytest.mark.slow
 def test_table3_from_exported_models_equals_table3_from_the_same_models_in_runs(tracking_uri, tmp_path):
     """`--belief-model` files give the very table the store's runs of the same models give."""
     from mlflow.tracking import MlflowClient
@@ -292,6 +295,7 @@ def test_table3_from_exported_models_equals_table3_from_the_same_models_in_runs(
     assert from_files.display.equals(from_runs.display)
 
 
+@pytest.mark.slow
 def test_report_cli_with_belief_models_and_no_store_writes_table3_only(tmp_path, capsys):
     files = _exported(tmp_path) + _exported(tmp_path, method="supervised", seed0=10)
     workdir = tmp_path / "never-trained"

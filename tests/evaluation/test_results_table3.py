@@ -10,6 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pandas as pd
+import pytest
 
 from evaluation.report import ReportSettings, build_report
 
@@ -17,6 +18,7 @@ RESULTS = Path(__file__).resolve().parents[2] / "docs" / "results" / "table3"
 MODELS = RESULTS / "models"
 
 
+@pytest.mark.slow
 def test_committed_table3_is_what_the_committed_models_give(tmp_path):
     models = sorted(MODELS.glob("*.pt"))
     assert len(models) >= 4 and len(models) % 4 == 0  # whole methods: four type pairs each

@@ -175,6 +175,7 @@ def test_an_old_dataset_is_verified_by_its_content(reference, tmp_path):
     assert ds.load_dataset(out)[0]["content_hash"] == manifest["content_hash"]
 
 
+@pytest.mark.slow
 def test_train_on_a_damaged_dataset_is_one_line_exit_2(reference, tmp_path):
     out = _copy(reference, tmp_path)
     _truncate(out)
@@ -190,6 +191,7 @@ class _ZeroValue(torch.nn.Module):
         return torch.zeros(x.shape[0], 2, dtype=x.dtype) + 0.0 * x[:, :2] + 0.0 * t[:, None]
 
 
+@pytest.mark.slow
 def test_evaluate_on_a_damaged_test_set_is_one_line_exit_2(reference, tmp_path):
     out = _copy(reference, tmp_path)
     _flip(out)

@@ -110,6 +110,7 @@ def test_killed_generation_resumes_to_the_same_content(tmp_path, uninterrupted_h
     assert not list((out / "shards").glob("*.tmp-*"))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("jobs", ["1", "2"])
 def test_ctrl_c_prints_one_line_exits_130_and_the_rerun_resumes(tmp_path, uninterrupted_hash, jobs):
     out = tmp_path / "interrupted"
@@ -124,6 +125,7 @@ def test_ctrl_c_prints_one_line_exits_130_and_the_rerun_resumes(tmp_path, uninte
     assert json.loads((out / "manifest.json").read_text())["content_hash"] == uninterrupted_hash
 
 
+@pytest.mark.slow
 def test_dask_backend_matches_loky(tmp_path):
     import distributed  # a pinned dependency: its absence is a failure, not a skip
 
@@ -179,6 +181,7 @@ def test_failed_starts_are_listed_with_their_reason(tmp_path):
     (["intersection", "--tol", "nan"], "tol"),
     (["intersection", "--jobs", "0"], "jobs"),
 ])
+@pytest.mark.slow
 def test_bad_input_is_one_line_exit_2(tmp_path, args, field):
     proc = _cli("generate", *args, "--n" if "--n" not in args else "--seed", "2" if "--n" not in args else "0",
                 "--out", str(tmp_path / "ds"), check=False)

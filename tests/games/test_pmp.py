@@ -135,6 +135,7 @@ def _open_loop_costs(game, sol, x0, fine):
     return z[0, n:] + game.terminal_loss(z[:, :n])[0]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["intersection", "narrow_road"])
 def test_costate_is_open_loop_sensitivity_of_value(name):
     """p_i(0) = dV_i/dx0 with both players' open-loop controls held fixed (the adjoint identity).
@@ -215,6 +216,7 @@ def _problem(name, seed, nodes=16, **params):
     return game, system, t, game.plans(t, x0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["intersection", "narrow_road"])
 def test_banded_solver_returns_scipys_solution(name):
     """games.pmp.collocation is scipy's solve_bvp with another linear solve: same mesh, iterations, status."""
@@ -361,6 +363,7 @@ def _outcome(r):
     # continuation and homotopy stages: requests of several penalty scales (separate groups) pending at once
     ("narrow_road", {}, SolverSettings(strategies=("homotopy", "planned"), continuation_scales=(0.3, 1.0)), 0.75),
 ])
+@pytest.mark.slow
 def test_starts_side_by_side_give_exactly_the_solutions_one_by_one(name, params, settings, calls_ratio):
     game = make_game(name, **params)
     starts = game.sample("gt", 7, np.random.default_rng(5))

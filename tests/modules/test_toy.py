@@ -13,6 +13,7 @@ seeds 0, 2, 4, 5, 6 reach the jump, 1 and 3 stay constant, 7 is half-way. The te
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from configs import load_config
@@ -48,6 +49,7 @@ def test_sl_recovers_the_jump(workdir):
     assert metrics["val/value_mae"] < 0.25
 
 
+@pytest.mark.slow
 def test_hl_recovers_the_jump_and_flattens_each_side(workdir):
     config = load_config("toy/hl", ["trainer.max_steps=3000", "trainer.seed=0"])
     values, metrics = _learned_values(config, workdir)

@@ -10,6 +10,7 @@ import json
 import subprocess
 import sys
 
+import pytest
 import yaml
 
 from tests.service.conftest import ROOT, study_names, tiny_comparison, tiny_sweep
@@ -59,6 +60,7 @@ def test_a_sweep_is_checked_against_its_base_preset_and_created(serve):
     assert status == 422 and error["detail"].startswith("kind:"), error
 
 
+@pytest.mark.slow
 def test_a_study_launched_by_the_cli_is_shown_but_not_taken_over(serve):
     """``nashlab compare`` opens its study first (as here); its launcher enqueues the cells, not the API."""
     from configs.sweep_spec import parse_spec
@@ -72,6 +74,7 @@ def test_a_study_launched_by_the_cli_is_shown_but_not_taken_over(serve):
     assert status == 200 and detail["state"] == "preparing" and detail["trials"]["waiting"] == 0
 
 
+@pytest.mark.slow
 def test_cancel_is_recorded_in_the_study_and_survives_a_restart(serve, tmp_path):
     server = serve()
     assert server.call("POST", "/comparisons", tiny_comparison())[0] == 201
@@ -131,6 +134,7 @@ print(json.dumps({"statuses": statuses,
 """
 
 
+@pytest.mark.slow
 def test_serving_every_route_imports_no_torch(tmp_path):
     proc = subprocess.run([sys.executable, "-c", IN_PROCESS, str(tmp_path / "work")], cwd=ROOT, capture_output=True,
                           text=True, timeout=300)

@@ -98,6 +98,7 @@ def test_an_unreachable_tracking_store_is_503_and_creates_no_study(serve):
     _refused(server, "/comparisons", tiny_comparison(), 503, "tracking: the MLflow tracking store does not answer")
 
 
+@pytest.mark.slow
 def test_a_token_is_required_when_configured_and_compared_exactly(serve, tmp_path):
     token_file = tmp_path / "token"
     token_file.write_text(TOKEN + "\n")
@@ -122,6 +123,7 @@ def _serve_fails(tmp_path, *args, env=None):
     return proc.stderr.strip().splitlines()[-1]
 
 
+@pytest.mark.slow
 def test_listening_beyond_loopback_needs_a_token(tmp_path, monkeypatch):
     monkeypatch.delenv("NASHLAB_API_TOKEN", raising=False)
     assert _serve_fails(tmp_path, "--host", "0.0.0.0").startswith("nashlab serve: error: --host: 0.0.0.0 is reachable")
@@ -143,6 +145,7 @@ def pg_url():
         yield f"postgresql+psycopg://postgres:hunter2secret@127.0.0.1:5432/{name}"
 
 
+@pytest.mark.slow
 def test_database_passwords_are_never_returned_or_logged(serve, tmp_path, pg_url):
     server = serve("--storage", pg_url)
     status, health = server.call("GET", "/health")

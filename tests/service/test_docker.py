@@ -65,6 +65,7 @@ def test_the_api_in_compose_listens_beyond_loopback_only_with_the_env_files_toke
     assert read_token(None) == EXAMPLE[TOKEN_ENV]
 
 
+@pytest.mark.slow
 def test_the_mlflow_server_serves_artifacts_with_the_job_runner_off():
     mlflow = COMPOSE["services"]["mlflow"]
     assert mlflow["entrypoint"] == ["mlflow"] and mlflow["command"][0] == "server"

@@ -10,6 +10,7 @@ import subprocess
 import time
 
 import optuna
+import pytest
 from optuna.trial import TrialState
 
 from sweeps import study as st
@@ -80,6 +81,7 @@ def _finish(procs, logs, timeout: float = 600) -> None:
                 proc.kill()
 
 
+@pytest.mark.slow
 def test_a_worker_killed_mid_trial_has_its_cell_retried_by_the_other(databases, mlflow_server, tmp_path):
     from mlflow.tracking import MlflowClient
 
@@ -106,6 +108,7 @@ def test_a_worker_killed_mid_trial_has_its_cell_retried_by_the_other(databases, 
     assert {client.get_run(t.user_attrs["mlflow_run_id"]).info.status for t in complete.values()} == {"FINISHED"}
 
 
+@pytest.mark.slow
 def test_workers_ride_out_a_postgres_restart_mid_trial(throwaway_postgres, mlflow_server, tmp_path):
     stores = Stores(tmp_path / "work", throwaway_postgres.url, mlflow_server, grace_period=20)
     spec = _spec("pg-restart", steps=400)
@@ -128,6 +131,7 @@ def test_workers_ride_out_a_postgres_restart_mid_trial(throwaway_postgres, mlflo
                                      "connection failed", "consuming input failed")), output[-4000:]
 
 
+@pytest.mark.slow
 def test_four_workers_cold_start_on_a_new_database(databases, mlflow_server, tmp_path):
     from mlflow.tracking import MlflowClient
 
@@ -148,6 +152,7 @@ def test_four_workers_cold_start_on_a_new_database(databases, mlflow_server, tmp
     assert [r.info.status for r in runs] == ["FINISHED"] * 4
 
 
+@pytest.mark.slow
 def test_a_worker_fails_fast_when_the_mlflow_server_is_gone(databases, tmp_path):
     (tmp_path / "srv").mkdir()
     server = MlflowServer(databases[1], tmp_path / "srv").start()
@@ -183,6 +188,7 @@ def test_a_worker_fails_fast_when_the_mlflow_server_is_gone(databases, tmp_path)
         server.kill()
 
 
+@pytest.mark.slow
 def test_a_silent_worker_is_failed_by_its_heartbeat_and_its_trial_retried(databases, mlflow_server, tmp_path):
     """A worker that stops beating (``SIGSTOP``: alive, so no owner check can tell, as on another machine) has
     its trial failed after the grace period and retried by the other; woken, it drops its stale result."""

@@ -10,6 +10,8 @@ import random
 import subprocess
 import time
 
+import pytest
+
 from tests.service.conftest import ROOT, fire, percentile, worker_command, worker_env
 from tests.sweeps.conftest import shrink
 
@@ -39,6 +41,7 @@ STATUS_P95_BOUND_S = 0.250
 STATUS_TO_HEALTH_P95 = 1.0
 
 
+@pytest.mark.slow
 def test_the_scale_out_recipe_runs_a_comparison_submitted_over_http(serve, databases, mlflow_server, tmp_path):
     from mlflow.tracking import MlflowClient
 

@@ -13,6 +13,7 @@ import time
 import urllib.request
 from pathlib import Path
 
+import pytest
 from mlflow.tracking import MlflowClient
 
 from service.cli import main
@@ -32,6 +33,7 @@ def _lines(stream, into: queue.Queue) -> None:
         into.put(line.rstrip("\n"))
 
 
+@pytest.mark.slow
 def test_ui_opens_the_runs_table_of_the_work_directory_and_stops_on_ctrl_c(tmp_path):
     import optuna
 

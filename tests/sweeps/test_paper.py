@@ -27,6 +27,7 @@ def _runs(stores):
     return {r.info.run_id for r in client.search_runs([experiment.experiment_id])}
 
 
+@pytest.mark.slow
 def test_paper_runs_its_comparisons_then_one_report_with_the_published_numbers_and_resumes(stores, tmp_path,
                                                                                           capsys):
     table1 = _spec_file(tmp_path, "compare-default", {"HL"})

@@ -29,6 +29,7 @@ def _children(stores, parent_id):
     return client.search_runs([experiment.experiment_id], f"tags.mlflow.parentRunId = '{parent_id}'")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", SHIPPED)
 def test_every_shipped_spec_runs_two_tiny_trials(name, stores):
     # 60 steps: VH presets hold 50 gamma levels and the VH space up to 60, each needs a step
@@ -59,6 +60,7 @@ def test_every_shipped_spec_runs_two_tiny_trials(name, stores):
         assert any(k.startswith("eval/") for k in run.data.metrics)
 
 
+@pytest.mark.slow
 def test_rerunning_a_finished_sweep_runs_nothing(stores):
     spec = shrink("table2-boundary-norm", trials=2)
     launch(spec, stores, workers=1, poll_seconds=1)
@@ -68,6 +70,7 @@ def test_rerunning_a_finished_sweep_runs_nothing(stores):
     assert done and len(after) == len(before) == 2
 
 
+@pytest.mark.slow
 def test_a_pruned_trial_is_pruned_in_optuna_and_killed_in_mlflow(stores):
     raw = shrink("hl-fast-tuning", trials=1, steps=40).model_dump(mode="json")
     raw["pruner"] = {"name": "threshold", "upper": 1e-12, "warmup_reports": 0, "metric": "val/value_mae"}
@@ -97,6 +100,7 @@ def _complete_cells(stores, name):
     return complete
 
 
+@pytest.mark.slow
 def test_comparison_with_two_workers_gives_one_complete_trial_per_cell_and_a_table(stores):
     spec = _comparison()
     summary, done, files = launch(spec, stores, workers=2, poll_seconds=1,
@@ -126,6 +130,7 @@ def test_comparison_with_two_workers_gives_one_complete_trial_per_cell_and_a_tab
         assert metrics[f"{prefix}/runs"] == 2
 
 
+@pytest.mark.slow
 def test_a_comparison_killed_mid_run_resumes_to_the_same_cells(stores, tmp_path):
     spec = _comparison()
     spec_file = tmp_path / "spec.json"
@@ -159,6 +164,7 @@ def postgres_url():
         yield f"{POSTGRES.replace('postgresql://', 'postgresql+psycopg://')}/{name}"
 
 
+@pytest.mark.slow
 def test_the_same_comparison_on_postgresql_gives_the_same_cells(stores, postgres_url):
     spec = _comparison()
     pg = Stores(stores.workdir, postgres_url, stores.tracking_uri)

@@ -63,6 +63,7 @@ def _sweep_with_two_workers(spec, stores, tmp_path, *storage: str) -> optuna.Stu
     return study
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sampler", SAMPLERS)
 def test_a_sweep_with_two_workers_ends_clean(sampler, stores, tmp_path):
     study = _sweep_with_two_workers(_spec(sampler), stores, tmp_path)
@@ -70,6 +71,7 @@ def test_a_sweep_with_two_workers_ends_clean(sampler, stores, tmp_path):
         assert sorted(t.params["method.boundary_norm"] for t in study.get_trials()) == ["l1", "l2"]
 
 
+@pytest.mark.slow
 def test_a_grid_sweep_on_postgresql_with_two_workers_ends_clean(stores, tmp_path):
     """The same with heartbeats (PostgreSQL): no traceback, and no warning about them either."""
     with fresh_postgres_database() as name:

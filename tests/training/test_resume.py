@@ -98,11 +98,13 @@ def _interrupt(signum, data, workdir: Path, log: Path):
     return code, step, checkpoint, killed
 
 
+@pytest.mark.slow
 def test_ctrl_c_exits_130_naming_its_checkpoint(intersection_data, workdir, tmp_path):
     code, *_ = _interrupt(signal.SIGINT, intersection_data, workdir, tmp_path / "err")
     assert code == 130
 
 
+@pytest.mark.slow
 def test_sigterm_exits_143_naming_a_checkpoint_that_resumes_the_same_run_exactly(intersection_data, workdir,
                                                                               tmp_path):
     code, step, checkpoint, killed = _interrupt(signal.SIGTERM, intersection_data, workdir, tmp_path / "err")
@@ -124,6 +126,7 @@ def test_sigterm_exits_143_naming_a_checkpoint_that_resumes_the_same_run_exactly
     assert all(torch.equal(value, got[name]) for name, value in expected.items())
 
 
+@pytest.mark.slow
 def test_a_killed_run_is_reaped_failed_and_resume_continues_it(intersection_data, workdir, tmp_path):
     proc = _start_and_wait_for_a_checkpoint(_argv(intersection_data, workdir), workdir, tmp_path / "err")
     proc.kill()  # kill -9: nothing runs in the process any more

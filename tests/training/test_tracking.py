@@ -115,6 +115,7 @@ def test_a_trained_run_logs_params_once_and_registers_a_model_that_evaluate_load
     assert err.startswith(f"nashlab evaluate: error: model: no registered model version models:/{name}/7"), err
 
 
+@pytest.mark.slow
 def test_mlflow_tracking_uri_is_honoured_and_the_flag_wins(workdir, tmp_path):
     env_store, flag_store = tmp_path / "env.db", tmp_path / "flag.db"
     env = _env(MLFLOW_TRACKING_URI=f"sqlite:///{env_store}")
@@ -165,6 +166,7 @@ def mlflow_server(tmp_path):
     log.close()
 
 
+@pytest.mark.slow
 def test_with_a_tracking_server_artifacts_go_through_it_and_evaluate_downloads_them(intersection_data, workdir,
                                                                                    starts_csv, mlflow_server):
     uri, artifacts = mlflow_server
@@ -193,6 +195,7 @@ def _loads(path: Path) -> bool:
         return False
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", ["evaluate", "report"])
 def test_evaluate_and_report_fail_within_seconds_on_an_unreachable_server(command, workdir, starts_csv):
     env = {k: v for k, v in _env().items() if not k.startswith("MLFLOW_HTTP_REQUEST")}  # the client's defaults
@@ -212,6 +215,7 @@ def test_evaluate_and_report_fail_within_seconds_on_an_unreachable_server(comman
         f"nashlab {command}: error: --tracking-uri: no MLflow server answers at {uri}"), out.stderr
 
 
+@pytest.mark.slow
 def test_evaluate_and_report_mark_a_killed_trainings_run_failed(intersection_data, workdir, tmp_path, starts_csv):
     long = ["trainer.max_steps=400", "trainer.checkpoint_every_steps=10", "trainer.validate_every_steps=100",
             "trainer.log_every_steps=10", "data.validation_share=0.34", "trainer.cpu_threads=1"]

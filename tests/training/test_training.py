@@ -151,6 +151,7 @@ def test_every_shipped_preset_runs_two_steps(preset, quick_config, synthetic_dat
     assert result.steps == 2 and result.checkpoint.exists()
 
 
+@pytest.mark.slow
 def test_fresh_sqlite_store_initialised_by_two_processes_at_once(tmp_path):
     """Two trainings started together on a new work directory both get their store (a real race)."""
     import subprocess
@@ -241,6 +242,7 @@ def test_progress_without_a_terminal_is_log_lines_at_the_first_step_every_interv
                                                progress=False)) == []
 
 
+@pytest.mark.slow
 def test_train_through_a_pipe_prints_progress_lines_not_a_bar(tmp_path):
     import subprocess
     import sys
