@@ -56,6 +56,8 @@ class ReportSettings:
     #: artifact root of a newly created report experiment (default: ``OUT/mlartifacts``); the CLI passes
     #: the work directory's
     artifact_location: str | None = None
+    #: torch device of Table III's value models (its rollouts' costates); figures are drawn on the CPU
+    device: str = "cpu"
 
 
 def _pick(records: list[Record]) -> Record:
@@ -80,11 +82,11 @@ def _download_model(client, run_id: str, target: Path) -> Path | None:
         return None
 
 
-def _load_module(path: Path):
+def _load_module(path: Path, device: str = "cpu"):
     from evaluation.closed_loop import prepare_model
     from evaluation.models import load_torchscript
 
-    return prepare_model(load_torchscript(path)[0])
+    return prepare_model(load_torchscript(path, device)[0])
 
 
 REPORT_HEADING = "# nashlab report"
@@ -164,7 +166,7 @@ def build_report(tracking_uri: str, out, settings: ReportSettings | None = None,
     belief_given = None
     if given:  # loaded (and refused) before anything is written
         belief_given = belief_models(settings.belief_models, tracking_uri if use_store else None, scratch,
-                                     settings.belief_methods)
+                                     settings.belief_methods, device=settings.device)
     if not records:
         log.info("report: no evaluated run in %s; the report is Table III of the given models",
                  tracking_uri if use_store else "(no store)")
@@ -244,7 +246,7 @@ def _belief_table(client, records, settings: ReportSettings, scratch: Path) -> T
             path = _download_model(client, rec.run_id, scratch / rec.run_id)
             if path is None:
                 break
-            oracles[pair] = autograd_costates(_load_module(path))
+            oracles[pair] = autograd_costates(_load_module(path, settings.device))
         if len(oracles) == len(PAIRS):
             oracles_by_method[method] = oracles
         else:
@@ -256,7 +258,7 @@ def _belief_table(client, records, settings: ReportSettings, scratch: Path) -> T
 
 
 def belief_models(specs, tracking_uri: str | None, scratch: Path,
-                  methods: tuple[str, ...] | None = None) -> tuple[str, dict]:
+                  methods: tuple[str, ...] | None = None, device: str = "cpu") -> tuple[str, dict]:
     """The game and ``{method: {type pair: oracle}}`` of explicitly given models (``--belief-model``).
 
     ``specs`` are anything ``nashlab evaluate --model`` takes (exported files, run ids, ``models:/`` URIs);
@@ -272,7 +274,7 @@ def belief_models(specs, tracking_uri: str | None, scratch: Path,
     sources: dict[tuple[str, tuple[str, ...]], str] = {}
     games: dict[str, str] = {}
     for k, spec in enumerate(specs):
-        model = load_model(spec, tracking_uri, download_dir=scratch / f"belief-{k}")
+        model = load_model(spec, tracking_uri, device=device, download_dir=scratch / f"belief-{k}")
         info = model.info
         if info.identity is None or not info.method or not info.types:
             raise ValueError(f"--belief-model: {spec} carries no nashlab identity (its method and type pair are "

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from configs.workdir import default_artifact_root, resolve_tracking_uri
+from service.args import add_device
 
 log = logging.getLogger(__name__)
 
@@ -42,7 +43,7 @@ def run(args) -> int:
         belief_methods=tuple(m.strip() for m in args.belief_methods.split(",")) if args.belief_methods else None,
         belief_models=tuple(args.belief_model) if args.belief_model else None, belief_starts=starts,
         belief_n=args.belief_n, belief_seed=args.belief_seed, figures=not args.no_figures,
-        log_to_mlflow=not args.no_log, artifact_location=default_artifact_root(workdir))
+        log_to_mlflow=not args.no_log, artifact_location=default_artifact_root(workdir), device=args.device)
     out = Path(args.out) if args.out else workdir / "report"
     result = build_report(tracking_uri, out, settings, field=field)
     for name in sorted(result["tables"]):
@@ -78,4 +79,5 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--threads", type=int, help="torch intra-op threads (default: torch's; 1 is much faster for "
                                                "rollouts on a machine whose cores are busy)")
     p.add_argument("--no-log", action="store_true", help="do not log the report to MLflow")
+    add_device(p, "torch device of Table III's value models (figures are drawn on the CPU)")
     p.set_defaults(func=run)

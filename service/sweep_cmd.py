@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import shlex
 import sys
 
 from service.args import add_device, add_threads
@@ -46,23 +47,20 @@ def stores_of(args):
 
 
 def browse_command(stores) -> str:
-    """The ``mlflow ui`` command that browses the stores (the GenAI job runner off: 2.5 GB otherwise)."""
+    """The command that browses the stores: ``nashlab ui`` over the work directory's embedded store (see
+    :mod:`service.ui_cmd`), the tracking server itself otherwise."""
     if stores.tracking_uri.startswith(("http://", "https://")):
         return f"open {stores.tracking_uri}"
-    return (f"MLFLOW_SERVER_ENABLE_JOB_EXECUTION=false mlflow ui --backend-store-uri {stores.tracking_uri} "
-            f"--host 127.0.0.1 --port 5000")
+    return f"nashlab ui --workdir {shlex.quote(str(stores.workdir))}"
 
 
 def experiment_link(stores, base: str = "http://127.0.0.1:5000") -> str | None:
-    """The experiment's training-runs page (``workflowType=machine_learning``: MLflow 3 opens the GenAI
-    onboarding page otherwise)."""
-    from mlflow.tracking import MlflowClient
+    """The experiment's runs table, as ``nashlab ui`` prints it; None when the store has no such experiment."""
+    from service.ui_cmd import runs_link
 
-    found = MlflowClient(tracking_uri=stores.tracking_uri).get_experiment_by_name(stores.experiment)
-    if found is None:
-        return None
     root = stores.tracking_uri if stores.tracking_uri.startswith("http") else base
-    return f"{root.rstrip('/')}/#/experiments/{found.experiment_id}?workflowType=machine_learning"
+    link, found = runs_link(stores.tracking_uri, stores.experiment, root.rstrip("/"))
+    return link if found else None
 
 
 def run_study(args, kind: str) -> int:

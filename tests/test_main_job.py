@@ -28,7 +28,7 @@ def test_main_job_runs_the_default_comparison_and_prints_table_1(tmp_path):
     out = proc.stdout
     assert "Generalization and safety performance" in out  # Table I's caption
     assert out.count("| X_GT | (a,a) |") == 2 and out.count("| X_XP | (a,a) |") == 2
-    assert "MLFLOW_SERVER_ENABLE_JOB_EXECUTION=false mlflow ui --backend-store-uri sqlite:///" in out
-    assert "?workflowType=machine_learning" in out
+    assert f"browse: nashlab ui --workdir {tmp_path / 'work'}" in out
+    assert "/runs?workflowType=machine_learning" in out
     assert (tmp_path / "work" / "mlflow.db").exists()
     assert (tmp_path / "work" / "studies" / spec.name / "report" / "table1.csv").exists()

@@ -339,3 +339,19 @@ def test_report_refuses_belief_models_that_make_no_table(tmp_path, capsys, case,
     assert rc == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "r").exists()  # refused before anything is written
+
+
+@pytest.mark.gpu
+def test_table3_on_cuda_is_table3_on_the_cpu(tmp_path):
+    """``nashlab report --device cuda``: Table III's value models on the GPU give the CPU's table."""
+    import torch
+
+    from evaluation.report import ReportSettings, _table3, belief_models
+
+    assert torch.cuda.is_available(), "selected with -m gpu but no CUDA device is present"
+    files = [str(p) for p in _exported(tmp_path)]
+    tables = {}
+    for device in ("cpu", "cuda"):
+        game_name, oracles = belief_models(files, None, tmp_path / device, device=device)
+        tables[device] = _table3(game_name, oracles, ReportSettings(belief_n=4, device=device))
+    pd.testing.assert_frame_equal(tables["cpu"].numbers, tables["cuda"].numbers)

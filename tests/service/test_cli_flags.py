@@ -117,7 +117,7 @@ def test_train_threads_and_device_set_the_trainer_fields():
 def test_every_torch_command_takes_threads_and_device():
     parser = build_parser()
     commands = parser._subparsers._group_actions[0].choices
-    for name in ("train", "evaluate", "sweep", "compare", "paper", "worker"):
+    for name in ("train", "evaluate", "report", "sweep", "compare", "paper", "worker"):
         flags = {s for a in commands[name]._actions for s in a.option_strings}
         assert {"--threads", "--device", "--log-level"} <= flags, name
     for name in ("generate", "serve"):  # ground-truth processes: --jobs, never --workers
