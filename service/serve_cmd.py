@@ -7,25 +7,17 @@ the stores (``--storage``, ``--tracking-uri``): a restarted API loses nothing.
 
 from __future__ import annotations
 
-import ipaddress
 import logging
 import os
 from pathlib import Path
+
+from service.net import loopback
 
 log = logging.getLogger(__name__)
 
 TOKEN_ENV = "NASHLAB_API_TOKEN"
 #: a token shorter than this is refused (a guessable token is no protection)
 MIN_TOKEN = 16
-
-
-def loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
 
 
 def read_token(token_file: str | None) -> str | None:

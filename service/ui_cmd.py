@@ -20,7 +20,7 @@ import time
 import urllib.request
 from pathlib import Path
 
-from service.serve_cmd import loopback
+from service.net import loopback
 
 #: the optuna-dashboard release checked against nashlab's journal (Optuna 5.0's JournalFileBackend)
 DASHBOARD = "optuna-dashboard==0.21.0"

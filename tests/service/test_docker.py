@@ -57,7 +57,8 @@ def test_every_nashlab_command_in_compose_is_accepted_by_the_cli(name):
 
 
 def test_the_api_in_compose_listens_beyond_loopback_only_with_the_env_files_token(monkeypatch):
-    from service.serve_cmd import TOKEN_ENV, loopback, read_token
+    from service.net import loopback
+    from service.serve_cmd import TOKEN_ENV, read_token
 
     args = build_parser().parse_args(_argv(NASHLAB["api"]))
     assert not loopback(args.host) and args.token_file is None
