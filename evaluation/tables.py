@@ -24,6 +24,12 @@ the Markdown/LaTeX the formatted cells):
 * **table_<game>**: a game that fills none of the paper's tables (its ``paper_tables`` is empty) gets its own,
   in Table I's layout where its test sets have ground truth, else in Table IV's (:func:`game_tables`).
 
+A pooled rate never stands alone: where a cell pools several runs (seeds; in Table I's ``(a,na)`` also the two
+type orders), the lowest and highest of those runs' own rates stand beside it, so a table does not hang on one
+seed: Table I's ``per-run Col.% (min-max)`` column (``-`` for a one-run cell), a ``(per-run min-max)`` row under
+each measured row of Tables II and IV (and a game's own table in Table IV's layout) where any of its cells pools
+several runs; the CSVs hold them as ``*_min`` and ``*_max`` beside each ``*_rate``.
+
 The paper's own tables carry its published numbers beside the measured ones (:mod:`evaluation.published`):
 Table I three ``paper`` columns, Table II a ``(paper)`` row under each method, Table III a ``(paper)`` column per
 method (its decisions are the empathetic ones), Table IV a ``(paper)`` row; the CSVs the same numbers in
@@ -181,10 +187,9 @@ def _cell_numbers(group: list[Record]) -> dict:
     avoid_c = _pool(r.rate("avoidable_collision_continuous") for r in group)
     coll = _pool(r.rate("collision") for r in group)
     seeds = sorted({r.seed for r in group if r.seed is not None}, key=str)
-    per_run = [r.rate("avoidable_collision") for r in group]
-    per_run = sorted(x.rate for x in per_run if x is not None and x.n)
+    per_run = _per_run(r.rate("avoidable_collision") for r in group)
     return {
-        "avoidable_min": per_run[0] if per_run else None, "avoidable_max": per_run[-1] if per_run else None,
+        "avoidable_per_run": per_run,
         "value_mae": _mean(get("value_mae")), "value_mae_sd": _sd(get("value_mae")),
         "value_median_ae": _mean(get("value_median_ae")),
         "control_mae": _mean(get("control_mae")),
@@ -216,11 +221,35 @@ def _pair(a, b, fmt) -> str:
     return "n/a" if a is None or b is None else f"{fmt(a)} / {fmt(b)}"
 
 
-def _spread(c: dict) -> str:
-    """The per-run (per-seed) spread of the avoidable-collision rate behind a pooled cell."""
-    if c["avoidable_min"] is None or c["runs"] < 2:
+def _per_run(rates) -> list[float]:
+    """The rates of the runs (seeds) pooled into one cell, ascending; runs without that rate left out."""
+    return sorted(r.rate for r in rates if r is not None and r.n)
+
+
+def _ends(per_run: list[float]) -> tuple[float | None, float | None]:
+    return (per_run[0], per_run[-1]) if per_run else (None, None)
+
+
+def _spread(per_run: list[float]) -> str:
+    """The per-run (per-seed) spread of a pooled collision rate, ``"0.17-0.83%"`` (:func:`_per_run`); ``-``
+    for a cell of fewer than two runs. Every table shows it beside its pooled rates."""
+    if len(per_run) < 2:
         return "-"
-    return f"{100 * c['avoidable_min']:.2f}-{100 * c['avoidable_max']:.2f}%"
+    return f"{100 * per_run[0]:.2f}-{100 * per_run[-1]:.2f}%"
+
+
+def _with_spreads(rows: list[tuple[dict, dict, dict]]) -> list[dict]:
+    """``(measured, per-run spread, paper)`` rows of a table, flattened; the spread rows only where some cell
+    pools several runs (a table of one run a cell has nothing to show in them)."""
+    several = any(v != "-" for _, spread, _ in rows for v in list(spread.values())[1:])
+    return [row for measured, spread, paper in rows for row in (measured, *([spread] if several else []), paper)
+            if row is not None]
+
+
+def _spread_columns(prefix: str, per_run: list[float]) -> dict:
+    """The CSV's per-run range of a pooled rate (:func:`_per_run`): ``PREFIX_min``, ``PREFIX_max``."""
+    low, high = _ends(per_run)
+    return {f"{prefix}_min": low, f"{prefix}_max": high}
 
 
 def _rate_columns(prefix: str, rate: Rate | None) -> dict:
@@ -259,14 +288,15 @@ def table1(records: list[Record], game: str | None = None) -> Table | None:
                         "paper |V - V̂|": _num(paper.value_mae) if paper else "-",
                         "paper |u - û| ± variance": f"{paper.control_mae:.2f} ± {paper.control_var:.2f}"
                         if paper else "-", "paper Col.%": published.pct(paper.collisions_pct if paper else None),
-                        "per-run Col.% (min-max)": _spread(c), "seeds": c["seeds"], "runs": c["runs"]})
+                        "per-run Col.% (min-max)": _spread(c["avoidable_per_run"]), "seeds": c["seeds"],
+                        "runs": c["runs"]})
         numbers.append({"domain": label, "types": types, "method": method,
                         **{k: c[k] for k in ("value_mae", "value_mae_sd", "value_median_ae", "control_mae",
                                              "control_abs_error_variance")},
                         **_rate_columns("avoidable", c["avoidable"]),
                         **_rate_columns("avoidable_continuous", c["avoidable_continuous"]),
-                        **_rate_columns("collision", c["collision"]), "avoidable_min": c["avoidable_min"],
-                        "avoidable_max": c["avoidable_max"], "seeds": c["seeds"], "runs": c["runs"],
+                        **_rate_columns("collision", c["collision"]),
+                        **_spread_columns("avoidable", c["avoidable_per_run"]), "seeds": c["seeds"], "runs": c["runs"],
                         **{f"paper_{k}": getattr(paper, k) if paper else None for k in published.Table1Cell._fields}})
         if with_gap:
             g, row = _nash_gap_numbers(groups[(label, types, method)]), display[-1]
@@ -290,36 +320,44 @@ def table2(records: list[Record]) -> Table | None:
                   key=lambda a: (ACTIVATION_ORDER.index(a) if a in ACTIVATION_ORDER else 9, a))
     norms = sorted({r.boundary_norm for r in rows
                     if r.method == "HL" and (r.activation or "tanh") == "tanh" and r.boundary_norm})
-    display, numbers = [], []
+    shown, numbers = [], []
     for method in methods:
         mine = [r for r in rows if (r.method or "?") == method]
-        d, nrow = {"Method": METHOD_NAMES.get(method, method)}, {"method": method}
+        name = METHOD_NAMES.get(method, method)
+        d, spread, nrow = {"Method": name}, {"Method": f"{name} (per-run min-max)"}, {"method": method}
         for act in acts:
             cell = [r for r in mine if (r.activation or "tanh") == act]
             l1 = [r for r in cell if r.boundary_norm in (None, "L1")]
             cell = l1 or cell  # the paper's activation columns use L1; say so when only another norm exists
             rate = _pool(r.rate("avoidable_collision") for r in cell)
+            per_run = _per_run(r.rate("avoidable_collision") for r in cell)
             other = sorted({r.boundary_norm for r in cell if r.boundary_norm not in (None, "L1")})
             d[f"Activation {act}"] = _pct(rate) + (f" ({', '.join(other)})" if other and rate else "")
+            spread[f"Activation {act}"] = _spread(per_run)
             nrow.update(_rate_columns(f"activation_{act}", rate))
+            nrow.update(_spread_columns(f"activation_{act}", per_run))
         for norm in norms:
             if method != "HL":
-                d[f"Boundary norm {norm}"] = "-"
+                d[f"Boundary norm {norm}"] = spread[f"Boundary norm {norm}"] = "-"
                 nrow.update(_rate_columns(f"norm_{norm}", None))
+                nrow.update(_spread_columns(f"norm_{norm}", []))
                 continue
             cell = [r for r in mine if (r.activation or "tanh") == "tanh" and r.boundary_norm == norm]
             rate = _pool(r.rate("avoidable_collision") for r in cell)
+            per_run = _per_run(r.rate("avoidable_collision") for r in cell)
             d[f"Boundary norm {norm}"] = _pct(rate)
+            spread[f"Boundary norm {norm}"] = _spread(per_run)
             nrow.update(_rate_columns(f"norm_{norm}", rate))
-        display.append(d)
+            nrow.update(_spread_columns(f"norm_{norm}", per_run))
         paper = {f"activation_{act}": published.TABLE2_ACTIVATION.get((method, act)) for act in acts}
         paper.update({f"norm_{norm}": published.TABLE2_NORM.get(norm) if method == "HL" else None for norm in norms})
         nrow.update({f"paper_{k}_pct": v for k, v in paper.items()})
         numbers.append(nrow)
-        display.append({"Method": f"{METHOD_NAMES.get(method, method)} (paper)",
-                        **{col: published.pct(paper[key]) for col, key in zip(list(d)[1:], paper)}})
+        shown.append((d, spread, {"Method": f"{name} (paper)",
+                                  **{col: published.pct(paper[key]) for col, key in zip(list(d)[1:], paper)}}))
     return Table("table2", "Safety performance (avoidable Col.%) with different activation functions (L1) and "
-                 "boundary norms (tanh); Case 1 (a,a), X_GT", pd.DataFrame(display), pd.DataFrame(numbers))
+                 "boundary norms (tanh); Case 1 (a,a), X_GT", pd.DataFrame(_with_spreads(shown)),
+                 pd.DataFrame(numbers))
 
 
 def table3_from_long(long: pd.DataFrame) -> Table | None:
@@ -357,19 +395,24 @@ def table4(records: list[Record], game: str | None = None) -> Table | None:
     methods = sorted({method_label(r) for r in rows},  # "HL (L2)" in HL's place
                      key=lambda m: (PAPER_ORDER.index(base_method(m)) if base_method(m) in PAPER_ORDER
                                     else len(PAPER_ORDER), m))
-    display, numbers = [], []
+    shown, numbers = [], []
     for label in labels:
-        d = {"": f"Col.% ({ {'gt': 'X_GT'}.get(label, label) })"}
+        domain = {"gt": "X_GT"}.get(label, label)
+        d, spread = {"": f"Col.% ({domain})"}, {"": f"per-run Col.% (min-max, {domain})"}
         for method in methods:
             cell = [r for r in rows if r.label == label and method_label(r) == method]
-            rate = _pool((r.rate("avoidable_collision") or r.rate("collision")) for r in cell)
+            rates = [r.rate("avoidable_collision") or r.rate("collision") for r in cell]
+            rate, per_run = _pool(rates), _per_run(rates)
             d[method] = _pct(rate) if cell else "n/a"
+            spread[method] = _spread(per_run)
             numbers.append({"domain": label, "method": method, **_rate_columns("collision", rate),
+                            **_spread_columns("collision", per_run),
                             "seeds": ",".join(sorted({r.seed for r in cell if r.seed is not None})) or "n/a",
                             "runs": len(cell),
                             "paper_pct": published.TABLE4.get(base_method(method)) if game is None and label == "gt"
                             else None})
-        display.append(d)
+        shown.append((d, spread, None))
+    display = _with_spreads(shown)
     if game is None and "gt" in labels:  # the paper's cell of the same method, whatever its boundary norm
         display.append({"": "Col.% (paper, X_GT)",
                         **{m: published.pct(published.TABLE4.get(base_method(m))) for m in methods}})

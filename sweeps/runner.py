@@ -161,19 +161,20 @@ def worker_command(stores: Stores, study_name: str, threads: int | None, device:
 
 # ------------------------------------------------------------------------------------ launch
 def launch(spec, stores: Stores, *, workers: int = 1, threads: int | None = None, report=None,
-           poll_seconds: float = 10.0, tabulate=None,
-           device: str | None = None) -> tuple[pd.DataFrame, bool, list[Path]]:
+           poll_seconds: float = 10.0, tabulate=None, device: str | None = None,
+           seeds_field: str | None = None) -> tuple[pd.DataFrame, bool, list[Path]]:
     """Run (or resume) ``spec`` to the end with ``workers`` local processes; ``(summary, done, files)``, the
     files being what ``tabulate(summary)`` wrote (logged to the parent run with the summary); ``done``: every
     trial finished and every local worker exited 0 (a worker that failed fails the command, its trials' work
-    kept); ``threads`` and ``device`` are the local workers' ``--threads`` and ``--device``. ``workers=0``
+    kept); ``threads`` and ``device`` are the local workers' ``--threads`` and ``--device``; ``seeds_field``: a
+    comparison may resume with more seeds than its study began with (:func:`sweeps.study.open_study`). ``workers=0``
     launches it only (data, parent run, cells), for ``nashlab worker`` processes elsewhere; run again with 0
     once they are done, it writes the summary and the table."""
     from sweeps.parent import ensure_parent_run, finish_parent_run
 
     report = report or log.info
     storage = st.open_storage(stores.storage_url, stores.grace_period)
-    study = st.open_study(spec, storage)
+    study = st.open_study(spec, storage, seeds_field)
     st.reap(study, storage, stores.tracking_uri)
     if isinstance(spec, SweepSpec):
         from sweeps.space import check_space

@@ -147,8 +147,37 @@ def spec_record(spec) -> dict:
     return json.loads(spec.model_dump_json())
 
 
-def open_study(spec: SweepSpec | ComparisonSpec, storage) -> optuna.Study:
-    """Create the spec's study or load the existing one of that name (refused if its spec differs)."""
+def _check_same_spec(name: str, recorded: dict, wanted: dict, seeds_field: str | None) -> None:
+    """Refuse ``wanted`` for the study ``name`` that records ``recorded``, unless they are the same spec or, with
+    ``seeds_field`` (the flag that chose the seeds, named in the refusal), the same comparison with more seeds."""
+    if recorded == wanted:
+        return
+    differ = sorted(k for k in set(recorded) | set(wanted) if recorded.get(k) != wanted.get(k))
+    if seeds_field and differ == ["seeds"] and wanted.get("kind") == "comparison":
+        had = recorded["seeds"]
+        if set(had) <= set(wanted["seeds"]):
+            return
+        raise ValueError(f"{seeds_field}: study {name!r} already holds the cells of seeds {had}; give them all "
+                         f"(e.g. {seeds_field} {max(had) + 1}: more seeds add cells, fewer would leave finished ones "
+                         f"out), or rename the spec to start a new study")
+    raise ValueError(f"spec: study {name!r} already exists with another spec (differs in: "
+                     f"{', '.join(differ)}); rename the spec to start a new study")
+
+
+def check_study(spec: SweepSpec | ComparisonSpec, storage, seeds_field: str | None = None) -> None:
+    """What :func:`open_study` would refuse, refused without creating or changing anything."""
+    found = next((s for s in storage.get_all_studies() if s.study_name == spec.name), None)
+    recorded = found.user_attrs.get("spec") if found is not None else None
+    if recorded is not None:
+        _check_same_spec(spec.name, recorded, spec_record(spec), seeds_field)
+
+
+def open_study(spec: SweepSpec | ComparisonSpec, storage, seeds_field: str | None = None) -> optuna.Study:
+    """Create the spec's study or load the existing one of that name (refused if its spec differs).
+
+    With ``seeds_field`` a comparison may come back with more seeds (``nashlab paper --seeds N``): its study
+    records the new spec and gains the new seeds' cells, the cells it has keep their trials (a cell is its slot,
+    method|types|seed, whatever the other seeds); fewer seeds are refused naming ``seeds_field``."""
     directions = [o.direction for o in spec.objectives] if isinstance(spec, SweepSpec) else ["minimize"]
     study = optuna.create_study(storage=storage, study_name=spec.name, load_if_exists=True,
                                 directions=directions, sampler=_sampler(spec), pruner=_pruner(spec))
@@ -157,9 +186,8 @@ def open_study(spec: SweepSpec | ComparisonSpec, storage) -> optuna.Study:
         study.set_user_attr("spec", wanted)
         study.set_user_attr("kind", spec.kind)
     elif recorded != wanted:
-        differ = sorted(k for k in set(recorded) | set(wanted) if recorded.get(k) != wanted.get(k))
-        raise ValueError(f"spec: study {spec.name!r} already exists with another spec (differs in: "
-                         f"{', '.join(differ)}); rename the spec to start a new study")
+        _check_same_spec(spec.name, recorded, wanted, seeds_field)
+        study.set_user_attr("spec", wanted)  # more seeds: what its workers and the API read
     return study
 
 
