@@ -12,7 +12,7 @@ args=()
 for arg in "$@"; do
   if [ "$arg" = "--fast" ]; then args+=(-m "not slow"); else args+=("$arg"); fi
 done
-python -m pytest -q -n "${NASHLAB_TEST_WORKERS:-2}" "${args[@]}"
+python -m pytest -q -n "${NASHLAB_TEST_WORKERS:-2}" --dist worksteal "${args[@]}"
 rc=$?
 if [ "$rc" -eq 5 ]; then echo "pytest collected no tests: failing" >&2; exit 1; fi
 exit "$rc"
