@@ -183,9 +183,11 @@ def points_seen(config: ExperimentConfig, supervised_points: int | None = None) 
         total += batch * steps
     if uses_collocation(method):
         physics_steps = steps - (method.supervised_steps if method.name == "hybrid" else 0)
+        if method.name == "pontryagin" and not method.hji:  # collocation points in its pre-training only
+            physics_steps = method.pretrain_steps
         total += data.collocation_points * physics_steps
     if uses_rollouts(method):  # every sample of every rollout is a point the network is trained on
-        total += method.rollout_starts * (method.rollout_steps + 1) * steps
+        total += method.rollout_starts * (method.rollout_steps + 1) * (steps - method.pretrain_steps)
     return total
 
 
@@ -209,6 +211,8 @@ def _events(config: ExperimentConfig) -> list[int]:
     steps = {0, config.trainer.max_steps}
     if config.method.name == "hybrid":
         steps.add(config.method.supervised_steps)
+    if config.method.name == "pontryagin" and config.method.pretrain_steps:
+        steps.add(config.method.pretrain_steps)
     for schedule in config.schedules().values():
         if isinstance(schedule, TimeWindow | _Span | _Staircase):
             steps |= {schedule.start_step, schedule.end_step}
@@ -296,6 +300,8 @@ def scale_to_steps(config: ExperimentConfig, steps: int, *, name: str = "--steps
         _set(raw, path, _rescaled(schedule, moved))
     if config.method.name == "hybrid":
         raw["method"]["supervised_steps"] = moved[config.method.supervised_steps]
+    if config.method.name == "pontryagin" and config.method.pretrain_steps:
+        raw["method"]["pretrain_steps"] = moved[config.method.pretrain_steps]
     raw["trainer"]["max_steps"] = steps
     for cadence in CADENCES:
         every = getattr(config.trainer, cadence)

@@ -131,6 +131,11 @@ class ValueHardeningMethod(Frozen):
 class RolloutNormalisers(Frozen):
     costate_rollout: Schedule
     value_rollout: Schedule
+    #: the HJI terms on collocation points (``loss_hji``, ``loss_boundary``): both given or neither
+    hji: Schedule | None = None
+    boundary: Schedule | None = None
+    #: the terminal costate ``dV(T)/dx = -dc/dx`` of the pre-training phase (``loss_boundary_costate``)
+    boundary_costate: Schedule | None = None
 
 
 class PontryaginMethod(Frozen):
@@ -151,6 +156,39 @@ class PontryaginMethod(Frozen):
     resample_share: float = Field(default=0.0, ge=0, lt=1)
     #: how many past starts (with their last loss) the re-drawn ones are chosen from
     resample_pool: int = Field(default=1024, gt=0)
+    #: the norm of the terminal value error (``loss_boundary``, with the HJI terms or the pre-training)
+    boundary_norm: Literal["l1", "l2"] = "l1"
+    #: re-draw by HJI residual instead: at each refresh the current starts whose residual (at the start time) is at
+    #: or above their mean are kept, the rest replaced by new uniform ones
+    residual_resample: bool = False
+    #: gradient steps each set of rollouts and its targets is fitted for before new ones are drawn (1: every step)
+    target_refresh_steps: int = Field(default=1, ge=1)
+    #: steps [0, pretrain_steps): the terminal value and costate alone, on the collocation points at t = T
+    pretrain_steps: int = Field(default=0, ge=0)
+
+    @property
+    def hji(self) -> bool:
+        """Whether the HJI terms on collocation points are on."""
+        return self.normalisers.hji is not None
+
+    @model_validator(mode="after")
+    def _ingredients(self):
+        given = self.normalisers
+        if given.hji is not None and given.boundary is None:
+            raise ValueError("method.normalisers: the HJI terms need both hji and boundary (the terminal value)")
+        if self.pretrain_steps and (given.boundary is None or given.boundary_costate is None):
+            raise ValueError("method.pretrain_steps: the pre-training fits the terminal value and costate; set "
+                             "method.normalisers.boundary and method.normalisers.boundary_costate")
+        unused = [term for term, on in (("boundary", given.hji is not None or self.pretrain_steps),
+                                        ("boundary_costate", self.pretrain_steps)) if getattr(given, term) is not None
+                  and not on]
+        if unused:
+            raise ValueError(f"method.normalisers.{unused[0]}: no term uses it (it weighs the HJI terms' or the "
+                             f"pre-training's terminal value and costate); remove it or turn those on")
+        if self.residual_resample and self.resample_share > 0:
+            raise ValueError("method.residual_resample: re-drawing by HJI residual replaces re-drawing by loss; set "
+                             "method.resample_share=0 or method.residual_resample=false")
+        return self
 
 
 Method = Annotated[
@@ -164,7 +202,9 @@ def uses_supervised(method) -> bool:
 
 
 def uses_collocation(method) -> bool:
-    return method.name not in ("supervised", "pontryagin")
+    if method.name == "pontryagin":  # only with its HJI terms or its terminal pre-training
+        return method.hji or method.pretrain_steps > 0
+    return method.name != "supervised"
 
 
 def uses_rollouts(method) -> bool:
@@ -277,7 +317,8 @@ class ExperimentConfig(Frozen):
         """Every step-dependent quantity of this run, by its config path."""
         out = {"optimiser.learning_rate": self.optimiser.learning_rate}
         for term, schedule in self.method.normalisers:
-            out[f"method.normalisers.{term}"] = schedule
+            if schedule is not None:  # an optional term that is off
+                out[f"method.normalisers.{term}"] = schedule
         if uses_collocation(self.method):
             out["data.time_window"] = self.data.time_window
         if self.method.name == "value_hardening":
@@ -297,6 +338,9 @@ class ExperimentConfig(Frozen):
                 raise ValueError(f"{path}: the schedule reaches its end at step {end}, after trainer.max_steps = "
                                  f"{max_steps}; raise trainer.max_steps to {end} or shorten the schedule ({RESCALE})")
         method = self.method
+        if method.name == "pontryagin" and method.pretrain_steps >= max_steps:
+            raise ValueError(f"method.pretrain_steps: {method.pretrain_steps} leaves no rollout phase before "
+                             f"trainer.max_steps = {max_steps}; lower it or raise trainer.max_steps ({RESCALE})")
         if method.name == "hybrid" and method.supervised_steps >= max_steps:
             raise ValueError(f"method.supervised_steps: {method.supervised_steps} leaves no hybrid phase before "
                              f"trainer.max_steps = {max_steps}; lower it or raise trainer.max_steps ({RESCALE})")

@@ -70,6 +70,16 @@ class ValueLearner(pl.LightningModule):
         """``loss_hji`` over every row of ``points``."""
         return losses.loss_hji(self.problem.residual(points, evaluation, self.hardening_gamma(step)))
 
+    def physics_terms(self, points: dict, step: int) -> dict[str, torch.Tensor]:
+        """``loss_boundary`` on the rows of ``points`` at the terminal time and ``loss_hji`` on all of them; while
+        every point sits at the terminal time (a boundary-only pre-training, the first curriculum step) only
+        the boundary term, and only values are evaluated."""
+        if self.all_terminal(step):
+            return {"loss_boundary": self.boundary_term(points, self.problem.values(points))}
+        evaluation = self.problem.evaluate(points)
+        return {"loss_boundary": self.boundary_term(points, evaluation.value),
+                "loss_hji": self.hji_term(points, evaluation, step)}
+
     def all_terminal(self, step: int) -> bool:
         """Whether every collocation point of ``step`` sits at the terminal time (pre-training)."""
         data = self.config.data

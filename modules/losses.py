@@ -80,6 +80,17 @@ def loss_hji(residual: torch.Tensor) -> torch.Tensor:
     return residual.abs().sum()
 
 
+def terminal_condition(game, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Pontryagin's terminal condition at ``x[N, n]``: costates ``p_i(T) = dV_i(T)/dx = -dc_i/dx`` ``[N, 2, n]``
+    and values ``V_i(T) = -c_i`` ``[N, 2]``, physical units, without gradients (targets)."""
+    with torch.enable_grad():
+        terminal_x = x.detach().requires_grad_(True)
+        terminal = game.terminal_value(terminal_x)
+        costate = torch.stack([torch.autograd.grad(terminal[:, i].sum(), terminal_x, retain_graph=i == 0)[0]
+                               for i in range(2)], dim=1)
+    return costate.detach(), terminal.detach()
+
+
 def pontryagin_targets(game, x: torch.Tensor, controls: list[torch.Tensor], dt: float,
                        gamma: float | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """Backward Pontryagin costates ``[N, K+1, 2, n]`` and values ``[N, K+1, 2]`` (physical units) along
@@ -91,11 +102,7 @@ def pontryagin_targets(game, x: torch.Tensor, controls: list[torch.Tensor], dt: 
     gradients: these are targets.
     """
     n_steps = x.shape[1] - 1
-    with torch.enable_grad():
-        terminal_x = x[:, -1].detach().requires_grad_(True)
-        terminal = game.terminal_value(terminal_x)
-        costate = torch.stack([torch.autograd.grad(terminal[:, i].sum(), terminal_x, retain_graph=i == 0)[0]
-                               for i in range(2)], dim=1)
+    costate, terminal = terminal_condition(game, x[:, -1])
     # the costate equation is linear in the costates: its factors along the whole trajectory in one batch,
     # and the running losses of every step, before the (sequential) backward recursion
     jacobian, cost_gradient = game.costate_rate_terms(x, gamma)  # [N, K+1, n, n], [N, K+1, 2, n]

@@ -30,7 +30,28 @@ and adds the ``share B`` pool starts of largest loss (deterministic: the top of 
 re-used starts carry their new loss and the new ones replace the pool's smallest. The pool is a module
 buffer, so it is in every checkpoint and resume stays exact.
 
-Not here yet: conditioning on game parameters (one model for every type pair).
+**The authors' further ingredients**, each off by default and on by a preset field (``intersection/pr-pno-fast``
+has them all on; ``sweeps/specs/pr-ingredients.yaml`` turns each off in turn):
+
+* **HJI terms** (``method.normalisers.hji`` and ``.boundary``): the HJI residual on collocation points of the
+  time window (``data.collocation_points``, ``data.terminal_points`` of them at t = T, ``data.time_window`` the
+  curriculum) and the terminal value error, the terms of SSL (:meth:`ValueLearner.physics_terms`), beside the
+  rollout terms; batch keys ``starts`` and ``collocation``.
+* **Terminal pre-training** (``method.pretrain_steps``): steps ``[0, pretrain_steps)`` fit only the terminal
+  value (``loss_boundary``) and the terminal costate ``dV(T)/dx = -dc/dx`` (``loss_boundary_costate``) on the
+  collocation points at t = T; batch key ``collocation``, no rollouts. Keep ``data.time_window.start_step`` at
+  or after it so that the points are terminal.
+* **Residual re-drawn starts** (``method.residual_resample``): the current starts are a module buffer; at each
+  refresh those whose HJI residual (summed over the players, at the start time) is at or above their mean stay,
+  in their order, and the first new uniform starts of the batch fill the rest. Draw them over the whole state
+  domain with ``method.start_domain: hj``.
+* **Fitted targets** (``method.target_refresh_steps`` = K): rollouts and their targets are drawn every K steps
+  and fitted for K gradient steps (policy iteration: evaluate the policy, then improve it); the targets are
+  module buffers.
+
+Everything a step carries over to the next (pool, current starts, targets) is a buffer, so it is in every
+checkpoint and resume stays exact. Not here yet: a separate costate head, a learnable activation slope, and
+conditioning on game parameters (one model for every type pair).
 """
 
 from __future__ import annotations
@@ -46,13 +67,44 @@ class PontryaginRollouts(ValueLearner):
     def __init__(self, config, game=None):
         super().__init__(config, game)
         method = self.config.method
-        if method.resample_share > 0:  # buffers: saved in checkpoints, moved with the module
-            n = self.problem.game.state_dim
+        n, starts = self.problem.game.state_dim, method.rollout_starts
+        # buffers: saved in checkpoints, moved with the module
+        if method.resample_share > 0:
             self.register_buffer("pool_starts", torch.zeros(method.resample_pool, n))
             self.register_buffer("pool_loss", torch.full((method.resample_pool,), -torch.inf))
+        if method.residual_resample:
+            self.register_buffer("current_starts", torch.zeros(starts, n))
+            self.register_buffer("current_drawn", torch.tensor(False))
+        if method.target_refresh_steps > 1:
+            rows = starts * (method.rollout_steps + 1)
+            self.register_buffer("fitted_time_to_go", torch.zeros(rows))
+            self.register_buffer("fitted_x", torch.zeros(rows, n))
+            self.register_buffer("fitted_costate", torch.zeros(rows, 2, n))
+            self.register_buffer("fitted_value", torch.zeros(rows, 2))
+            self.register_buffer("fitted_step", torch.tensor(-1))  # the step they were drawn at (-1: none yet)
+
+    def in_pretraining(self, step: int) -> bool:
+        return step < self.config.method.pretrain_steps
 
     def batch_keys(self, step: int) -> tuple[str, ...]:
-        return ("starts",)
+        if self.in_pretraining(step):
+            return ("collocation",)
+        return ("starts", "collocation") if self.config.method.hji else ("starts",)
+
+    def _residual_starts(self, fresh: torch.Tensor, step: int) -> torch.Tensor:
+        """The starts of this refresh: the current ones whose HJI residual is at or above their mean, then the
+        first of ``fresh[B, n]`` for the rest (all of ``fresh`` the first time); kept as the current starts."""
+        if not bool(self.current_drawn):
+            chosen = fresh
+        else:
+            current = self.current_starts.to(fresh.dtype)
+            points = {"time_to_go": torch.full_like(current[:, 0], self.problem.horizon), "x": current}
+            residual = self.collocation_scores(points, step)
+            kept = current[residual >= residual.mean()]
+            chosen = torch.cat([kept, fresh[:fresh.shape[0] - kept.shape[0]]])
+        self.current_starts.copy_(chosen)
+        self.current_drawn.fill_(True)
+        return chosen
 
     def _with_pool(self, starts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         """``starts`` with their last ``share`` replaced by the pool's largest-loss starts; their pool indices."""
@@ -96,24 +148,69 @@ class PontryaginRollouts(ValueLearner):
         return torch.stack(states, dim=1), controls, time_to_go
 
     def loss_terms(self, batch: dict, step: int) -> dict:
-        starts, chosen = batch["starts"], None
-        if self.config.method.resample_share > 0:
+        if self.in_pretraining(step):
+            return self.terminal_terms(batch["collocation"])
+        terms = self.rollout_terms(batch["starts"], step)
+        if self.config.method.hji:
+            terms.update(self.physics_terms(batch["collocation"], step))
+        return terms
+
+    def terminal_terms(self, points: dict) -> dict:
+        """``loss_boundary`` and ``loss_boundary_costate``: value and costate at the rows of ``points`` at t = T."""
+        mask = self.problem.boundary_mask(points)
+        terminal = {k: v[mask] for k, v in points.items()}
+        evaluation = self.problem.evaluate(terminal)
+        costate, value = losses.terminal_condition(self.problem.game, terminal["x"])
+        scale = self.problem.output_scale
+        return {"loss_boundary": losses.loss_boundary(evaluation.value, scale * value,
+                                                      self.config.method.boundary_norm),
+                "loss_boundary_costate": losses.loss_costate(evaluation.costate, scale * costate)}
+
+    def _targets(self, starts: torch.Tensor, step: int):
+        """Rollouts from ``starts`` (after re-drawing) and their targets: ``(points, costate_target[R, 2, n],
+        value_target[R, 2], starts, chosen)``, scaled, ``R`` = starts x (rollout steps + 1)."""
+        method, chosen = self.config.method, None
+        if method.residual_resample:
+            starts = self._residual_starts(starts, step)
+        if method.resample_share > 0:
             starts, chosen = self._with_pool(starts)
         x, controls, time_to_go = self.rollout(starts)
         costate, value = losses.pontryagin_targets(self.problem.game, x, controls, self.rollout_dt,
-                                                   self.config.method.rollout_gamma)
+                                                   method.rollout_gamma)
         n, samples = x.shape[0], x.shape[1]
         points = {"time_to_go": time_to_go.repeat(n), "x": x.reshape(n * samples, -1)}
-        evaluation = self.problem.evaluate(points)
         scale = self.problem.output_scale
-        costate_target = scale * costate.reshape(n * samples, 2, -1)
-        value_target = scale * value.reshape(n * samples, 2)
-        if self.config.method.resample_share > 0 and self.training:
-            weights = self.config.method.normalisers
+        return points, scale * costate.reshape(n * samples, 2, -1), scale * value.reshape(n * samples, 2), \
+            starts, chosen
+
+    def _fitted(self, starts: torch.Tensor, step: int):
+        """The targets of ``step``: new every ``method.target_refresh_steps`` steps, else those kept in the buffers;
+        ``(points, costate_target, value_target, drawn)``, ``drawn`` = ``(starts, chosen)`` when new, else None."""
+        every = self.config.method.target_refresh_steps
+        if every > 1 and 0 <= int(self.fitted_step) and step - int(self.fitted_step) < every:
+            dtype = starts.dtype
+            points = {"time_to_go": self.fitted_time_to_go.to(dtype), "x": self.fitted_x.to(dtype)}
+            return points, self.fitted_costate.to(dtype), self.fitted_value.to(dtype), None
+        points, costate_target, value_target, drawn, chosen = self._targets(starts, step)
+        if every > 1:
+            self.fitted_time_to_go.copy_(points["time_to_go"])
+            self.fitted_x.copy_(points["x"])
+            self.fitted_costate.copy_(costate_target)
+            self.fitted_value.copy_(value_target)
+            self.fitted_step.fill_(step)
+        return points, costate_target, value_target, (drawn, chosen)
+
+    def rollout_terms(self, starts: torch.Tensor, step: int) -> dict:
+        """``loss_costate_rollout`` and ``loss_value_rollout`` over every sample of the step's rollouts."""
+        points, costate_target, value_target, drawn = self._fitted(starts, step)
+        evaluation = self.problem.evaluate(points)
+        if self.config.method.resample_share > 0 and self.training and drawn is not None:
+            weights, (drawn_starts, chosen) = self.config.method.normalisers, drawn
+            n = drawn_starts.shape[0]
             per_start = (losses.loss_costate(evaluation.costate.detach(), costate_target, per=n)
                          / weights.costate_rollout.value_at(step)
                          + losses.loss_value(evaluation.value.detach(), value_target, per=n)
                          / weights.value_rollout.value_at(step))
-            self._update_pool(starts, per_start, chosen)
+            self._update_pool(drawn_starts, per_start, chosen)
         return {"loss_costate_rollout": losses.loss_costate(evaluation.costate, costate_target),
                 "loss_value_rollout": losses.loss_value(evaluation.value, value_target)}

@@ -16,9 +16,4 @@ class SelfSupervised(ValueLearner):
         return ("collocation",)
 
     def loss_terms(self, batch: dict, step: int) -> dict:
-        points = batch["collocation"]
-        if self.all_terminal(step):
-            return {"loss_boundary": self.boundary_term(points, self.problem.values(points))}
-        evaluation = self.problem.evaluate(points)
-        return {"loss_boundary": self.boundary_term(points, evaluation.value),
-                "loss_hji": self.hji_term(points, evaluation, step)}
+        return self.physics_terms(batch["collocation"], step)

@@ -14,7 +14,7 @@ from service.cli import main
 
 BUDGETS = (10, 137, 5000)
 STEP_FIELDS = {"trainer.max_steps", "trainer.validate_every_steps", "trainer.checkpoint_every_steps",
-               "trainer.log_every_steps", "method.supervised_steps"}
+               "trainer.log_every_steps", "method.supervised_steps", "method.pretrain_steps"}
 
 
 def _timed(schedule) -> bool:

@@ -15,12 +15,12 @@ from modules.learners import build_learner
 from modules.problems import Evaluation
 
 
-def _lq_config(**method) -> object:
+def _lq_config(data: dict | None = None, **method) -> object:
     return validate({
         "game": {"name": "lq"}, "network": {"width": 16, "depth": 2, "players": "two_head"},
         "method": {"name": "pontryagin", "normalisers": {"value_rollout": 1, "costate_rollout": 1},
                    "rollout_starts": 16, "rollout_steps": 200, **method},
-        "trainer": {"max_steps": 4}})
+        **({"data": data} if data else {}), "trainer": {"max_steps": 8}})
 
 
 @pytest.mark.parametrize("name, params", [("intersection", {"types": ("a", "na")}), ("narrow_road", {}), ("lq", {})])
@@ -147,3 +147,120 @@ def test_resampling_re_draws_the_starts_of_largest_loss_and_keeps_its_pool_in_th
     assert torch.equal(starts[12:], expected) and torch.equal(chosen, worst)
     learner.loss_terms({"starts": torch.tensor(rng.uniform(-1, 1, size=(16, 2)))}, 1)
     assert int(torch.isfinite(learner.pool_loss).sum()) == 28  # 12 new ones added, the 4 re-used updated
+
+
+# ------------------------------------------------------------------ the further ingredients (PNO's)
+def _closed_form_evaluate_with_time(game, gain: float):
+    """The LQ closed form times ``gain`` as the network, with ``dV/dtau`` (by autograd through ``t``)."""
+    def evaluate(points: dict, create_graph: bool = True) -> Evaluation:
+        time_to_go = points["time_to_go"].detach().requires_grad_(True)
+        with torch.enable_grad():
+            value = gain * game.value(game.horizon - time_to_go, points["x"])
+            dvalue_dtau = torch.stack([torch.autograd.grad(value[:, i].sum(), time_to_go, retain_graph=True)[0]
+                                       for i in range(2)], dim=1)
+        costate = gain * game.costate(game.horizon - time_to_go.detach(), points["x"])
+        return Evaluation(value=value.detach(), costate=costate, dvalue_dtau=dvalue_dtau.detach())
+    return evaluate
+
+
+def _collocation(game, n: int = 64, terminal: int = 16, seed: int = 7) -> dict:
+    rng = np.random.default_rng(seed)
+    time_to_go = rng.uniform(0, game.horizon, n)
+    time_to_go[-terminal:] = 0.0
+    return {"time_to_go": torch.tensor(time_to_go), "x": torch.tensor(rng.uniform(-1, 1, size=(n, 2)))}
+
+
+INGREDIENTS = {"normalisers": {"value_rollout": 1, "costate_rollout": 1, "hji": 1, "boundary": 1,
+                               "boundary_costate": 1}, "pretrain_steps": 2,
+               "data": {"collocation_points": 64, "terminal_points": 16, "time_window": {"start_step": 2}}}
+
+
+def test_the_hji_and_terminal_terms_vanish_at_the_closed_form_value_and_not_at_a_perturbed_one():
+    config = _lq_config(**INGREDIENTS)
+    game = make_game("lq")
+    points = _collocation(game)
+    terms = {}
+    for gain in (1.0, 1.3):
+        learner = build_learner(config)
+        learner.problem.evaluate = _closed_form_evaluate_with_time(learner.problem.game, gain)
+        terms[gain] = {**{k: float(v) for k, v in learner.physics_terms(points, 3).items()},
+                       **{k: float(v) for k, v in learner.terminal_terms(points).items()}}
+    assert set(terms[1.0]) == {"loss_hji", "loss_boundary", "loss_boundary_costate"}
+    for name in terms[1.0]:
+        assert terms[1.0][name] < 1e-12, (name, terms)
+        assert terms[1.3][name] > 1e-3, (name, terms)
+
+
+def test_the_phases_ask_for_their_batch_keys_and_give_their_terms():
+    config = _lq_config(**INGREDIENTS, rollout_steps=10)
+    learner = build_learner(config).double()
+    game = learner.problem.game
+    assert learner.batch_keys(0) == learner.batch_keys(1) == ("collocation",)  # pre-training: no rollouts
+    assert learner.batch_keys(2) == ("starts", "collocation")
+    points = _collocation(game)
+    assert set(learner.loss_terms({"collocation": points}, 0)) == {"loss_boundary", "loss_boundary_costate"}
+    batch = {"collocation": points, "starts": torch.tensor(np.random.default_rng(1).uniform(-1, 1, size=(16, 2)))}
+    # step 2 opens the time window (its first step is boundary-only, as SSL's); from step 3 on the HJI residual
+    assert set(learner.loss_terms(batch, 2)) == {"loss_costate_rollout", "loss_value_rollout", "loss_boundary"}
+    assert set(learner.loss_terms(batch, 3)) == {"loss_costate_rollout", "loss_value_rollout", "loss_boundary",
+                                                 "loss_hji"}
+
+
+def test_residual_re_drawing_keeps_exactly_the_starts_at_or_above_the_mean_residual():
+    config = _lq_config(residual_resample=True, rollout_starts=6)
+    learner = build_learner(config).double()
+    assert {"current_starts", "current_drawn"} <= set(learner.state_dict())  # in every checkpoint
+    first = torch.arange(12.0, dtype=torch.float64).reshape(6, 2)
+    assert torch.equal(learner._residual_starts(first, 0), first)  # the first time: the batch's new starts
+    residual = torch.tensor([1.0, 5.0, 3.0, 7.0, 4.0, 0.0], dtype=torch.float64)  # mean 10/3: keep 5, 7, 4
+    seen = {}
+
+    def scores(points, step):
+        seen["x"], seen["time_to_go"] = points["x"].clone(), points["time_to_go"].clone()
+        return residual
+
+    learner.collocation_scores = scores
+    fresh = -torch.arange(12.0, dtype=torch.float64).reshape(6, 2) - 1
+    chosen = learner._residual_starts(fresh, 1)
+    assert torch.equal(seen["x"], first) and torch.all(seen["time_to_go"] == learner.problem.horizon)
+    assert torch.equal(chosen, torch.cat([first[[1, 3, 4]], fresh[:3]]))  # kept in order, then new ones
+    assert torch.equal(learner.current_starts, chosen)
+
+
+def test_config_refuses_residual_and_loss_re_drawing_together_and_half_of_the_hji_terms():
+    with pytest.raises(ValueError, match="method.residual_resample"):
+        _lq_config(residual_resample=True, resample_share=0.5)
+    with pytest.raises(ValueError, match="hji and boundary"):
+        _lq_config(normalisers={"value_rollout": 1, "costate_rollout": 1, "hji": 1})
+    with pytest.raises(ValueError, match="method.normalisers.boundary_costate: no term uses it"):
+        _lq_config(normalisers={"value_rollout": 1, "costate_rollout": 1, "boundary_costate": 1})
+    with pytest.raises(ValueError, match="method.pretrain_steps"):
+        _lq_config(pretrain_steps=2)
+
+
+def test_fitted_targets_are_drawn_every_k_steps_and_a_copy_from_the_state_goes_on_with_the_same_ones():
+    config = _lq_config(rollout_steps=10, target_refresh_steps=3)
+    torch.manual_seed(0)
+    learner = build_learner(config).double()
+    assert {"fitted_x", "fitted_costate", "fitted_value", "fitted_time_to_go", "fitted_step"} <= set(
+        learner.state_dict())
+    drawn, rollout = [], learner.rollout
+
+    def counted(starts):
+        drawn.append(starts.clone())
+        return rollout(starts)
+
+    learner.rollout = counted
+    rng = np.random.default_rng(4)
+    batches = [{"starts": torch.tensor(rng.uniform(-1, 1, size=(16, 2)))} for _ in range(7)]
+    terms = [learner.loss_terms(batches[k], k) for k in range(5)]
+    assert len(drawn) == 2 and torch.equal(drawn[1], batches[3]["starts"])  # steps 0 and 3
+    assert int(learner.fitted_step) == 3
+    # a learner rebuilt from the state at step 4 fits the same targets at step 5 and draws new ones at step 6
+    copy = build_learner(config).double()
+    copy.load_state_dict(learner.state_dict())
+    for k in (5, 6):
+        a, b = learner.loss_terms(batches[k], k), copy.loss_terms(batches[k], k)
+        assert all(torch.equal(a[name], b[name]) for name in a)
+    assert len(drawn) == 3 and torch.equal(drawn[2], batches[6]["starts"])
+    assert terms[1]["loss_value_rollout"].item() == pytest.approx(terms[0]["loss_value_rollout"].item())

@@ -22,6 +22,11 @@ from training.fit import fit
     ("intersection/pr-fast", ["method.rollout_starts=8", "method.rollout_steps=5", "method.resample_share=0.5",
                               "method.resample_pool=12",
                               "optimiser.learning_rate={kind: cosine, start: 1e-3, end: 1e-4, steps: 10}"]),
+    # PR with every further ingredient: the checkpoint at step 4 falls inside a set of fitted targets (drawn at 2)
+    ("intersection/pr-pno-fast", ["method.rollout_starts=8", "method.rollout_steps=5", "method.pretrain_steps=2",
+                                  "method.target_refresh_steps=3", "data.collocation_points=64",
+                                  "data.terminal_points=8", "data.time_window={start_step: 2, growth_steps: 4}",
+                                  "optimiser.learning_rate={kind: cosine, start: 1e-3, end: 1e-4, steps: 10}"]),
     ("narrow_road/vh-reference", ["data.time_window={start_step: 1, growth_steps: 3}",
                                   "method.hardening_gamma={kind: geometric, start: 0.01, end: 5, n_values: 5, "
                                   "steps_per_value: 2}"]),

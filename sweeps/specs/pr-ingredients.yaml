@@ -1,0 +1,28 @@
+# The ablation of Pontryagin rollouts' further ingredients (issue: PR at the hybrid method's level): PR as it was
+# (intersection/pr-fast), PR with every ingredient of the Pontryagin Neural Operator on (intersection/pr-pno-fast),
+# and pr-pno-fast with each ingredient turned off in turn, Case 1 (a,a), three seeds, at the default comparison's
+# equal wall-clock budget (450 s a cell; PR pays no ground truth), tested on the same 600 X_GT and 500 X_XP
+# starts. 8 methods x 3 seeds = 24 cells: about 3 hours with one worker here, 1.5 with two; rerunning resumes.
+# "no pre-training" also starts the HJI time window at once (the window's first steps stay boundary-only, SSL's way).
+kind: comparison
+name: pr-ingredients
+description: PR's ingredients on and off (HJI terms, terminal pre-training, whole-domain residual starts, fitted targets, costate weight), Case 1 (a,a)
+game: intersection
+methods:
+  - {label: PR, preset: intersection/pr-fast}
+  - {label: PR-all, preset: intersection/pr-pno-fast}
+  - {label: PR-all-no-hji, preset: intersection/pr-pno-fast, overrides: {method.normalisers.hji: null}}
+  - {label: PR-all-no-pretrain, preset: intersection/pr-pno-fast,
+     overrides: {method.pretrain_steps: 0, method.normalisers.boundary_costate: null,
+                 data.time_window: {start_step: 0, growth_steps: 6000}}}
+  - {label: PR-all-gt-starts, preset: intersection/pr-pno-fast, overrides: {method.start_domain: gt}}
+  - {label: PR-all-uniform, preset: intersection/pr-pno-fast, overrides: {method.residual_resample: false}}
+  - {label: PR-all-every-step, preset: intersection/pr-pno-fast, overrides: {method.target_refresh_steps: 1}}
+  - {label: PR-all-costate-120, preset: intersection/pr-pno-fast, overrides: {method.normalisers.costate_rollout: 120}}
+types: ["a,a"]
+seeds: [0, 1, 2]
+budget: {seconds: 450}
+data: {n: 1000, domain: gt, seed: 0}
+tests:
+  - {label: gt, n: 600, domain: gt, seed: 1000, dt: 0.02}
+  - {label: xp, n: 500, domain: xp, seed: 2000, dt: 0.02}
