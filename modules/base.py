@@ -8,7 +8,9 @@ which named loss terms it forms from them (:meth:`ValueLearner.loss_terms`). Thi
 * logs every term, the total, the time window (in seconds of time to go), the hardening gamma and the
   learning rate;
 * builds Adam with the learning-rate schedule (a ``LambdaLR`` stepped every optimiser step, so the rate is
-  ``optimiser.learning_rate.value_at(global_step)``);
+  ``optimiser.learning_rate.value_at(global_step)``); Adam is torch's fused implementation (one kernel over
+  every parameter instead of about ten per parameter: 0.2-0.25 ms less a step on one CPU thread,
+  ``bench/step_breakdown.py``; its updates differ from the for-loop one's in the last bit);
 * scores collocation candidates for residual-adaptive sampling (:meth:`ValueLearner.collocation_scores`,
   handed to the datamodule with every batch);
 * validates with gradients enabled (the Trainer must run with ``inference_mode=False``): value MAE, median
@@ -128,7 +130,7 @@ class ValueLearner(pl.LightningModule):
     def configure_optimizers(self):
         opt = self.config.optimiser
         optimiser = torch.optim.Adam(self.parameters(), lr=1.0, betas=opt.betas, eps=opt.eps,
-                                     weight_decay=opt.weight_decay)
+                                     weight_decay=opt.weight_decay, fused=True)
         learning_rate = opt.learning_rate  # base lr 1.0 times the schedule: lr = value_at(global_step)
         schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, lambda step: learning_rate.value_at(step))
         return {"optimizer": optimiser, "lr_scheduler": {"scheduler": schedule, "interval": "step"}}
