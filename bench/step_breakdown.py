@@ -285,9 +285,12 @@ def report(results: dict, tree: str) -> None:
             print(f"{case:8s}" + "".join(f"{plain[p] * 1e3:7.2f} ({plain[p] / plain['plain']:4.0%})" for p in PHASES)
                   + f"{plain['plain'] * 1e3:14.2f}")
         print(f"{tree}, {threads} thread(s), totals: wall ms/step [CPU ms/step]; Lightning = pipeline - plain")
-        print(f"{'case':8s}" + "".join(f"{h:>16s}" for h in ("plain", "pipeline", "pipeline/plain", "Lightning",
-                                                              "validation", "checkpoint", "val+ckpt/step",
-                                                              "val+ckpt/run")))
+        heads = ["plain", "pipeline", "pipeline/plain", "Lightning"]
+        if any("events" in r for _, _, r in rows):
+            heads += ["validation", "checkpoint", "val+ckpt/step", "val+ckpt/run"]
+        if any("tracked" in r for _, _, r in rows):
+            heads.append("MLflow")
+        print(f"{'case':8s}" + "".join(f"{h:>16s}" for h in heads))
         for case, row, r in rows:
             plain, pipe, cad = r["plain"], r["pipeline"], row["cadence"]
             cells = [f"{plain['wall']['plain'] * 1e3:.2f} [{plain['cpu']['plain'] * 1e3:.2f}]",
@@ -301,7 +304,7 @@ def report(results: dict, tree: str) -> None:
                 cells += [f"{val * 1e3:.1f} ms", f"{ckpt * 1e3:.1f} ms", f"{amortised * 1e3:.3f} ms",
                           f"{per_run:.2f} s"]
             if "tracked" in r:
-                cells.append(f"MLflow {(r['tracked']['wall'] - pipe['wall']) * 1e3:+.2f} ms")
+                cells.append(f"{(r['tracked']['wall'] - pipe['wall']) * 1e3:+.2f} ms")
             print(f"{case:8s}" + "".join(f"{c:>16s}" for c in cells))
 
 
