@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # docker/ built and run for real, with podman, on a machine that reaches no image registry (not CI: it needs
-# root and about 15 minutes on 2 cores). What it does, each step logged with a timestamp:
+# root and about 10 minutes on 2 cores). What it does, each step logged with a timestamp:
 #
 #   1. installs what it needs: Debian's podman, runc and debootstrap (apt), podman-compose from PyPI in its own
 #      virtual environment (/opt/podman-compose-venv; not the project's environment, not the lock);
