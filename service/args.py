@@ -137,3 +137,8 @@ def refused(new: str, why: str):
             parser.error(f"{option_string}: {why}; use {new}")
 
     return Refused
+
+
+#: the flag that sets a comparison's seeds (compare, paper); its study may resume with more seeds than it began
+#: with (sweeps.study.open_study)
+SEEDS_FIELD = "--seeds"

@@ -28,9 +28,10 @@ import time
 from datetime import UTC, datetime
 from pathlib import Path
 
+from service.args import SEEDS_FIELD
+
 PAPER_SPECS = ("paper-table1", "paper-table2", "paper-table4")
-#: the flag that sets the seeds; a study may resume with more seeds than it began with (sweeps.study.open_study)
-SEEDS_FIELD = "--seeds"
+
 
 
 def _append_timing(path: Path, entry: dict) -> None:
@@ -45,20 +46,13 @@ def _append_timing(path: Path, entry: dict) -> None:
 def paper_specs(names, budget: str | None = None, seeds: int | None = None) -> list:
     """The comparison specs ``names`` as ``nashlab paper`` runs them: ``budget`` (``--budget``'s text) replacing
     each one's budget, ``seeds`` (``--seeds``) its seeds with 0..seeds-1; every one checked, none run."""
-    from configs.sweep_spec import load_spec, parse_spec
-    from service.sweep_cmd import parse_budget
+    from configs.sweep_spec import load_spec
+    from service.sweep_cmd import respec
     from sweeps.compare import check_cells
 
     specs = []
     for name in names:  # every spec checked before the first cell runs
-        spec = load_spec(name, "comparison")
-        if budget or seeds:
-            raw = spec.model_dump(mode="json")
-            if budget:
-                raw["budget"] = parse_budget(budget)
-            if seeds:
-                raw["seeds"] = list(range(seeds))
-            spec = parse_spec(raw, "comparison")
+        spec = respec(load_spec(name, "comparison"), "comparison", budget, seeds)
         check_cells(spec)
         specs.append(spec)
     if len({s.name for s in specs}) != len(specs):

@@ -12,7 +12,7 @@ import logging
 import shlex
 import sys
 
-from service.args import add_device, add_threads
+from service.args import SEEDS_FIELD, add_device, add_threads
 
 log = logging.getLogger(__name__)
 
@@ -24,16 +24,27 @@ def parse_budget(text: str) -> dict:
     return parse(text, "--budget")
 
 
-def load(args, kind: str):
-    """The spec of the command line (``--budget`` replacing the spec's budget), validated."""
-    from configs.sweep_spec import load_spec, parse_spec
+def respec(spec, kind: str, budget: str | None = None, seeds: int | None = None):
+    """``spec`` with ``budget`` (``--budget``'s text) as its budget and, a comparison, ``seeds`` (``--seeds``) as
+    its seeds 0..seeds-1; validated again. Unchanged when neither is given."""
+    from configs.sweep_spec import parse_spec
 
-    spec = load_spec(args.spec, kind)
-    if args.budget:
-        raw = spec.model_dump(mode="json")
-        raw["budget"] = parse_budget(args.budget)
-        spec = parse_spec(raw, kind)
-    return spec
+    if not (budget or seeds):
+        return spec
+    raw = spec.model_dump(mode="json")
+    if budget:
+        raw["budget"] = parse_budget(budget)
+    if seeds:
+        raw["seeds"] = list(range(seeds))
+    return parse_spec(raw, kind)
+
+
+def load(args, kind: str):
+    """The spec of the command line (``--budget`` replacing the spec's budget, ``--seeds`` a comparison's
+    seeds), validated."""
+    from configs.sweep_spec import load_spec
+
+    return respec(load_spec(args.spec, kind), kind, args.budget, getattr(args, "seeds", None))
 
 
 def stores_of(args):
@@ -93,8 +104,8 @@ def run_study(args, kind: str) -> int:
             return comparison_tables(stores, spec, summary)
 
     summary, done, files = launch(spec, stores, workers=args.workers, threads=args.threads, device=args.device,
-                                  report=report,
-                                  poll_seconds=args.progress_seconds, tabulate=tabulate)
+                                  report=report, poll_seconds=args.progress_seconds, tabulate=tabulate,
+                                  seeds_field=SEEDS_FIELD if getattr(args, "seeds", None) else None)
     if args.workers == 0 and not done:
         return 0  # launched for workers elsewhere
     if not summary.empty:
@@ -149,6 +160,12 @@ def add_study_parser(sub, command: str, kind: str, help: str, doc: str, spec_hel
                        epilog="shipped specs: " + ", ".join(list_specs()))
     p.add_argument("spec", help=spec_help)
     add_study_arguments(p)
+    if kind == "comparison":
+        from service.args import positive_int
+
+        p.add_argument(SEEDS_FIELD, type=positive_int(SEEDS_FIELD), metavar="N",
+                       help="replace the spec's seeds with 0..N-1; rerunning with a larger N trains only the new "
+                            "seeds' cells (a smaller N than the study holds is refused)")
     p.set_defaults(func=lambda args: run_study(args, kind))
 
 

@@ -6,7 +6,7 @@
 # "no pre-training" also starts the HJI time window at once (the window's first steps stay boundary-only, SSL's way).
 kind: comparison
 name: pr-ingredients
-description: PR's ingredients on and off (HJI terms, terminal pre-training, whole-domain residual starts, fitted targets, costate weight), Case 1 (a,a)
+description: PR's ingredients on and off (HJI terms, terminal pre-training, residual re-drawn starts and their domain, fitted targets, costate weight), Case 1 (a,a)
 game: intersection
 methods:
   - {label: PR, preset: intersection/pr-fast}
@@ -15,7 +15,7 @@ methods:
   - {label: PR-all-no-pretrain, preset: intersection/pr-pno-fast,
      overrides: {method.pretrain_steps: 0, method.normalisers.boundary_costate: null,
                  data.time_window: {start_step: 0, growth_steps: 6000}}}
-  - {label: PR-all-gt-starts, preset: intersection/pr-pno-fast, overrides: {method.start_domain: gt}}
+  - {label: PR-all-hj-starts, preset: intersection/pr-pno-fast, overrides: {method.start_domain: hj}}
   - {label: PR-all-uniform, preset: intersection/pr-pno-fast, overrides: {method.residual_resample: false}}
   - {label: PR-all-every-step, preset: intersection/pr-pno-fast, overrides: {method.target_refresh_steps: 1}}
   - {label: PR-all-costate-120, preset: intersection/pr-pno-fast, overrides: {method.normalisers.costate_rollout: 120}}

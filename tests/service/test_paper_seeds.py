@@ -56,3 +56,25 @@ def test_fewer_seeds_than_the_study_holds_is_refused_before_any_cell(tmp_path, c
     assert err.startswith("nashlab paper: error: --seeds: study 'paper-table4' already holds the cells of seeds "
                           "[0, 1, 2, 3, 4]") and "e.g. --seeds 5" in err and err.count("\n") == 1, err
     assert [p.name for p in workdir.iterdir()] == ["optuna"]  # no tracking store, no data, no report made
+
+
+def test_compare_takes_the_same_seeds_flag_and_sweep_has_none(tmp_path, capsys):
+    """``nashlab compare SPEC --seeds N``: the same flag and rule as ``paper`` (one name for the concept)."""
+    import argparse
+
+    from service.compare_cmd import add_parser as add_compare
+    from service.sweep_cmd import add_parser as add_sweep
+    from service.sweep_cmd import load
+
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers()
+    add_compare(sub)
+    add_sweep(sub)
+    spec = load(parser.parse_args(["compare", "compare-default", "--seeds", "2"]), "comparison")
+    assert spec.seeds == [0, 1] and len(spec.cells()) == 10
+    with pytest.raises(SystemExit):
+        parser.parse_args(["sweep", "hl-fast-tuning", "--seeds", "2"])  # a sweep's seeds are its search space
+    with pytest.raises(SystemExit) as stop:
+        main(["compare", "compare-default", "--seeds", "0", "--workdir", str(tmp_path / "work")])
+    assert stop.value.code == 2 and not (tmp_path / "work").exists()
+    assert "--seeds: '0' is not a positive whole number" in capsys.readouterr().err
