@@ -107,7 +107,38 @@ class _NoAdverts(logging.Filter):
         return "litlogger" not in record.getMessage()
 
 
+#: OpenBLAS's kernel family that every CPU with AVX2 and FMA runs ground truth with (see pin_openblas_kernels)
+OPENBLAS_KERNELS = "Haswell"
+
+
+def pin_openblas_kernels(environ=os.environ, cpu_flags: set[str] | None = None) -> str | None:
+    """Pin the kernel family of numpy's and scipy's OpenBLAS before either is loaded, so that ground truth (the
+    PMP solver's linear algebra) has the same last bits, hence the same content hash, on every x86-64 CPU with
+    AVX2 and FMA: OpenBLAS would pick SkylakeX kernels on AVX-512 CPUs and Zen ones on AMD's, whose sums round
+    differently from the Haswell ones (measured here: 1e-14 between kernel families). A CPU without AVX2 or FMA
+    cannot run these kernels and keeps OpenBLAS's own choice; ``OPENBLAS_CORETYPE`` set by the user wins.
+    Returns the kernel family pinned, or None."""
+    if "OPENBLAS_CORETYPE" in environ:
+        return None
+    flags = _cpu_flags() if cpu_flags is None else cpu_flags
+    if not {"avx2", "fma"} <= flags:
+        return None
+    environ["OPENBLAS_CORETYPE"] = OPENBLAS_KERNELS
+    return OPENBLAS_KERNELS
+
+
+def _cpu_flags() -> set[str]:
+    """The CPU's feature flags (Linux's /proc/cpuinfo; empty elsewhere)."""
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return set()
+    line = next((line for line in text.splitlines() if line.startswith("flags")), "")
+    return set(line.partition(":")[2].split())
+
+
 def main(argv: list[str] | None = None) -> int:
+    pin_openblas_kernels()  # first: parsing the arguments may load numpy
     argv = sys.argv[1:] if argv is None else list(argv)
     positional = [a for a in argv if not a.startswith("-")]
     known = {name.rsplit(".", 1)[1].removesuffix("_cmd") for name in COMMANDS}
