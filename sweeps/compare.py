@@ -88,6 +88,33 @@ def cell_config(spec: ComparisonSpec, cell: dict, datasets: dict[str, str], traj
     return config
 
 
+def _with(config, section: str, **fields):
+    """``config`` with ``fields`` of its ``section`` replaced (no validation: a timing probe, never a run)."""
+    return config.model_copy(update={section: getattr(config, section).model_copy(update=fields)})
+
+
+def phase_variants(config) -> list[tuple[object, float]]:
+    """What the step rate of ``config`` is timed on: ``(probe, weight)`` per phase whose steps cost differently,
+    the weight the phase's share of the run. Each probe is the config at a length the timing fits in, with its
+    HJI window open from step 0 (the boundary-only start is cheaper) and, for a method with phases, held in one
+    of them: HL's supervised and hybrid phases (the hybrid one carries twice the rows); PR's terminal
+    pre-training (no rollouts, every collocation point at t = T) and its rollout phase."""
+    probe = scale_to_steps(config, max(config.trainer.max_steps, 10 * CALIBRATION_STEPS))
+    if uses_collocation(config.method):
+        probe = _with(probe, "data", time_window=TimeWindow(start_step=0, growth_steps=1))
+    method, last = config.method, probe.trainer.max_steps - 1
+    if method.name == "hybrid":
+        share = method.supervised_steps / config.trainer.max_steps
+        return [(_with(probe, "method", supervised_steps=last), share),
+                (_with(probe, "method", supervised_steps=0), 1.0 - share)]
+    if method.name == "pontryagin" and method.pretrain_steps:
+        share = method.pretrain_steps / config.trainer.max_steps
+        pretraining = _with(_with(probe, "method", pretrain_steps=last), "data",
+                            time_window=TimeWindow(start_step=probe.trainer.max_steps, growth_steps=1))
+        return [(pretraining, share), (_with(probe, "method", pretrain_steps=0), 1.0 - share)]
+    return [(probe, 1.0)]
+
+
 def seconds_per_step(config, workdir: Path) -> tuple[float, float, float]:
     """Measured seconds per step of ``config`` on this machine (phase-weighted for hybrid), the fixed seconds
     of a run around its steps (building the learner and data, the final validation, checkpoint and export),
@@ -96,19 +123,8 @@ def seconds_per_step(config, workdir: Path) -> tuple[float, float, float]:
     from training.fit import fit
 
     started = time.perf_counter()
-    probe = scale_to_steps(config, max(config.trainer.max_steps, 10 * CALIBRATION_STEPS))
-    if uses_collocation(config.method):  # time the steps with the HJI term: the boundary-only start is cheaper
-        window = TimeWindow(start_step=0, growth_steps=1)
-        probe = probe.model_copy(update={"data": probe.data.model_copy(update={"time_window": window})})
-    variants = [(probe, 1.0)]
-    if config.method.name == "hybrid":  # the hybrid phase carries more rows than the supervised one
-        share = config.method.supervised_steps / config.trainer.max_steps
-        supervised = probe.model_copy(update={"method": probe.method.model_copy(
-            update={"supervised_steps": probe.trainer.max_steps - 1})})
-        hybrid = probe.model_copy(update={"method": probe.method.model_copy(update={"supervised_steps": 0})})
-        variants = [(supervised, share), (hybrid, 1.0 - share)]
     cost, fixed = 0.0, None
-    for variant, weight in variants:
+    for variant, weight in phase_variants(config):
         timer, pool = StepTimer(warmup=5), PoolTimer(at=CALIBRATION_STEPS + 5)
         t0 = time.perf_counter()
         fit(variant, workdir=workdir, tracking=None, stop_after_steps=CALIBRATION_STEPS + 5, progress=False,
