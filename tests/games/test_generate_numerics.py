@@ -21,6 +21,8 @@ from pathlib import Path
 
 import pytest
 
+from service.cli import _cpu_flags
+
 ROOT = Path(__file__).resolve().parents[2]
 ARGS = ["generate", "intersection", "--types", "a,na", "--n", "3", "--seed", "3", "--no-progress"]
 #: every variable the environments below set, unset in the baseline
@@ -42,14 +44,6 @@ def _content_hash(out: Path, environ: dict) -> str:
                           env={**env, **environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr[-2000:]
     return json.loads((out / "manifest.json").read_text())["content_hash"]
-
-
-def _cpu_flags() -> set[str]:
-    try:
-        text = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return set()
-    return set(next((line.split(":", 1)[1].split() for line in text.splitlines() if line.startswith("flags")), []))
 
 
 @pytest.fixture(scope="module")
