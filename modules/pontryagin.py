@@ -160,11 +160,9 @@ class PontryaginRollouts(ValueLearner):
         mask = self.problem.boundary_mask(points)
         terminal = {k: v[mask] for k, v in points.items()}
         evaluation = self.problem.evaluate(terminal)
-        costate, value = losses.terminal_condition(self.problem.game, terminal["x"])
-        scale = self.problem.output_scale
-        return {"loss_boundary": losses.loss_boundary(evaluation.value, scale * value,
-                                                      self.config.method.boundary_norm),
-                "loss_boundary_costate": losses.loss_costate(evaluation.costate, scale * costate)}
+        costate, _value = losses.terminal_condition(self.problem.game, terminal["x"])
+        return {"loss_boundary": self.boundary_term(terminal, evaluation.value),
+                "loss_boundary_costate": losses.loss_costate(evaluation.costate, self.problem.output_scale * costate)}
 
     def _targets(self, starts: torch.Tensor, step: int):
         """Rollouts from ``starts`` (after re-drawing) and their targets: ``(points, costate_target[R, 2, n],
