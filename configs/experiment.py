@@ -69,6 +69,8 @@ class NetworkConfig(Frozen):
     activation: Literal["tanh", "relu", "sine", "gelu"] = "tanh"
     #: SIREN frequency: the sine layers compute sin(omega_0 z)
     sine_omega_0: float = Field(default=30.0, gt=0)
+    #: a learnable slope per activated layer, sigma(n a z) with a = 1/n at the start; this is n (None: fixed slope)
+    slope_scale: float | None = Field(default=None, gt=0)
     #: the network predicts s*V (and s*costate); every control and every reported value divides by s
     output_scale: float = Field(default=1.0, gt=0)
     #: "swap": one scalar network, player 2's value is V(t, x_2, x_1) (the paper's way; right only for
@@ -136,6 +138,8 @@ class RolloutNormalisers(Frozen):
     boundary: Schedule | None = None
     #: the terminal costate ``dV(T)/dx = -dc/dx`` of the pre-training phase (``loss_boundary_costate``)
     boundary_costate: Schedule | None = None
+    #: with the costate head: the value gradient against the head's costate (``loss_costate_consistency``)
+    costate_consistency: Schedule | None = None
 
 
 class PontryaginMethod(Frozen):
@@ -165,6 +169,9 @@ class PontryaginMethod(Frozen):
     target_refresh_steps: int = Field(default=1, ge=1)
     #: steps [0, pretrain_steps): the terminal value and costate alone, on the collocation points at t = T
     pretrain_steps: int = Field(default=0, ge=0)
+    #: a separate costate network drives the rollouts and is fitted to the costate targets; the value's gradient
+    #: is fitted to it (normaliser ``costate_consistency``); closed-loop evaluation still acts on the value's gradient
+    costate_head: bool = False
 
     @property
     def hji(self) -> bool:
@@ -179,12 +186,19 @@ class PontryaginMethod(Frozen):
         if self.pretrain_steps and (given.boundary is None or given.boundary_costate is None):
             raise ValueError("method.pretrain_steps: the pre-training fits the terminal value and costate; set "
                              "method.normalisers.boundary and method.normalisers.boundary_costate")
-        unused = [term for term, on in (("boundary", given.hji is not None or self.pretrain_steps),
-                                        ("boundary_costate", self.pretrain_steps)) if getattr(given, term) is not None
-                  and not on]
+        if self.costate_head and given.costate_consistency is None:
+            raise ValueError("method.costate_head: the value's gradient is fitted to the head's costate; set "
+                             "method.normalisers.costate_consistency (e.g. 4)")
+        unused = [(term, what) for term, on, what in (
+            ("boundary", given.hji is not None or self.pretrain_steps, "the HJI terms' or the pre-training's "
+             "terminal value; turn those on"),
+            ("boundary_costate", self.pretrain_steps, "the pre-training's terminal costate; set "
+             "method.pretrain_steps"),
+            ("costate_consistency", self.costate_head, "the value gradient against the costate head; set "
+             "method.costate_head=true")) if getattr(given, term) is not None and not on]
         if unused:
-            raise ValueError(f"method.normalisers.{unused[0]}: no term uses it (it weighs the HJI terms' or the "
-                             f"pre-training's terminal value and costate); remove it or turn those on")
+            term, what = unused[0]
+            raise ValueError(f"method.normalisers.{term}: no term uses it (it weighs {what}) or remove it")
         if self.residual_resample and self.resample_share > 0:
             raise ValueError("method.residual_resample: re-drawing by HJI residual replaces re-drawing by loss; set "
                              "method.resample_share=0 or method.residual_resample=false")

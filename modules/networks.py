@@ -12,6 +12,12 @@ default ``U(-1/sqrt(fan_in), 1/sqrt(fan_in))``:
 * ``sine`` (SIREN): ``sin(omega_0 z)``; first layer ``U(-1/fan_in, 1/fan_in)``, every other layer (the
   output included) ``U(-sqrt(6/fan_in)/omega_0, sqrt(6/fan_in)/omega_0)``; ``omega_0 = 30`` by default.
 
+**Learnable slope** (``slope_scale`` = ``n`` given; Jagtap et al.'s layer-wise adaptive activation, which the
+Pontryagin Neural Operator uses): each activated layer computes ``sigma(n a z)`` with its own learnable scalar
+``a``, initialised to ``1 / n`` so that the network starts as the fixed-slope one (same initial function); the
+scale ``n`` makes the slope's effective learning rate ``n`` times the weights'. The slopes are parameters: the
+optimiser updates them and every checkpoint holds them.
+
 :class:`ValueNetwork` maps ``(time_to_go[N], x[N, n])`` to the *scaled* values ``s V_i`` of both players,
 ``[N, 2]`` (``s`` = ``output_scale``). Inside, each state component is mapped to ``[-1, 1]`` with the
 game's ``hj`` box, ``2 (q - lb) / (ub - lb) - 1``; time to go enters raw, as in the reference. Two ways to
@@ -73,6 +79,19 @@ def _siren(layers: list[nn.Linear], omega_0: float) -> None:
             layer.weight.uniform_(-bound, bound)
 
 
+class LearnableSlope(nn.Module):
+    """``activation(n a z)``: ``a`` a learnable scalar initialised to ``1 / n`` (so ``n a = 1`` at the start)."""
+
+    def __init__(self, activation: nn.Module, scale: float):
+        super().__init__()
+        self.activation = activation
+        self.scale = float(scale)
+        self.slope = nn.Parameter(torch.tensor(1.0 / self.scale))
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        return self.activation(self.scale * self.slope * z)
+
+
 @dataclass(frozen=True)
 class Activation:
     """An activation: its module (given ``omega_0``) and the weight initialisation it needs."""
@@ -90,17 +109,21 @@ ACTIVATIONS: dict[str, Activation] = {
 
 
 class MLP(nn.Module):
-    """``depth`` activated layers of ``width`` units, then a linear layer: ``[N, in] -> [N, out]``."""
+    """``depth`` activated layers of ``width`` units, then a linear layer: ``[N, in] -> [N, out]``; with
+    ``slope_scale`` each activation has a learnable slope (:class:`LearnableSlope`)."""
 
     def __init__(self, in_features: int, out_features: int, width: int = 64, depth: int = 4,
-                 activation: str = "tanh", omega_0: float = 30.0):
+                 activation: str = "tanh", omega_0: float = 30.0, slope_scale: float | None = None):
         super().__init__()
         if activation not in ACTIVATIONS:
             raise ValueError(f"network.activation: {activation!r} is unknown; choose one of {sorted(ACTIVATIONS)}")
         kind = ACTIVATIONS[activation]
         layers: list[nn.Module] = []
         for k in range(depth):
-            layers += [nn.Linear(in_features if k == 0 else width, width), kind.module(omega_0)]
+            module = kind.module(omega_0)
+            if slope_scale is not None:
+                module = LearnableSlope(module, slope_scale)
+            layers += [nn.Linear(in_features if k == 0 else width, width), module]
         layers.append(nn.Linear(width, out_features))
         self.layers = nn.Sequential(*layers)
         kind.initialise([m for m in self.layers if isinstance(m, nn.Linear)], omega_0)
@@ -114,7 +137,7 @@ class ValueNetwork(nn.Module):
 
     def __init__(self, lower: list[float], upper: list[float], player_dims: tuple[int, int], output_scale: float = 1.0,
                  players: str = "swap", width: int = 64, depth: int = 4, activation: str = "tanh",
-                 omega_0: float = 30.0):
+                 omega_0: float = 30.0, slope_scale: float | None = None):
         super().__init__()
         if players not in ("swap", "two_head"):
             raise ValueError(f"network.players: {players!r} is unknown; choose 'swap' or 'two_head'")
@@ -130,7 +153,7 @@ class ValueNetwork(nn.Module):
         self.register_buffer("physical_order", torch.argsort(self.ego_two_order))
         self.output_scale = float(output_scale)
         self.swap = players == "swap"
-        self.mlp = MLP(1 + n, 1 if self.swap else 2, width, depth, activation, omega_0)
+        self.mlp = MLP(1 + n, 1 if self.swap else 2, width, depth, activation, omega_0, slope_scale)
 
     def input_rows(self, time_to_go: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
         """Network input rows ``(tau, normalised state)``: ``[2N, 1 + n]`` (swap: player 1's rows then player
@@ -175,9 +198,40 @@ class ValueNetwork(nn.Module):
         return self.player_values(out, n_points), dvalue_dtau, costate
 
 
+class CostateNetwork(nn.Module):
+    """Both players' scaled costates predicted directly (not as a gradient): a :class:`ValueNetwork`'s input rows
+    ``[2N or N, 1 + n]`` -> ``s p[N, 2, n]`` (physical units, physical component order).
+
+    An MLP of its own on the same input rows as the value network (so the same normalisation and, with ``swap``,
+    the same player exchange: each row predicts its own player's costate, own block first, and player 2's is
+    put back into physical order); ``n`` outputs a row with ``swap``, ``2 n`` with two heads."""
+
+    def __init__(self, value_network: ValueNetwork, width: int = 64, depth: int = 4, activation: str = "tanh",
+                 omega_0: float = 30.0, slope_scale: float | None = None):
+        super().__init__()
+        n = int(value_network.lower.numel())
+        self.swap = value_network.swap
+        self.state_dim = n
+        self.register_buffer("physical_order", value_network.physical_order.clone())
+        self.mlp = MLP(1 + n, n if self.swap else 2 * n, width, depth, activation, omega_0, slope_scale)
+
+    def forward(self, rows: torch.Tensor) -> torch.Tensor:
+        out = self.mlp(rows)
+        if self.swap:
+            n_points = rows.shape[0] // 2
+            return torch.stack([out[:n_points], out[n_points:, self.physical_order]], dim=1)
+        return out.reshape(rows.shape[0], 2, self.state_dim)
+
+
+def build_costate_network(value_network: ValueNetwork, network_config) -> CostateNetwork:
+    """A :class:`CostateNetwork` beside ``value_network``, of the same width, depth and activation."""
+    return CostateNetwork(value_network, network_config.width, network_config.depth, network_config.activation,
+                          network_config.sine_omega_0, network_config.slope_scale)
+
+
 def build_value_network(game, network_config) -> ValueNetwork:
     """The value network of ``game`` (normalised from its ``hj`` box) as ``network_config`` describes."""
     box = game.domain("hj")
     return ValueNetwork(list(box.lower), list(box.upper), tuple(game.player_dims), network_config.output_scale,
                         network_config.players, network_config.width, network_config.depth,
-                        network_config.activation, network_config.sine_omega_0)
+                        network_config.activation, network_config.sine_omega_0, network_config.slope_scale)

@@ -49,9 +49,17 @@ has them all on; ``sweeps/specs/pr-ingredients.yaml`` turns each off in turn):
   and fitted for K gradient steps (policy iteration: evaluate the policy, then improve it); the targets are
   module buffers.
 
-Everything a step carries over to the next (pool, current starts, targets) is a buffer, so it is in every
-checkpoint and resume stays exact. Not here yet: a separate costate head, a learnable activation slope, and
-conditioning on game parameters (one model for every type pair).
+* **Costate head** (``method.costate_head``): a separate network predicts both players' costates
+  (:class:`modules.networks.CostateNetwork`, on the value network's input rows, the same width, depth and
+  activation). It drives the rollouts, and wherever a costate is fitted to a target (the rollout targets, the
+  terminal costate of the pre-training) the head is what is fitted; the value's gradient is fitted to the head
+  (``loss_costate_consistency``, the head detached, so the head learns from Pontryagin's targets alone). The
+  value network stays the product: closed-loop evaluation and the exported model act on its gradient.
+* **Learnable activation slope** is a network field (``network.slope_scale``, :mod:`modules.networks`).
+
+Everything a step carries over to the next (pool, current starts, targets) is a buffer and the head is a
+module, so they are in every checkpoint and resume stays exact. Not here yet: conditioning on game parameters
+(one model for every type pair).
 """
 
 from __future__ import annotations
@@ -61,6 +69,7 @@ import torch
 from games.integrate import masks, step
 from modules import losses
 from modules.base import ValueLearner
+from modules.networks import build_costate_network
 
 
 class PontryaginRollouts(ValueLearner):
@@ -68,6 +77,8 @@ class PontryaginRollouts(ValueLearner):
         super().__init__(config, game)
         method = self.config.method
         n, starts = self.problem.game.state_dim, method.rollout_starts
+        self.costate_network = (build_costate_network(self.problem.network, self.config.network)
+                                if method.costate_head else None)
         # buffers: saved in checkpoints, moved with the module
         if method.resample_share > 0:
             self.register_buffer("pool_starts", torch.zeros(method.resample_pool, n))
@@ -125,6 +136,19 @@ class PontryaginRollouts(ValueLearner):
         self.pool_starts[replaced] = starts[:fresh].to(self.pool_starts.dtype)
         self.pool_loss[replaced] = loss[:fresh].to(self.pool_loss.dtype)
 
+    def head_costate(self, points: dict) -> torch.Tensor:
+        """The costate head's scaled costates ``s p[N, 2, n]`` at ``points``."""
+        return self.costate_network(self.problem.network.input_rows(points["time_to_go"], points["x"]))
+
+    def costate_terms(self, points: dict, evaluation, target: torch.Tensor, term: str) -> dict:
+        """``term``: the costate error against ``target[N, 2, n]`` (scaled): the value gradient's, or with the head
+        the head's, and then ``loss_costate_consistency``, the value gradient against the (detached) head."""
+        if self.costate_network is None:
+            return {term: losses.loss_costate(evaluation.costate, target)}
+        predicted = self.head_costate(points)
+        return {term: losses.loss_costate(predicted, target),
+                "loss_costate_consistency": losses.loss_costate(evaluation.costate, predicted.detach())}
+
     @property
     def rollout_dt(self) -> float:
         return self.problem.horizon / self.config.method.rollout_steps
@@ -139,7 +163,11 @@ class PontryaginRollouts(ValueLearner):
         state_masks = masks(game, starts)
         for k in range(n_steps):
             points = {"time_to_go": time_to_go[k].expand(x.shape[0]), "x": x}
-            costate = self.problem.evaluate(points, create_graph=False).costate.detach() / scale
+            if self.costate_network is None:
+                costate = self.problem.evaluate(points, create_graph=False).costate.detach() / scale
+            else:
+                with torch.no_grad():
+                    costate = self.head_costate(points) / scale
             controls = [u.detach() for u in game.controls(costate)]
             x = step(game, x, controls, dt, masks_=state_masks).detach()
             held.append(controls)
@@ -162,7 +190,8 @@ class PontryaginRollouts(ValueLearner):
         evaluation = self.problem.evaluate(terminal)
         costate, _value = losses.terminal_condition(self.problem.game, terminal["x"])
         return {"loss_boundary": self.boundary_term(terminal, evaluation.value),
-                "loss_boundary_costate": losses.loss_costate(evaluation.costate, self.problem.output_scale * costate)}
+                **self.costate_terms(terminal, evaluation, self.problem.output_scale * costate,
+                                     "loss_boundary_costate")}
 
     def _targets(self, starts: torch.Tensor, step: int):
         """Rollouts from ``starts`` (after re-drawing) and their targets: ``(points, costate_target[R, 2, n],
@@ -202,13 +231,15 @@ class PontryaginRollouts(ValueLearner):
         """``loss_costate_rollout`` and ``loss_value_rollout`` over every sample of the step's rollouts."""
         points, costate_target, value_target, drawn = self._fitted(starts, step)
         evaluation = self.problem.evaluate(points)
+        terms = self.costate_terms(points, evaluation, costate_target, "loss_costate_rollout")
         if self.config.method.resample_share > 0 and self.training and drawn is not None:
             weights, (drawn_starts, chosen) = self.config.method.normalisers, drawn
             n = drawn_starts.shape[0]
-            per_start = (losses.loss_costate(evaluation.costate.detach(), costate_target, per=n)
+            with torch.no_grad():
+                fitted = evaluation.costate if self.costate_network is None else self.head_costate(points)
+            per_start = (losses.loss_costate(fitted.detach(), costate_target, per=n)
                          / weights.costate_rollout.value_at(step)
                          + losses.loss_value(evaluation.value.detach(), value_target, per=n)
                          / weights.value_rollout.value_at(step))
             self._update_pool(drawn_starts, per_start, chosen)
-        return {"loss_costate_rollout": losses.loss_costate(evaluation.costate, costate_target),
-                "loss_value_rollout": losses.loss_value(evaluation.value, value_target)}
+        return {**terms, "loss_value_rollout": losses.loss_value(evaluation.value, value_target)}

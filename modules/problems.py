@@ -99,7 +99,7 @@ class ToyProblem(nn.Module):
         self.register_buffer("lower", torch.tensor(float(lower)))
         self.register_buffer("span", torch.tensor(float(upper - lower)))
         self.network = MLP(1, 1, network_config.width, network_config.depth, network_config.activation,
-                           network_config.sine_omega_0)
+                           network_config.sine_omega_0, network_config.slope_scale)
         self.output_scale = network_config.output_scale
 
     @property

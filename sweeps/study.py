@@ -148,18 +148,27 @@ def spec_record(spec) -> dict:
 
 
 def _check_same_spec(name: str, recorded: dict, wanted: dict, seeds_field: str | None) -> None:
-    """Refuse ``wanted`` for the study ``name`` that records ``recorded``, unless they are the same spec or, with
-    ``seeds_field`` (the flag that chose the seeds, named in the refusal), the same comparison with more seeds."""
+    """Refuse ``wanted`` for the study ``name`` that records ``recorded``, unless they are the same spec or the same
+    comparison grown: more methods (every recorded one kept unchanged) and, with ``seeds_field`` (the flag that
+    chose the seeds, named in the refusal), more seeds. A comparison's cell is its slot (method|types|seed), so
+    the cells it holds stay valid and only the new ones run."""
     if recorded == wanted:
         return
     differ = sorted(k for k in set(recorded) | set(wanted) if recorded.get(k) != wanted.get(k))
-    if seeds_field and differ == ["seeds"] and wanted.get("kind") == "comparison":
-        had = recorded["seeds"]
-        if set(had) <= set(wanted["seeds"]):
-            return
-        raise ValueError(f"{seeds_field}: study {name!r} already holds the cells of seeds {had}; give them all "
-                         f"(e.g. {seeds_field} {max(had) + 1}: more seeds add cells, fewer would leave finished ones "
-                         f"out), or rename the spec to start a new study")
+    growable = {"methods"} | ({"seeds"} if seeds_field else set())
+    if wanted.get("kind") == "comparison" and set(differ) <= growable:
+        if "seeds" in differ and not set(recorded["seeds"]) <= set(wanted["seeds"]):
+            had = recorded["seeds"]
+            raise ValueError(f"{seeds_field}: study {name!r} already holds the cells of seeds {had}; give them all "
+                             f"(e.g. {seeds_field} {max(had) + 1}: more seeds add cells, fewer would leave finished "
+                             f"ones out), or rename the spec to start a new study")
+        if "methods" in differ:
+            dropped = [m["label"] for m in recorded["methods"] if m not in wanted["methods"]]
+            if dropped:
+                raise ValueError(f"methods: study {name!r} already holds the cells of {', '.join(dropped)}, which "
+                                 f"this spec drops or changes; keep every method as it was (methods may only be "
+                                 f"added), or rename the spec to start a new study")
+        return
     raise ValueError(f"spec: study {name!r} already exists with another spec (differs in: "
                      f"{', '.join(differ)}); rename the spec to start a new study")
 
@@ -175,9 +184,10 @@ def check_study(spec: SweepSpec | ComparisonSpec, storage, seeds_field: str | No
 def open_study(spec: SweepSpec | ComparisonSpec, storage, seeds_field: str | None = None) -> optuna.Study:
     """Create the spec's study or load the existing one of that name (refused if its spec differs).
 
-    With ``seeds_field`` a comparison may come back with more seeds (``nashlab paper --seeds N``): its study
-    records the new spec and gains the new seeds' cells, the cells it has keep their trials (a cell is its slot,
-    method|types|seed, whatever the other seeds); fewer seeds are refused naming ``seeds_field``."""
+    A comparison may come back with more methods (the spec edited, every earlier method unchanged) and, with
+    ``seeds_field``, more seeds (``nashlab paper --seeds N``): its study records the new spec and gains the new
+    cells, the cells it has keep their trials (a cell is its slot, method|types|seed, whatever the others);
+    dropped or changed methods and fewer seeds are refused."""
     directions = [o.direction for o in spec.objectives] if isinstance(spec, SweepSpec) else ["minimize"]
     study = optuna.create_study(storage=storage, study_name=spec.name, load_if_exists=True,
                                 directions=directions, sampler=_sampler(spec), pruner=_pruner(spec))

@@ -1,8 +1,10 @@
 # The ablation of Pontryagin rollouts' further ingredients (issue: PR at the hybrid method's level): PR as it was
 # (intersection/pr-fast), PR with every ingredient of the Pontryagin Neural Operator on (intersection/pr-pno-fast),
-# and pr-pno-fast with each ingredient turned off in turn, Case 1 (a,a), three seeds, at the default comparison's
-# equal wall-clock budget (450 s a cell; PR pays no ground truth), tested on the same 600 X_GT and 500 X_XP
-# starts. 8 methods x 3 seeds = 24 cells: about 3 hours with one worker here, 1.5 with two; rerunning resumes.
+# pr-pno-fast with each ingredient turned off in turn, and with the two that it leaves off (a separate costate head,
+# learnable activation slopes) turned on, Case 1 (a,a), three seeds, at the default comparison's equal wall-clock
+# budget (450 s a cell; PR pays no ground truth), tested on the same 600 X_GT and 500 X_XP starts.
+# 10 methods x 3 seeds = 30 cells: about 3.8 hours with one worker here, 1.9 with two; rerunning resumes (methods
+# added at the end train only their own cells).
 # "no pre-training" also starts the HJI time window at once (the window's first steps stay boundary-only, SSL's way).
 kind: comparison
 name: pr-ingredients
@@ -19,6 +21,9 @@ methods:
   - {label: PR-all-uniform, preset: intersection/pr-pno-fast, overrides: {method.residual_resample: false}}
   - {label: PR-all-every-step, preset: intersection/pr-pno-fast, overrides: {method.target_refresh_steps: 1}}
   - {label: PR-all-costate-120, preset: intersection/pr-pno-fast, overrides: {method.normalisers.costate_rollout: 120}}
+  - {label: PR-all+head, preset: intersection/pr-pno-fast,
+     overrides: {method.costate_head: true, method.normalisers.costate_consistency: 4}}
+  - {label: PR-all+slope, preset: intersection/pr-pno-fast, overrides: {network.slope_scale: 10}}
 types: ["a,a"]
 seeds: [0, 1, 2]
 budget: {seconds: 450}

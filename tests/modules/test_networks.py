@@ -11,7 +11,7 @@ from configs.experiment import NetworkConfig
 from games.intersection import Intersection
 from games.narrow_road import NarrowRoad
 from modules.export import interchange_model, load_value_model
-from modules.networks import MLP, ValueNetwork, build_value_network
+from modules.networks import MLP, CostateNetwork, LearnableSlope, ValueNetwork, build_value_network
 from modules.problems import GameProblem
 
 
@@ -102,6 +102,51 @@ def test_exported_torchscript_equals_the_module_on_random_states(tmp_path, playe
         expected = problem.network(game.horizon - t, x) / 0.1  # time since the start in, physical values out
         assert torch.allclose(model(t, x), expected, atol=1e-5, rtol=1e-5)
     assert model(t[:1], x[:1]).shape == (1, 2)
+
+
+@pytest.mark.parametrize("activation", ["tanh", "sine"])
+def test_a_learnable_slope_starts_as_the_fixed_one_and_learns(activation):
+    box = Intersection().domain("hj")
+    torch.manual_seed(3)
+    fixed = ValueNetwork(list(box.lower), list(box.upper), (2, 2), activation=activation, width=16, depth=3)
+    torch.manual_seed(3)
+    learnable = ValueNetwork(list(box.lower), list(box.upper), (2, 2), activation=activation, width=16, depth=3,
+                             slope_scale=10.0)
+    slopes = [m.slope for m in learnable.modules() if isinstance(m, LearnableSlope)]
+    assert len(slopes) == 3 and all(float(a.detach()) == pytest.approx(0.1) for a in slopes)  # one per layer, n a = 1
+    assert {f"mlp.layers.{2 * k + 1}.slope" for k in range(3)} <= set(learnable.state_dict())  # in checkpoints
+    x = torch.tensor(Intersection().sample("hj", 64, __import__("numpy").random.default_rng(0)), dtype=torch.float32)
+    tau = torch.rand(64) * 3
+    assert torch.allclose(learnable(tau, x), fixed(tau, x), atol=1e-6)  # the same function at the start
+    optimiser = torch.optim.Adam(learnable.parameters(), lr=1e-2)
+    learnable(tau, x).square().sum().backward()
+    assert all(a.grad is not None and float(a.grad.abs()) > 0 for a in slopes)
+    optimiser.step()
+    assert all(float(a.detach()) != pytest.approx(0.1, abs=1e-4) for a in slopes)
+    assert not torch.allclose(learnable(tau, x), fixed(tau, x), atol=1e-4)
+    problem = GameProblem(Intersection(), NetworkConfig(slope_scale=10.0, width=16, depth=2))
+    scripted = interchange_model(problem)  # the exported model carries its slopes
+    with torch.no_grad():
+        assert torch.allclose(scripted(3.0 - tau, x), problem.network(tau, x), atol=1e-5)
+
+
+@pytest.mark.parametrize("players", ["swap", "two_head"])
+def test_the_costate_head_gives_each_player_its_costate_in_physical_order(players):
+    game = Intersection()
+    torch.manual_seed(0)
+    network = build_value_network(game, NetworkConfig(players=players, width=16, depth=2))
+    head = CostateNetwork(network, width=16, depth=2)
+    x = torch.tensor(game.sample("hj", 32, __import__("numpy").random.default_rng(1)), dtype=torch.float32)
+    tau = torch.rand(32) * 3
+    costate = head(network.input_rows(tau, x))
+    assert costate.shape == (32, 2, 4)
+    if players == "swap":
+        # player 2 at (x1, x2) is player 1 at (x2, x1), its components put back in physical order
+        swapped = head(network.input_rows(tau, x[:, [2, 3, 0, 1]]))
+        assert torch.allclose(costate[:, 1], swapped[:, 0][:, [2, 3, 0, 1]], atol=1e-6)
+        assert not torch.allclose(costate[:, 1], swapped[:, 0], atol=1e-3)  # the reordering is not vacuous
+    else:
+        assert not torch.allclose(costate[:, 0], costate[:, 1], atol=1e-3)
 
 
 def test_load_value_model_refuses_other_files(tmp_path):

@@ -236,6 +236,54 @@ def test_config_refuses_residual_and_loss_re_drawing_together_and_half_of_the_hj
         _lq_config(normalisers={"value_rollout": 1, "costate_rollout": 1, "boundary_costate": 1})
     with pytest.raises(ValueError, match="method.pretrain_steps"):
         _lq_config(pretrain_steps=2)
+    with pytest.raises(ValueError, match="method.costate_head: .*costate_consistency"):
+        _lq_config(costate_head=True)
+    with pytest.raises(ValueError, match="method.normalisers.costate_consistency: no term uses it"):
+        _lq_config(normalisers={"value_rollout": 1, "costate_rollout": 1, "costate_consistency": 1})
+
+
+HEAD = {"costate_head": True, "normalisers": {"value_rollout": 1, "costate_rollout": 1, "costate_consistency": 1}}
+
+
+def test_the_costate_head_drives_the_rollouts_and_the_value_gradient_is_fitted_to_it():
+    torch.manual_seed(0)
+    learner = build_learner(_lq_config(**HEAD, rollout_steps=10)).double()
+    starts = torch.tensor(np.random.default_rng(5).uniform(-1, 1, size=(16, 2)))
+    before = learner.rollout(starts)[0]
+    with torch.no_grad():  # the value network's gradient no longer steers: the trajectories do not move
+        for parameter in learner.problem.network.parameters():
+            parameter.mul_(3.0)
+    assert torch.equal(learner.rollout(starts)[0], before)
+    with torch.no_grad():
+        for parameter in learner.costate_network.parameters():
+            parameter.mul_(3.0)
+    assert not torch.allclose(learner.rollout(starts)[0], before)
+    terms = learner.loss_terms({"starts": starts}, 0)
+    assert set(terms) == {"loss_costate_rollout", "loss_costate_consistency", "loss_value_rollout"}
+    value_params = list(learner.problem.network.parameters())
+    head_params = list(learner.costate_network.parameters())
+    # the head learns from the Pontryagin targets only, the value's gradient from the head only
+    grads = torch.autograd.grad(terms["loss_costate_rollout"], value_params + head_params, allow_unused=True)
+    assert all(g is None for g in grads[:len(value_params)]) and any(g is not None for g in grads[len(value_params):])
+    grads = torch.autograd.grad(terms["loss_costate_consistency"], value_params + head_params, allow_unused=True)
+    assert any(g is not None for g in grads[:len(value_params)]) and all(g is None for g in grads[len(value_params):])
+
+
+def test_with_the_costate_head_its_terms_vanish_at_the_closed_form_costate_and_not_at_a_perturbed_one():
+    config = _lq_config(**HEAD)
+    starts = torch.tensor(np.random.default_rng(2).uniform(-1, 1, size=(16, 2)), dtype=torch.float64)
+    terms = {}
+    for gain in (1.0, 1.3):
+        learner = build_learner(config).double()
+        game = learner.problem.game
+        learner.problem.evaluate = _closed_form_evaluate(game, 1.0)
+
+        def head(points, gain=gain, game=game):
+            return gain * game.costate(game.horizon - points["time_to_go"], points["x"])
+        learner.head_costate = head  # the head a closed form too (it drives the rollouts)
+        terms[gain] = {k: float(v) for k, v in learner.loss_terms({"starts": starts}, 0).items()}
+    assert terms[1.3]["loss_costate_rollout"] > 20 * terms[1.0]["loss_costate_rollout"], terms
+    assert terms[1.0]["loss_costate_consistency"] < 1e-12 < 1e-3 < terms[1.3]["loss_costate_consistency"], terms
 
 
 def test_fitted_targets_are_drawn_every_k_steps_and_a_copy_from_the_state_goes_on_with_the_same_ones():

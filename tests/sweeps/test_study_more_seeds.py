@@ -1,5 +1,6 @@
-"""A comparison's study resumed with more seeds (``nashlab paper --seeds N``): the finished cells keep their trials,
-only the new seeds' cells are enqueued; fewer seeds, or any other change, are refused. No training."""
+"""A comparison's study resumed with more seeds (``nashlab paper --seeds N``) or more methods: the finished cells
+keep their trials, only the new cells are enqueued; fewer seeds, a dropped or changed method, or any other change
+are refused. No training."""
 
 from __future__ import annotations
 
@@ -45,3 +46,25 @@ def test_fewer_seeds_or_another_change_are_refused(tmp_path):
         with pytest.raises(ValueError, match=r"^spec: .*differs in: seeds"):  # without the flag, as before
             check(_with_seeds([0, 1, 2, 3, 4]), storage)
     assert st.open_study(_with_seeds([0, 1, 2, 3]), storage).user_attrs["spec"]["seeds"] == [0, 1, 2, 3]
+
+
+def test_more_methods_resume_the_study_and_enqueue_only_the_new_methods_cells(tmp_path):
+    storage = st.open_storage(st.default_storage(tmp_path))
+    raw = load_spec("paper-table4").model_dump(mode="json")
+    first = parse_spec({**raw, "methods": raw["methods"][:3]})
+    study = st.open_study(first, storage)
+    assert st.enqueue_cells(study, first.cells()) == 3 * len(first.seeds)
+    for _ in range(3 * len(first.seeds)):
+        study.tell(study.ask(), 0.0)
+    grown_spec = parse_spec(raw)  # the spec edited: two methods added at the end, the first three unchanged
+    grown = st.open_study(grown_spec, storage)
+    assert [m["label"] for m in grown.user_attrs["spec"]["methods"]] == [m["label"] for m in raw["methods"]]
+    assert st.enqueue_cells(grown, grown_spec.cells()) == 2 * len(first.seeds)
+    new = {m["label"] for m in raw["methods"][3:]}
+    waiting = [t.user_attrs["slot"] for t in grown.get_trials() if t.state == optuna.trial.TrialState.WAITING]
+    assert sorted(waiting) == sorted(c["slot"] for c in grown_spec.cells() if c["method"] in new)
+    # a method dropped or changed would orphan finished cells: refused, naming it
+    changed = [dict(raw["methods"][0], overrides={"trainer.max_steps": 7}), *raw["methods"][1:]]
+    for methods, label in ((raw["methods"][1:], raw["methods"][0]["label"]), (changed, raw["methods"][0]["label"])):
+        with pytest.raises(ValueError, match=rf"^methods: study 'paper-table4' already holds the cells of {label}"):
+            st.check_study(parse_spec({**raw, "methods": methods}), storage)

@@ -27,6 +27,13 @@ from training.fit import fit
                                   "method.target_refresh_steps=3", "data.collocation_points=64",
                                   "data.terminal_points=8", "data.time_window={start_step: 2, growth_steps: 4}",
                                   "optimiser.learning_rate={kind: cosine, start: 1e-3, end: 1e-4, steps: 10}"]),
+    # and with the costate head and learnable slopes (parameters of their own, in the optimiser's state)
+    ("intersection/pr-pno-fast", ["method.rollout_starts=8", "method.rollout_steps=5", "method.pretrain_steps=2",
+                                  "method.target_refresh_steps=3", "data.collocation_points=64",
+                                  "data.terminal_points=8", "data.time_window={start_step: 2, growth_steps: 4}",
+                                  "method.costate_head=true", "method.normalisers.costate_consistency=4",
+                                  "network.slope_scale=10",
+                                  "optimiser.learning_rate={kind: cosine, start: 1e-3, end: 1e-4, steps: 10}"]),
     ("narrow_road/vh-reference", ["data.time_window={start_step: 1, growth_steps: 3}",
                                   "method.hardening_gamma={kind: geometric, start: 0.01, end: 5, n_values: 5, "
                                   "steps_per_value: 2}"]),
