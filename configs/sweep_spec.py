@@ -12,8 +12,10 @@ Search-space keys are config paths (``network.activation``, ``optimiser.learning
 ``method.normalisers.hji``, ``data.collocation_points``) or the derived hardening keys
 ``hardening.levels``, ``hardening.gamma_start``, ``hardening.gamma_end``, ``hardening.spacing`` (linear or
 geometric), which rebuild ``method.hardening_gamma`` so that the levels share the steps of the base
-schedule, and ``preset``, a choice of base presets (the trial's preset replaces ``base``). A parameter
-with ``when: {path: value}`` is sampled only when that other parameter took that value
+schedule, ``hybrid.supervised_share`` (HL's phase split: ``method.supervised_steps`` and
+``data.time_window.start_step`` both at that share of ``trainer.max_steps``), and ``preset``, a choice of
+base presets (the trial's preset replaces ``base``). A parameter with ``when: {path: value}`` is sampled
+only when that other parameter took that value
 (``network.sine_omega_0`` only for ``network.activation: sine``).
 
 Preset names (``base``, the ``preset`` choices and ``preset_overrides`` keys of a sweep, each method's
@@ -40,6 +42,9 @@ from configs.schedules import Frozen
 
 METRICS = ("value_mae", "value_median_ae", "control_mae", "avoidable_collision_rate", "collision_rate")
 HARDENING_KEYS = ("hardening.levels", "hardening.gamma_start", "hardening.gamma_end", "hardening.spacing")
+#: a derived key: HL's phase split, the share of the schedule's steps that are SL only (moves the phase boundary
+#: ``method.supervised_steps`` and the HJI time window's start together)
+PHASE_KEY = "hybrid.supervised_share"
 #: a search-space key that picks the trial's base preset (Table II puts SL and SSL beside HL)
 PRESET_KEY = "preset"
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,79}$")
@@ -172,6 +177,19 @@ class _Spec(Frozen):
         return self
 
 
+class GroundTruthRule(Frozen):
+    """How many trajectories a supervised method buys out of a wall-clock budget.
+
+    A method that consumes ground truth pays the recorded solver seconds of the trajectories it trains on
+    (whether they are generated now or reused). It takes the largest ``n <= data.n`` whose cost is at most
+    ``max_share`` of the budget; the rest of the budget trains.
+    """
+
+    max_share: float = Field(default=0.5, gt=0, lt=1)
+    #: fewest trajectories worth training on; a budget that cannot pay for them is refused
+    min_trajectories: int = Field(default=20, gt=0)
+
+
 # ------------------------------------------------------------------------------------ sweep
 class SweepSpec(_Spec):
     """An Optuna study over a base preset: every trial one training (an MLflow child run)."""
@@ -193,6 +211,16 @@ class SweepSpec(_Spec):
     objectives: list[Objective] = Field(min_length=1, max_length=2)
     trials: int = Field(gt=0, le=10_000)
     budget: Budget
+    #: train each trial's configuration once per seed (``trainer.seed``) and score it on all of them; None: once,
+    #: at the base preset's own seed. Where the outcome is bimodal by seed, a configuration is only as good as
+    #: its worst seed
+    seeds: list[int] | None = Field(default=None, min_length=1)
+    #: how the seeds' scores make the trial's: "worst" (per objective, the largest of a minimised metric, the
+    #: smallest of a maximised one) or "mean"
+    seed_aggregate: Literal["worst", "mean"] = "worst"
+    #: with a seconds budget, what a method that trains on ground truth (SL, HL) may buy of ``data``: it pays the
+    #: recorded solver seconds of the trajectories it uses, as a comparison's cells do
+    ground_truth: GroundTruthRule = GroundTruthRule()
 
     @field_validator("base")
     @classmethod
@@ -230,6 +258,11 @@ class SweepSpec(_Spec):
                                  f"search_space.{conditional[0]}.when or use another sampler")
         if self.pruner.name != "none" and len(self.objectives) > 1:
             raise ValueError("pruner.name: Optuna cannot prune multi-objective studies; use none")
+        if self.seeds is not None and len(set(self.seeds)) != len(self.seeds):
+            raise ValueError(f"seeds: must be unique, got {self.seeds}")
+        if self.seeds is not None and len(self.seeds) > 1 and self.pruner.name != "none":
+            raise ValueError("pruner.name: a trial of several seeds is judged on all of them, not pruned on the "
+                             "first one's curve; use none or one seed")
         sets = {"data": self.data} if self.data is not None else {}
         sets["validation"] = self.validation
         _check_disjoint(sets)
@@ -241,19 +274,6 @@ class SweepSpec(_Spec):
 
 
 # ------------------------------------------------------------------------------------ comparison
-class GroundTruthRule(Frozen):
-    """How many trajectories a supervised method buys out of a wall-clock budget.
-
-    A method that consumes ground truth pays the recorded solver seconds of the trajectories it trains on
-    (whether they are generated now or reused). It takes the largest ``n <= data.n`` whose cost is at most
-    ``max_share`` of the budget; the rest of the budget trains.
-    """
-
-    max_share: float = Field(default=0.5, gt=0, lt=1)
-    #: fewest trajectories worth training on; a budget that cannot pay for them is refused
-    min_trajectories: int = Field(default=20, gt=0)
-
-
 class MethodEntry(Frozen):
     label: str = Field(max_length=20)
     #: the method's preset; each type configuration of the spec's ``types`` runs it at those types, with that

@@ -95,8 +95,48 @@ def _log_plain_metrics(tracking_uri: str, run_id: str, results: dict[str, dict])
         MlflowClient(tracking_uri=tracking_uri).log_batch(run_id, metrics=metrics)
 
 
+def _aggregate(spec: SweepSpec, per_seed: list[dict[str, dict]]) -> dict[str, dict]:
+    """The validation metrics of several seeds' runs as one: each metric per ``spec.seed_aggregate``, "worst"
+    by the direction of the objective that names it (every metric is an error or a rate: lower is better)."""
+    directions = {o.metric: o.direction for o in spec.objectives}
+    out = {}
+    for key in per_seed[0]["validation"]:
+        values = [float(r["validation"][key]) for r in per_seed if isinstance(r["validation"].get(key), (int, float))]
+        if len(values) != len(per_seed):
+            continue
+        if spec.seed_aggregate == "mean":
+            out[key] = sum(values) / len(values)
+        else:
+            out[key] = min(values) if directions.get(key) == "maximize" else max(values)
+    return {"validation": out}
+
+
+def _sweep_plan(trial, spec: SweepSpec, ctx: TrialContext):
+    """A sweep trial's sampled config spent on the budget, ground truth charged as a comparison's cells are."""
+    from configs.experiment import uses_supervised
+    from sweeps.compare import afford, spend
+    from sweeps.data import trajectory_seconds
+    from sweeps.space import suggest, trial_config
+
+    values = suggest(trial, spec)
+    data = {"dataset": ctx.datasets.get("data"), "validation_dataset": ctx.datasets["validation"]}
+    config = trial_config(spec, values, None, **data)
+    charged, n = 0.0, None
+    if spec.budget.seconds is not None and uses_supervised(config.method) and data["dataset"]:
+        n, charged = afford(trajectory_seconds(Path(data["dataset"])), spec.budget.seconds, spec.ground_truth)
+        config = trial_config(spec, values, None, **data, max_trajectories=n)
+    return spend(config, spec.budget, ctx.workdir, charged, n)
+
+
+def _with_seed(config, seed: int | None):
+    if seed is None:
+        return config
+    return config.model_copy(update={"trainer": config.trainer.model_copy(update={"seed": seed})})
+
+
 def run_trial(trial: optuna.Trial, spec: SweepSpec | ComparisonSpec, ctx: TrialContext):
-    """The Optuna objective of every nashlab trial."""
+    """The Optuna objective of every nashlab trial: a comparison cell, or a sweep trial's one training per seed
+    (``spec.seeds``; each an MLflow child run, one schedule for all, the budget measured once)."""
     from sweeps.evaluate import evaluate_run
     from training.fit import Tracking, fit
 
@@ -104,40 +144,49 @@ def run_trial(trial: optuna.Trial, spec: SweepSpec | ComparisonSpec, ctx: TrialC
     cell = trial.user_attrs.get("cell")
     tags = {"mlflow.parentRunId": ctx.parent_run_id, "nashlab.study": spec.name, "nashlab.trial": str(trial.number)}
     callbacks = []
+    seeds: list[int | None] = [None]
     if isinstance(spec, ComparisonSpec):
         from sweeps.compare import plan_cell
 
         if cell is None:
             raise _surplus(trial, "every cell of the comparison is taken")
         plan = plan_cell(spec, cell, ctx.datasets, ctx.workdir)
-        config, params, max_time = plan.config, plan.params, plan.max_time
         tags["nashlab.cell"] = cell["slot"]
-        run_name = f"{cell['method']}-{cell['types'] or 'all'}-s{cell['seed']}"  # nested under the study's run
+        run_names = [f"{cell['method']}-{cell['types'] or 'all'}-s{cell['seed']}"]  # nested under the study's run
     else:
-        from sweeps.compare import spend
         from sweeps.pruning import OptunaPruning
-        from sweeps.space import suggest, trial_config
 
         if not _sweep_has_room(trial, spec):
             raise _surplus(trial, f"the sweep's {spec.trials} trials are taken")
-        values = suggest(trial, spec)
-        config = trial_config(spec, values, None, dataset=ctx.datasets.get("data"),
-                              validation_dataset=ctx.datasets["validation"])
-        plan = spend(config, spec.budget, ctx.workdir)
-        config, params, max_time = plan.config, plan.params, plan.max_time
-        run_name = f"trial-{trial.number}"
-        if spec.pruner.name != "none":
+        plan = _sweep_plan(trial, spec, ctx)
+        seeds = list(spec.seeds or [None])
+        run_names = [f"trial-{trial.number}" + ("" if seed is None else f"-s{seed}") for seed in seeds]
+        if spec.pruner.name != "none":  # one seed only (the spec refuses a pruner with several)
             callbacks.append(OptunaPruning(trial, spec.pruner.metric, spec.pruner.warmup_reports))
-    tracking = Tracking(uri=ctx.tracking_uri, experiment=ctx.experiment, run_name=run_name, tags=tags, params=params,
-                        on_run=lambda run_id: _record(trial, "mlflow_run_id", run_id, ctx))
-    result = fit(config, ctx.workdir, tracking=tracking, max_time=max_time, progress=False, callbacks=callbacks)
-    results = {}
-    for label, path, test in _tests_of(spec, cell, ctx.datasets):
-        results[label] = evaluate_run(result.run_id, Path(path), label=label, tracking_uri=ctx.tracking_uri,
-                                      workdir=ctx.workdir, device=ctx.device, collision_free=test.collision_free,
-                                      limit=test.limit)
-    _log_plain_metrics(ctx.tracking_uri, result.run_id, results)
+    per_seed, run_ids, steps = [], [], []
+    for seed, run_name in zip(seeds, run_names):
+        params = plan.params if seed is None else {**plan.params, "sweep.seed": str(seed)}
+        tracking = Tracking(uri=ctx.tracking_uri, experiment=ctx.experiment, run_name=run_name, tags=tags,
+                            params=params, on_run=lambda run_id: _record(trial, "mlflow_run_id", run_id, ctx)
+                            if not run_ids else None)
+        result = fit(_with_seed(plan.config, seed), ctx.workdir, tracking=tracking, max_time=plan.max_time,
+                     progress=False, callbacks=callbacks)
+        results = {}
+        for label, path, test in _tests_of(spec, cell, ctx.datasets):
+            results[label] = evaluate_run(result.run_id, Path(path), label=label, tracking_uri=ctx.tracking_uri,
+                                          workdir=ctx.workdir, device=ctx.device, collision_free=test.collision_free,
+                                          limit=test.limit)
+        _log_plain_metrics(ctx.tracking_uri, result.run_id, results)
+        per_seed.append(results)
+        run_ids.append(result.run_id)
+        steps.append(result.steps)
+    if len(seeds) > 1:
+        _record(trial, "seed_results", {str(seed): r["validation"] for seed, r in zip(seeds, per_seed)}, ctx)
+        _record(trial, "mlflow_run_ids", run_ids, ctx)
+        results = _aggregate(spec, per_seed)
+    else:
+        results = per_seed[0]
     _record(trial, "results", results, ctx)
-    _record(trial, "steps", result.steps, ctx)
+    _record(trial, "steps", steps[0], ctx)
     values = _objectives(spec, results)
     return values[0] if len(values) == 1 else tuple(values)

@@ -216,10 +216,22 @@ def launch(spec, stores: Stores, *, workers: int = 1, threads: int | None = None
                f"{', '.join(map(str, failed_workers))}); see their messages above; rerun this command to resume")
     summary = trials_summary(study)
     done = remaining(study, spec) == 0 and not failed_workers
-    runs = [r for r in summary.get("mlflow_run_id", pd.Series(dtype=str)).dropna().tolist()]
+    runs = summary_runs(summary)
     files = list(tabulate(summary)) if tabulate is not None else []
     finish_parent_run(stores.tracking_uri, parent, study, summary, runs, done, extra=files)
     return summary, done, files
+
+
+def summary_runs(summary: pd.DataFrame) -> list[str]:
+    """Every MLflow run of a summary's trials (each seed's run of a several-seed sweep trial)."""
+    runs = []
+    for _, row in summary.iterrows():
+        several = row.get("mlflow_run_ids")
+        if isinstance(several, str) and several:
+            runs += several.split()
+        elif isinstance(row.get("mlflow_run_id"), str):
+            runs.append(row["mlflow_run_id"])
+    return runs
 
 
 def _has_work(study: optuna.Study, spec) -> bool:
@@ -269,5 +281,7 @@ def trials_summary(study: optuna.Study) -> pd.DataFrame:
         if trial.datetime_complete and trial.datetime_start:
             row["seconds"] = round((trial.datetime_complete - trial.datetime_start).total_seconds(), 1)
         row["mlflow_run_id"] = trial.user_attrs.get("mlflow_run_id")
+        if trial.user_attrs.get("mlflow_run_ids"):  # a sweep trial of several seeds: every seed's run, first first
+            row["mlflow_run_ids"] = " ".join(trial.user_attrs["mlflow_run_ids"])
         rows.append(row)
     return pd.DataFrame(rows)

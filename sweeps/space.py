@@ -3,9 +3,10 @@
 :func:`suggest` samples the spec's parameters (a parameter with ``when`` only where its condition holds);
 :func:`trial_config` turns the sampled values into ``--set`` overrides of the base preset (picked by
 ``preset`` when the space has that key), rebuilds the hardening schedule from the derived ``hardening.*``
-keys, sets the data, and rescales every schedule to the trial's step budget. :func:`check_space` validates
-the space against the base preset before any trial starts, so that a typo in a path or a range the config
-refuses is an error naming ``search_space.<key>``, not a failed trial.
+keys and HL's phase split from ``hybrid.supervised_share``, sets the data, and rescales every schedule to
+the trial's step budget. :func:`check_space` validates the space against the base preset before any trial
+starts, so that a typo in a path or a range the config refuses is an error naming ``search_space.<key>``,
+not a failed trial.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from typing import Any
 
 from configs.budget import scale_to_steps
 from configs.loader import apply_overrides, read_preset, validate
-from configs.sweep_spec import HARDENING_KEYS, PRESET_KEY, Choice, FloatRange, SweepSpec
+from configs.sweep_spec import HARDENING_KEYS, PHASE_KEY, PRESET_KEY, Choice, FloatRange, SweepSpec
 
 
 def active(spec: SweepSpec, values: dict[str, Any], key: str) -> bool:
@@ -77,15 +78,30 @@ def _hardening(raw: dict, values: dict[str, Any]) -> dict | None:
             "steps_per_value": span // levels, "start_step": int(base.get("start_step", 0))}
 
 
+def _phase_split(raw: dict, share: float) -> None:
+    """HL's phase boundary and the time window's start, both moved to ``share`` of the schedule's steps."""
+    method, data = raw.get("method") or {}, raw.get("data") or {}
+    if method.get("name") != "hybrid":
+        raise ValueError(f"search_space.{PHASE_KEY}: the base preset is not a hybrid (HL) preset; it has no phase "
+                         f"split")
+    if not 0 < share < 1:
+        raise ValueError(f"search_space.{PHASE_KEY}: {share} is not a share of the steps; use a value in (0, 1)")
+    boundary = round(share * int(raw["trainer"]["max_steps"]))
+    method["supervised_steps"] = boundary
+    data["time_window"] = {**(data.get("time_window") or {}), "start_step": boundary}
+
+
 def overrides_for(values: dict[str, Any]) -> list[str]:
     """``key=value`` overrides for the config paths among ``values`` (JSON values are valid YAML)."""
     return [f"{key}={json.dumps(value)}" for key, value in values.items()
-            if key not in HARDENING_KEYS and key != PRESET_KEY]
+            if key not in HARDENING_KEYS and key not in (PRESET_KEY, PHASE_KEY)]
 
 
 def trial_raw(spec: SweepSpec, values: dict[str, Any], *, seed: int | None = None,
-              dataset: str | None = None, validation_dataset: str | None = None) -> dict:
-    """The raw config mapping of a trial, before validation."""
+              dataset: str | None = None, validation_dataset: str | None = None,
+              max_trajectories: int | None = None) -> dict:
+    """The raw config mapping of a trial, before validation (``max_trajectories``: what its budget bought of
+    ``dataset``)."""
     base = values.get(PRESET_KEY, spec.base)
     raw = read_preset(base, spec.types)
     raw.setdefault("name", base)
@@ -97,10 +113,14 @@ def trial_raw(spec: SweepSpec, values: dict[str, Any], *, seed: int | None = Non
         overrides.append(f"data.dataset={json.dumps(dataset)}")
     if validation_dataset is not None:
         overrides.append(f"data.validation_dataset={json.dumps(validation_dataset)}")
+    if max_trajectories is not None:
+        overrides.append(f"data.max_trajectories={max_trajectories}")
     raw = apply_overrides(raw, overrides)
     hardening = _hardening(raw, values)
     if hardening is not None:
         raw["method"]["hardening_gamma"] = hardening
+    if PHASE_KEY in values:
+        _phase_split(raw, float(values[PHASE_KEY]))
     return raw
 
 

@@ -147,12 +147,25 @@ def spec_record(spec) -> dict:
     return json.loads(spec.model_dump_json())
 
 
+def _current_form(recorded: dict) -> dict:
+    """A recorded spec as the current models write it (fields added since, with their defaults, filled in)."""
+    from configs.sweep_spec import parse_spec
+
+    try:
+        return spec_record(parse_spec(recorded))
+    except ValueError:  # no longer valid: compared as recorded, so the refusal names what differs
+        return recorded
+
+
 def _check_same_spec(name: str, recorded: dict, wanted: dict, seeds_field: str | None) -> None:
     """Refuse ``wanted`` for the study ``name`` that records ``recorded``, unless they are the same spec or the same
     comparison grown: more methods (every recorded one kept unchanged) and, with ``seeds_field`` (the flag that
     chose the seeds, named in the refusal), more seeds. A comparison's cell is its slot (method|types|seed), so
     the cells it holds stay valid and only the new ones run."""
     if recorded == wanted:
+        return
+    recorded = _current_form(recorded)
+    if recorded == wanted:  # recorded before a field with a default was added
         return
     differ = sorted(k for k in set(recorded) | set(wanted) if recorded.get(k) != wanted.get(k))
     growable = {"methods"} | ({"seeds"} if seeds_field else set())

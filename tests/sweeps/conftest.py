@@ -48,6 +48,8 @@ def shrink(name: str, *, steps: int = 60, trials: int = 2, seeds=None, budget=No
         if raw.get("data"):
             raw["data"]["n"] = 6
         raw["validation"].update(n=4, dt=0.1)
+        if seeds is not None and raw.get("seeds"):  # a several-seed sweep at test size
+            raw["seeds"] = seeds
     else:
         for method in raw["methods"]:
             method["overrides"] = {**method.get("overrides", {}), **tiny_overrides(method["preset"])}

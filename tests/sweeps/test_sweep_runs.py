@@ -175,6 +175,40 @@ def test_the_same_comparison_on_postgresql_gives_the_same_cells(stores, postgres
     assert sorted(complete) == sorted(c["slot"] for c in spec.cells())
 
 
+@pytest.mark.slow
+def test_a_sweep_trial_of_several_seeds_trains_each_pays_for_its_ground_truth_and_scores_the_worst(stores):
+    """hl-time-to-quality at test size: one trial, two seeds, a wall-clock budget that charges HL's trajectories."""
+    from sweeps.compare import afford
+    from sweeps.data import trajectory_seconds
+
+    raw = shrink("hl-time-to-quality", trials=1, seeds=[0, 1], budget={"seconds": 25}).model_dump(mode="json")
+    raw["search_space"] = {"network.width": {"kind": "choice", "values": [16]}}  # one cheap configuration
+    raw["ground_truth"]["min_trajectories"] = 2
+    spec = parse_spec(raw)
+    summary, done, _ = launch(spec, stores, workers=1, poll_seconds=1)
+    assert done, summary.to_string()
+    study = optuna.load_study(study_name=spec.name, storage=st.open_storage(stores.storage_url))
+    (trial,) = [t for t in study.get_trials() if t.state == optuna.trial.TrialState.COMPLETE]
+    per_seed = trial.user_attrs["seed_results"]
+    assert set(per_seed) == {"0", "1"}
+    assert trial.value == max(r["avoidable_collision_rate"] for r in per_seed.values())  # the worst seed
+    assert trial.user_attrs["results"]["validation"]["value_mae"] == max(r["value_mae"] for r in per_seed.values())
+    client = MlflowClient(tracking_uri=stores.tracking_uri)
+    runs = [client.get_run(r) for r in trial.user_attrs["mlflow_run_ids"]]
+    assert trial.user_attrs["mlflow_run_id"] == runs[0].info.run_id
+    assert [r.data.params["trainer.seed"] for r in runs] == ["0", "1"]
+    assert [r.data.params["sweep.seed"] for r in runs] == ["0", "1"]
+    pool = next((stores.workdir / "data").glob("*-gt-s0-*"))  # the training pool (seed 0), not the validation set
+    n, cost = afford(trajectory_seconds(pool), 25, spec.ground_truth)
+    for run in runs:  # both seeds bought the same trajectories out of the same budget, and trained as long
+        assert float(run.data.params["budget.ground_truth_seconds"]) == pytest.approx(cost, abs=0.01)
+        assert int(run.data.params["budget.trajectories"]) == n == int(run.data.params["data.max_trajectories"])
+        assert run.data.params["budget.steps"] == runs[0].data.params["budget.steps"]
+    parent = study.user_attrs["mlflow_parent_run_id"]
+    assert {r.info.run_id for r in _children(stores, parent)} == {r.info.run_id for r in runs}
+    assert summary.loc[0, "mlflow_run_ids"].split() == [r.info.run_id for r in runs]
+
+
 def test_a_reused_dataset_is_charged_its_recorded_cost(stores):
     """The wall-clock budget charges SL and HL the solver seconds the data recorded, generated now or reused."""
     from sweeps.compare import afford, plan_cell

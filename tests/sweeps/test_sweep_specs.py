@@ -89,6 +89,10 @@ def _sweep(**changes) -> dict:
     ({"budget": {"steps": 0}}, "budget"),
     ({"pruner": {"name": "threshold"}}, "pruner"),
     ({"trials": 7}, "trials: the grid has 6 points"),
+    ({"seeds": [0, 0]}, "seeds"),
+    ({"seeds": []}, "seeds"),
+    ({"seeds": [0, 1], "pruner": {"name": "median"}}, "pruner.name: a trial of several seeds"),
+    ({"seed_aggregate": "best"}, "seed_aggregate"),
 ])
 def test_bad_sweep_specs_are_refused_naming_the_field(change, field):
     with pytest.raises(ValueError) as err:
@@ -101,6 +105,36 @@ def test_a_search_space_the_preset_refuses_is_named_before_any_trial():
                              trials=2))
     with pytest.raises(ValueError, match=r"^search_space\.network\.activaton"):
         check_space(spec)
+
+
+def test_the_phase_split_key_moves_hl_s_boundary_and_window_start_together():
+    raw = load_spec("hl-time-to-quality").model_dump(mode="json")
+    spec = parse_spec(raw)
+    config = trial_config(spec, {"hybrid.supervised_share": 0.5}, None)
+    assert config.method.supervised_steps == config.data.time_window.start_step == config.trainer.max_steps // 2
+    assert config.data.time_window.growth_steps == load_config("intersection/hl-fast").data.time_window.growth_steps
+    rescaled = trial_config(spec, {"hybrid.supervised_share": 0.5}, 1200)  # a budget keeps the split
+    assert rescaled.method.supervised_steps == rescaled.data.time_window.start_step == 600
+    vh = parse_spec({**load_spec("vh-time-to-quality").model_dump(mode="json"),
+                     "search_space": {"hybrid.supervised_share": {"kind": "choice", "values": [0.5]}}})
+    with pytest.raises(ValueError, match=r"^search_space\.hybrid\.supervised_share: .*not a hybrid"):
+        check_space(vh)
+    wide = parse_spec({**raw, "search_space": {"hybrid.supervised_share": {"kind": "float", "low": 0.5,
+                                                                           "high": 1.0}}})
+    with pytest.raises(ValueError, match=r"^search_space\.hybrid\.supervised_share"):
+        check_space(wide)
+
+
+def test_a_study_recorded_before_a_spec_field_was_added_is_still_the_same_spec(tmp_path):
+    spec = load_spec("hl-fast-tuning")
+    storage = st.open_storage(st.default_storage(tmp_path))
+    study = st.open_study(spec, storage)
+    old = {k: v for k, v in st.spec_record(spec).items() if k not in ("seeds", "seed_aggregate", "ground_truth")}
+    study.set_user_attr("spec", old)  # as a study of an earlier nashlab recorded it
+    st.check_study(spec, storage)
+    st.open_study(spec, storage)
+    with pytest.raises(ValueError, match=r"^spec: .*differs in: seeds"):
+        st.check_study(parse_spec({**spec.model_dump(mode="json"), "seeds": [0]}), storage)
 
 
 def test_yaml_python_tags_are_refused():

@@ -1,0 +1,34 @@
+# Time to quality for HL (the hybrid method): which settings reach the fewest avoidable collisions inside the
+# default comparison's budget, 450 s of wall-clock with the ground truth charged (HL buys its trajectories out
+# of the budget, as in `nashlab compare compare-default`). Each trial trains its configuration on three seeds
+# and is scored on its worst one: a configuration that collides on one seed in three is not a good one.
+# Scored on 200 X_GT starts of seed 3000, disjoint from the training pool (seed 0) and from the comparisons'
+# test sets (seeds 1000 and 2000), so tuning here does not tune on the tests.
+# Cost: a trial is three 450 s trainings plus their evaluations, about 25 minutes with one worker; 20 trials
+# about 4 hours with two workers (`nashlab sweep hl-time-to-quality --workers 2`); rerunning resumes.
+kind: sweep
+name: hl-time-to-quality
+description: HL settings that reach quality inside 450 s with ground truth charged, worst of three seeds, Case 1 (a,a)
+base: intersection/hl-fast
+types: a,a
+data: {n: 1000, domain: gt, seed: 0}
+validation: {n: 200, domain: gt, seed: 3000, dt: 0.02}
+search_space:
+  preset: {kind: choice, values: [intersection/hl-fast, intersection/hl-adaptive-fast]}  # residual-adaptive collocation
+  hybrid.supervised_share: {kind: choice, values: [0.5, 0.625, 0.75]}
+  data.time_window.growth_steps: {kind: choice, values: [5000, 15000, 25000]}
+  data.supervised_batch: {kind: choice, values: [256, 512, 1024, 2048]}
+  data.collocation_points: {kind: choice, values: [256, 512, 1024, 2048]}
+  optimiser.learning_rate.start: {kind: choice, values: [3.0e-3, 1.0e-3, 3.0e-4]}
+  network.width: {kind: choice, values: [32, 64, 128]}
+  network.depth: {kind: int, low: 2, high: 5}
+  network.activation: {kind: choice, values: [tanh, gelu]}
+sampler: {name: tpe, seed: 0}
+pruner: {name: none}
+objectives:
+  - {metric: avoidable_collision_rate}
+trials: 20
+budget: {seconds: 450}
+ground_truth: {max_share: 0.5, min_trajectories: 50}
+seeds: [0, 1, 2]
+seed_aggregate: worst
