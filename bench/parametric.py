@@ -1,9 +1,9 @@
 """Benchmark: one parametric model against one model per type configuration (Case 1, Pontryagin rollouts).
 
-    python bench/parametric.py --workdir DIR [--steps 12000] [--n 600] [--parallel 2]
+    python bench/parametric.py --workdir DIR [--preset pr-pno-fast] [--steps 12000] [--n 600] [--parallel 2]
 
-Trains ``intersection_types/pr-fast`` once (the player types in the state, drawn anywhere in [1, 5]) and
-``intersection/pr-fast`` once at each fixed type pair (``--types a,a`` ... ``--types na,na``: the same network,
+Trains ``intersection_types/PRESET`` once (the player types in the state, drawn anywhere in [1, 5]) and
+``intersection/PRESET`` once at each fixed type pair (``--types a,a`` ... ``--types na,na``: the same network,
 normalisers and schedule at fixed types), every one with ``nashlab train --steps STEPS`` (the schedule
 rescaled, never cut), ``--parallel`` at a time, one torch thread each. Then it evaluates the parametric model
 on an X_GT test set of each fixed type pair (``intersection_types`` domain ``gt-T1-T2``) and each
@@ -13,7 +13,7 @@ the ratio parametric / per-configuration (the target: at most 1.5), with the tra
 
 Resumable: rerun the same command. Test sets resume like ``nashlab generate``; a finished training or
 evaluation is recorded in ``DIR/bench-parametric/*.json`` (written to a ``.partial`` file and renamed) and never
-redone; a training that was killed starts again. Results: ``DIR/bench-parametric/results.json`` and a
+redone; a training that was killed starts again. Results: ``DIR/bench-parametric/results-PRESET.json`` and a
 Markdown table on stdout.
 """
 
@@ -30,12 +30,17 @@ from pathlib import Path
 from cli_steps import CLI, run_step, write_json
 
 PAIRS = ("a-a", "a-na", "na-a", "na-na")
-PARAMETRIC = "intersection_types/pr-fast"
+#: the PR presets that exist for both intersection and intersection_types
+PRESETS = ("pr-pno-fast", "pr-fast")
 
 
-def per_config(pair: str) -> str:
+def parametric(preset: str) -> str:
+    return f"intersection_types/{preset}"
+
+
+def per_config(preset: str, pair: str) -> str:
     """The per-configuration model of ``pair`` (``a-na``) as ``nashlab train`` arguments."""
-    return f"intersection/pr-fast --types {pair.replace('-', ',')}"
+    return f"intersection/{preset} --types {pair.replace('-', ',')}"
 
 
 
@@ -89,6 +94,8 @@ def _cell(m: dict) -> str:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--workdir", required=True, help="work directory (its own MLflow store); rerun to resume")
+    p.add_argument("--preset", choices=PRESETS, default=PRESETS[0],
+                   help="the PR preset of both kinds of model (default pr-pno-fast, PR with the PNO ingredients)")
     p.add_argument("--steps", type=int, default=12000, help="training steps of every model (default 12000)")
     p.add_argument("--n", type=int, default=600, help="X_GT test starts per type pair (default 600)")
     p.add_argument("--parallel", type=int, default=2, help="trainings at a time (default 2: one per core)")
@@ -100,19 +107,22 @@ def main(argv=None) -> int:
     env.pop("MLFLOW_TRACKING_URI", None)
 
     tests = test_sets(work, args.n, env, logs)
-    models = [PARAMETRIC] + [per_config(pair) for pair in PAIRS]
+    one = parametric(args.preset)
+    models = [one] + [per_config(args.preset, pair) for pair in PAIRS]
     with ThreadPoolExecutor(max_workers=max(1, args.parallel)) as pool:
         trained = dict(zip(models, pool.map(lambda model: train(model, args.steps, env, logs), models)))
     rows = []
     for pair in PAIRS:
-        single = trained[per_config(pair)]
-        m_par = evaluate(trained[PARAMETRIC]["run_id"], tests["intersection_types", pair], f"parametric-{pair}", env,
+        single = trained[per_config(args.preset, pair)]
+        tag = "" if args.preset == "pr-fast" else f"{args.preset}-"  # pr-fast's records keep their first names
+        m_par = evaluate(trained[one]["run_id"], tests["intersection_types", pair], f"parametric-{tag}{pair}", env,
                          logs)
-        m_one = evaluate(single["run_id"], tests["intersection", pair], f"per-config-{pair}", env, logs)
+        m_one = evaluate(single["run_id"], tests["intersection", pair], f"per-config-{tag}{pair}", env, logs)
         base = m_one["avoidable_collision_rate"]
         ratio = m_par["avoidable_collision_rate"] / base if base else float("nan")
         rows.append({"pair": pair, "parametric": m_par, "per_config": m_one, "ratio": ratio})
-    write_json(logs / "results.json", {"steps": args.steps, "n": args.n, "trained": trained, "rows": rows})
+    write_json(logs / f"results-{args.preset}.json",
+               {"preset": args.preset, "steps": args.steps, "n": args.n, "trained": trained, "rows": rows})
 
     total = sum(t["train_seconds"] for t in trained.values())
     print("| types | parametric (one model): avoidable [95% Wilson] | value MAE | per-configuration model | "
@@ -120,8 +130,9 @@ def main(argv=None) -> int:
     for r in rows:
         print(f"| ({r['pair'].replace('-', ',')}) | {_cell(r['parametric'])} | {r['parametric']['value_mae']:.2f} | "
               f"{_cell(r['per_config'])} | {r['per_config']['value_mae']:.2f} | {r['ratio']:.2f} |")
-    print(f"training wall-clock: parametric {trained[PARAMETRIC]['train_seconds']:.0f} s (one training); "
-          f"per-configuration {total - trained[PARAMETRIC]['train_seconds']:.0f} s (four); {args.steps} steps each")
+    print(f"training wall-clock: parametric {trained[one]['train_seconds']:.0f} s (one training); "
+          f"per-configuration {total - trained[one]['train_seconds']:.0f} s (four); {args.steps} steps each, "
+          f"preset {args.preset}")
     return 0
 
 
