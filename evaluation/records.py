@@ -38,6 +38,9 @@ class Record:
     run_name: str | None = None
     #: the test set's key in the run's metric names and artifact paths (default: the label)
     test_key: str | None = None
+    #: the label of the comparison method whose cell the run is (tag ``nashlab.cell``, ``LABEL|types|seed``);
+    #: None outside comparisons
+    cell: str | None = None
 
     def __post_init__(self):
         self.test_key = self.test_key or self.label
@@ -93,7 +96,8 @@ def records_from_runs(runs) -> list[Record]:
                               method=ident.method_label if ident else None,
                               activation=_activation(ident.activation) if ident else None,
                               boundary_norm=ident.boundary_norm.upper() if ident and ident.boundary_norm else None,
-                              seed=str(ident.seed) if ident else None, metrics=metrics, run_name=run.info.run_name))
+                              seed=str(ident.seed) if ident else None, metrics=metrics, run_name=run.info.run_name,
+                              cell=tags.get("nashlab.cell", "").split("|")[0] or None))
     return out
 
 

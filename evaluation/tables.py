@@ -260,8 +260,24 @@ def _rate_columns(prefix: str, rate: Rate | None) -> dict:
             f"{prefix}_lo": rate.lo, f"{prefix}_hi": rate.hi}
 
 
+def _split_by_cell(groups: dict[tuple, list[Record]]) -> dict[tuple, list[Record]]:
+    """Groups whose runs are cells of more than one comparison method (an ablation's variants of one method, which
+    the run identity cannot tell apart) split into one group per method, named by the comparison's label."""
+    out: dict[tuple, list[Record]] = {}
+    for key, group in groups.items():
+        cells = {r.cell for r in group}
+        if len(cells) < 2 or None in cells:
+            out[key] = group
+            continue
+        for r in group:
+            out.setdefault((*key[:-1], r.cell), []).append(r)
+    return out
+
+
 def table1(records: list[Record], game: str | None = None) -> Table | None:
-    """Table I of the games that fill it; with ``game``, that game's own table ``table_<game>``, same layout."""
+    """Table I of the games that fill it; with ``game``, that game's own table ``table_<game>``, same layout. A row
+    is a method as the runs' identity names it (``HL (L2)``, ``SSL-adaptive``), or, where that one name holds the
+    cells of several methods of a comparison, each of them under the comparison's label."""
     rows = [r for r in records if _of(r, "table1", game) and r.activation in (None, "tanh")
             and "avoidable_collisions" in r.metrics]  # test sets with ground truth only
     if not rows:
@@ -269,6 +285,7 @@ def table1(records: list[Record], game: str | None = None) -> Table | None:
     groups: dict[tuple, list[Record]] = {}
     for r in rows:
         groups.setdefault((r.label, _types_group(r.types_key), method_label(r)), []).append(r)
+    groups = _split_by_cell(groups)
     label_order = lambda lab: ({"gt": 0, "xp": 1}.get(lab, 2), lab)  # noqa: E731
     type_order = lambda t: (TYPE_ORDER.index(t) if t in TYPE_ORDER else 9, t)  # noqa: E731
     keys = sorted(groups, key=lambda k: (label_order(k[0]), type_order(k[1]), method_key(k[2])))

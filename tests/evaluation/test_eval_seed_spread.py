@@ -104,3 +104,21 @@ def test_the_report_of_logged_runs_shows_the_per_seed_ranges(tracking_uri, tmp_p
     assert "| Self-supervised (per-run min-max) | 0.17-0.83% |" in (out / "table2.md").read_text()
     assert "| per-run Col.% (min-max, X_GT) | 0.17-1.67% |" in (out / "table4.md").read_text()
     assert "per-run" in (out / "report.md").read_text()
+
+
+def test_table1_gives_each_comparison_method_its_row_where_the_run_identity_names_them_alike():
+    """An ablation's variants of one method (pr-ingredients: PR with one ingredient off in turn) share the run
+    identity's name; their cells carry the comparison's labels, and Table I keeps them apart."""
+    from dataclasses import replace
+
+    from evaluation.tables import table1
+
+    runs = [replace(_case1("PR", s, n), run_id=f"{cell}-{s}", cell=cell)
+            for cell, counts in (("PR", (6, 12)), ("PR-all", (1, 2))) for s, n in zip((0, 1), counts)]
+    shown = table1(runs).display.set_index("Method")
+    assert list(shown.index) == ["PR", "PR-all"]
+    assert shown.loc["PR", "Col.% (avoidable) [95% CI]"].startswith("1.50% [")  # 18 of 1200
+    assert shown.loc["PR-all", "Col.% (avoidable) [95% CI]"].startswith("0.25% [")  # 3 of 1200
+    # one comparison method per name (the default comparison): rows as the identity names them, cells or not
+    alike = [replace(_case1("HL", 0, 3, norm="L2"), cell="HL"), replace(_case1("SL", 0, 2), cell="SL")]
+    assert sorted(table1(alike).display["Method"]) == ["HL (L2)", "SL"]
