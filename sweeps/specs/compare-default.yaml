@@ -1,5 +1,6 @@
 # The default equal-budget comparison (Table I, Case 1 (a,a)): the paper's SL, SSL, HL and VH and a fifth
-# method, Pontryagin rollouts (PR, intersection/pr-fast, no ground truth), three seeds, each cell 450 s of
+# method, Pontryagin rollouts (PR, intersection/pr-pno-fast: with the Pontryagin Neural Operator's ingredients,
+# no ground truth; intersection/pr-fast until 2026-12-24), three seeds, each cell 450 s of
 # wall-clock that includes the ground truth it trains on (SL and HL pay the recorded solver seconds of their
 # trajectories; SSL, VH and PR pay nothing). 15 cells; with --workers 2 about an hour here.
 kind: comparison
@@ -11,7 +12,7 @@ methods:
   - {label: SSL, preset: intersection/ssl-fast}
   - {label: HL, preset: intersection/hl-fast}
   - {label: VH, preset: intersection/vh-fast}
-  - {label: PR, preset: intersection/pr-fast}
+  - {label: PR, preset: intersection/pr-pno-fast}
 types: ["a,a"]
 seeds: [0, 1, 2]
 budget: {seconds: 450}

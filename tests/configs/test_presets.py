@@ -41,7 +41,10 @@ ADDED_LATER = {"trainer.reproducible": False,
                # Pontryagin rollouts' further ingredients (modules/pontryagin.py), off
                "method.normalisers.hji": None, "method.normalisers.boundary": None,
                "method.normalisers.boundary_costate": None, "method.boundary_norm": "l1",
-               "method.residual_resample": False, "method.target_refresh_steps": 1, "method.pretrain_steps": 0}
+               "method.residual_resample": False, "method.target_refresh_steps": 1, "method.pretrain_steps": 0,
+               "method.costate_head": False, "method.normalisers.costate_consistency": None,
+               # learnable activation slopes (modules/networks.py), off
+               "network.slope_scale": None}
 
 
 def _differences(got: dict, want: dict, prefix: str = "") -> list[str]:
@@ -89,7 +92,8 @@ def _new_spelling(name: str) -> tuple[str, str]:
 def test_the_type_pair_copies_are_gone_and_nothing_else():
     assert len(RETIRED) == 27
     # the 32 that stayed, plus the presets added since (each a method, not a type pair's copy)
-    assert set(list_presets()) - set(LEGACY_CONFIGS) == {"intersection/pr-pno-fast"}
+    assert set(list_presets()) - set(LEGACY_CONFIGS) == {"intersection/pr-pno-fast", "narrow_road/pr-pno-fast",
+                                                         "intersection_types/pr-pno-fast"}
     assert {_new_spelling(name)[1] for name in RETIRED} == {"a,na", "na,a", "na,na"}
     assert all(_new_spelling(name)[0] in LEGACY_CONFIGS for name in RETIRED)
 
