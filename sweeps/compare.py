@@ -67,6 +67,14 @@ def afford(seconds: list[float], budget_seconds: float, rule: GroundTruthRule) -
     return n, float(cumulative[n - 1])
 
 
+def ground_truth_charge(config, budget, rule: GroundTruthRule, pool: str | None) -> tuple[int | None, float]:
+    """``(n, seconds)``: the trajectories of ``pool`` that ``config``'s method buys under a seconds ``budget`` and
+    what they cost (:func:`afford`); ``(None, 0.0)`` for a method without ground truth or another budget."""
+    if budget.seconds is None or not uses_supervised(config.method) or not pool:
+        return None, 0.0
+    return afford(trajectory_seconds(Path(pool)), budget.seconds, rule)
+
+
 def cell_config(spec: ComparisonSpec, cell: dict, datasets: dict[str, str], trajectories: int | None = None):
     """The cell's config before budgeting: the method's preset at the cell's type configuration (its types,
     output scale and normalisers), the method's overrides, seed and data."""
@@ -175,10 +183,8 @@ def spend(config, budget, workdir: Path, charged: float = 0.0, trajectories: int
 def plan_cell(spec: ComparisonSpec, cell: dict, datasets: dict[str, str], workdir: Path) -> CellPlan:
     """How the cell spends the budget (see the module docstring)."""
     config = cell_config(spec, cell, datasets)
-    charged, n = 0.0, None
-    if spec.budget.seconds is not None and uses_supervised(config.method):
-        pool = datasets[f"data/{cell['types'] or '-'}"]
-        n, charged = afford(trajectory_seconds(Path(pool)), spec.budget.seconds, spec.ground_truth)
+    n, charged = ground_truth_charge(config, spec.budget, spec.ground_truth, datasets[f"data/{cell['types'] or '-'}"])
+    if n is not None:
         config = cell_config(spec, cell, datasets, trajectories=n)
     plan = spend(config, spec.budget, workdir, charged, n)
     params = {**plan.params, "budget.cell": cell["slot"]}

@@ -113,17 +113,14 @@ def _aggregate(spec: SweepSpec, per_seed: list[dict[str, dict]]) -> dict[str, di
 
 def _sweep_plan(trial, spec: SweepSpec, ctx: TrialContext):
     """A sweep trial's sampled config spent on the budget, ground truth charged as a comparison's cells are."""
-    from configs.experiment import uses_supervised
-    from sweeps.compare import afford, spend
-    from sweeps.data import trajectory_seconds
+    from sweeps.compare import ground_truth_charge, spend
     from sweeps.space import suggest, trial_config
 
     values = suggest(trial, spec)
     data = {"dataset": ctx.datasets.get("data"), "validation_dataset": ctx.datasets["validation"]}
     config = trial_config(spec, values, None, **data)
-    charged, n = 0.0, None
-    if spec.budget.seconds is not None and uses_supervised(config.method) and data["dataset"]:
-        n, charged = afford(trajectory_seconds(Path(data["dataset"])), spec.budget.seconds, spec.ground_truth)
+    n, charged = ground_truth_charge(config, spec.budget, spec.ground_truth, data["dataset"])
+    if n is not None:
         config = trial_config(spec, values, None, **data, max_trajectories=n)
     return spend(config, spec.budget, ctx.workdir, charged, n)
 
