@@ -9,10 +9,11 @@ Budget modes (``budget`` of a :class:`~configs.sweep_spec.ComparisonSpec`):
   methods without ground truth (SSL, VH) pay nothing. The rest, less the few seconds spent measuring the
   step rate and the fixed cost of a run around its steps (building it, the final validation, checkpoint,
   export and MLflow logging), trains: the trainer measures its own seconds per step on this machine (each
-  phase of a hybrid run separately), schedules ``SAFETY`` of the steps that fit, rescales every schedule
-  of the preset to them, and caps the run at the remaining seconds (a cap that cuts the schedule is tagged
-  on the run, ``nashlab.stopped_early``). With residual-adaptive collocation (``data.adaptive``) the rate
-  adds one pool rebuild, timed separately, per ``refresh_steps`` steps of the collocation phase.
+  phase of a hybrid run separately, a contended measurement taken again), schedules ``SAFETY`` of the steps
+  that fit, rescales every schedule of the preset to them, and caps the run at the remaining seconds (a cap
+  that cuts the schedule is tagged on the run, ``nashlab.stopped_early``). With residual-adaptive collocation
+  (``data.adaptive``) the rate adds one pool rebuild, timed separately, per ``refresh_steps`` steps of the
+  collocation phase. What the steps then really cost is logged beside it (``timing/*`` metrics).
 * ``steps``: every cell trains that many gradient steps (schedules rescaled), ground truth free.
 * ``points``: every cell sees that many points (steps = points / rows per step of its preset).
 
@@ -24,6 +25,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 import time
 from dataclasses import dataclass
 from datetime import timedelta
@@ -46,6 +48,10 @@ SAFETY = 0.9
 TRACKING_SECONDS = 3.0
 #: steps timed per measurement (after a few warm-up steps)
 CALIBRATION_STEPS = 40
+#: a one-thread measurement whose process had less of a core than this was contended: measured again
+CONTENDED_UTILISATION = 0.8
+#: measurements of a phase at most, the least contended kept
+CALIBRATION_TRIES = 3
 
 
 @dataclass(frozen=True)
@@ -123,29 +129,68 @@ def phase_variants(config) -> list[tuple[object, float]]:
     return [(probe, 1.0)]
 
 
-def seconds_per_step(config, workdir: Path) -> tuple[float, float, float]:
+@dataclass(frozen=True)
+class StepRate:
+    """A cell's measured step rate (:func:`measure_step_rate`)."""
+
+    seconds_per_step: float  # phase-weighted
+    fixed_seconds: float  # a run around its steps: building the learner and data, final validation, export
+    measuring_seconds: float  # what the measurement took, every try included
+    utilisation: float  # the lowest over phases of the kept measurement's CPU / (wall x threads)
+    tries: int  # measurements taken, over all phases
+    contended: bool  # a kept measurement is still contended (one thread, utilisation < CONTENDED_UTILISATION)
+    load_average: float  # the machine's one-minute load average when the measurement ended
+
+
+def contended(utilisation: float | None, threads: int) -> bool:
+    """Whether a measurement's process waited for its core: only decidable for one intra-op thread, where an
+    idle machine gives a utilisation of about 1 (several threads rarely keep every core busy on small
+    matrices, so a low reading there says nothing)."""
+    return threads == 1 and utilisation is not None and utilisation < CONTENDED_UTILISATION
+
+
+def measure_step_rate(config, workdir: Path) -> StepRate:
     """Measured seconds per step of ``config`` on this machine (phase-weighted for hybrid), the fixed seconds
     of a run around its steps (building the learner and data, the final validation, checkpoint and export),
-    and the seconds the measurement took."""
+    and the seconds the measurement took. A phase whose measurement was contended (another process took its
+    core: a test suite or a solver starting beside it) is measured again, up to ``CALIBRATION_TRIES`` times,
+    and its least contended measurement kept; one still contended is logged as a warning and recorded
+    (``budget.calibration_contended``) rather than silently planning the run on a slow reading."""
     from sweeps.pruning import PoolTimer, StepTimer
     from training.fit import fit
 
     started = time.perf_counter()
-    cost, fixed = 0.0, None
+    cost, fixed, lowest, tries, still_contended = 0.0, None, math.inf, 0, False
     for variant, weight in phase_variants(config):
-        timer, pool = StepTimer(warmup=5), PoolTimer(at=CALIBRATION_STEPS + 5)
-        t0 = time.perf_counter()
-        fit(variant, workdir=workdir, tracking=None, stop_after_steps=CALIBRATION_STEPS + 5, progress=False,
-            callbacks=[timer, pool], export=fixed is None)
-        per_step = timer.seconds_per_step or math.inf
-        if fixed is None:  # less the pool timer's own two scorings
-            fixed = max(0.0, time.perf_counter() - t0 - (CALIBRATION_STEPS + 5) * per_step - 2 * (pool.seconds or 0))
-        if pool.seconds is not None:  # the variant's steps draw collocation: a pool rebuild every refresh_steps
-            every = variant.data.adaptive.refresh_steps
-            timed = sum(1 for s in range(5, CALIBRATION_STEPS + 5) if s % every == 0)  # already in per_step
-            per_step += pool.seconds * (1 / every - timed / CALIBRATION_STEPS)
+        best = None
+        for _ in range(CALIBRATION_TRIES):
+            timer, pool = StepTimer(warmup=5), PoolTimer(at=CALIBRATION_STEPS + 5)
+            t0 = time.perf_counter()
+            fit(variant, workdir=workdir, tracking=None, stop_after_steps=CALIBRATION_STEPS + 5, progress=False,
+                callbacks=[timer, pool], export=fixed is None)
+            tries += 1
+            per_step = timer.seconds_per_step or math.inf
+            if fixed is None:  # less the pool timer's own two scorings
+                fixed = max(0.0, time.perf_counter() - t0 - (CALIBRATION_STEPS + 5) * per_step
+                            - 2 * (pool.seconds or 0))
+            if pool.seconds is not None:  # the variant's steps draw collocation: a pool rebuild every refresh_steps
+                every = variant.data.adaptive.refresh_steps
+                timed = sum(1 for s in range(5, CALIBRATION_STEPS + 5) if s % every == 0)  # already in per_step
+                per_step += pool.seconds * (1 / every - timed / CALIBRATION_STEPS)
+            utilisation = timer.utilisation if timer.utilisation is not None else 1.0
+            if best is None or utilisation > best[1]:
+                best = (per_step, utilisation, timer.threads)
+            if not contended(utilisation, timer.threads):
+                break
+        per_step, utilisation, threads = best
+        if contended(utilisation, threads):
+            still_contended = True
+            log.warning("step rate measured on a contended machine: %.0f%% of a core after %d tries "
+                        "(%.1f ms a step); the cell's steps follow this reading", 100 * utilisation,
+                        CALIBRATION_TRIES, 1e3 * per_step)
         cost += weight * per_step
-    return cost, fixed, time.perf_counter() - started
+        lowest = min(lowest, utilisation)
+    return StepRate(cost, fixed, time.perf_counter() - started, lowest, tries, still_contended, os.getloadavg()[0])
 
 
 def spend(config, budget, workdir: Path, charged: float = 0.0, trajectories: int | None = None) -> CellPlan:
@@ -153,7 +198,8 @@ def spend(config, budget, workdir: Path, charged: float = 0.0, trajectories: int
     params = {"budget.mode": budget.mode}
     max_time = None
     if budget.seconds is not None:
-        per_step, fixed, measuring = seconds_per_step(config, workdir)
+        rate = measure_step_rate(config, workdir)
+        per_step, fixed, measuring = rate.seconds_per_step, rate.fixed_seconds, rate.measuring_seconds
         training = budget.seconds - charged - measuring - fixed - TRACKING_SECONDS
         steps = int(SAFETY * training / per_step)
         if steps < 10:
@@ -164,7 +210,10 @@ def spend(config, budget, workdir: Path, charged: float = 0.0, trajectories: int
                        "budget.trajectories": str(trajectories or 0), "budget.measuring_seconds": f"{measuring:.2f}",
                        "budget.training_seconds": f"{training:.2f}", "budget.seconds_per_step": f"{per_step:.6f}",
                        "budget.fixed_seconds": f"{fixed + TRACKING_SECONDS:.2f}",
-                       "budget.safety": f"{SAFETY:g}"})
+                       "budget.safety": f"{SAFETY:g}", "budget.calibration_utilisation": f"{rate.utilisation:.3f}",
+                       "budget.calibration_tries": str(rate.tries),
+                       "budget.calibration_contended": str(rate.contended).lower(),
+                       "budget.load_average": f"{rate.load_average:.2f}"})
     elif budget.steps is not None:
         steps = budget.steps
     elif budget.preset:

@@ -95,6 +95,35 @@ def _log_plain_metrics(tracking_uri: str, run_id: str, results: dict[str, dict])
         MlflowClient(tracking_uri=tracking_uri).log_batch(run_id, metrics=metrics)
 
 
+def _step_timer(plan):
+    """A timer of the run's own steps under a wall-clock budget (None otherwise): what the steps really cost
+    beside what the budget's measurement planned on."""
+    if plan.max_time is None:
+        return None
+    from sweeps.pruning import StepTimer
+
+    return StepTimer(warmup=5)
+
+
+def _log_step_rate(tracking_uri: str, run_id: str, timer, plan) -> None:
+    """The run's measured step rate as metrics (a resumed trial logs again: metrics, unlike params, may):
+    ``timing/seconds_per_step`` over the steps this process trained, ``timing/cpu_utilisation`` (CPU / wall /
+    thread) and ``timing/over_calibrated``, the ratio to ``budget.seconds_per_step``: above ``1 / budget.safety``
+    the schedule could not finish inside the cap."""
+    from mlflow.entities import Metric
+    from mlflow.tracking import MlflowClient
+
+    if not timer.seconds_per_step:
+        return
+    now, values = int(time.time() * 1000), {"timing/seconds_per_step": timer.seconds_per_step}
+    if timer.utilisation is not None:
+        values["timing/cpu_utilisation"] = timer.utilisation
+    planned = float(plan.params.get("budget.seconds_per_step", "nan"))
+    if math.isfinite(planned) and planned > 0:
+        values["timing/over_calibrated"] = timer.seconds_per_step / planned
+    MlflowClient(tracking_uri=tracking_uri).log_batch(run_id, metrics=[Metric(k, v, now, 0) for k, v in values.items()])
+
+
 def _aggregate(spec: SweepSpec, per_seed: list[dict[str, dict]]) -> dict[str, dict]:
     """The validation metrics of several seeds' runs as one: each metric per ``spec.seed_aggregate``, "worst"
     by the direction of the objective that names it (every metric is an error or a rate: lower is better)."""
@@ -166,8 +195,11 @@ def run_trial(trial: optuna.Trial, spec: SweepSpec | ComparisonSpec, ctx: TrialC
         tracking = Tracking(uri=ctx.tracking_uri, experiment=ctx.experiment, run_name=run_name, tags=tags,
                             params=params, on_run=lambda run_id: _record(trial, "mlflow_run_id", run_id, ctx)
                             if not run_ids else None)
+        timer = _step_timer(plan)
         result = fit(_with_seed(plan.config, seed), ctx.workdir, tracking=tracking, max_time=plan.max_time,
-                     progress=False, callbacks=callbacks)
+                     progress=False, callbacks=callbacks + ([timer] if timer else []))
+        if timer is not None and result.run_id:
+            _log_step_rate(ctx.tracking_uri, result.run_id, timer, plan)
         results = {}
         for label, path, test in _tests_of(spec, cell, ctx.datasets):
             results[label] = evaluate_run(result.run_id, Path(path), label=label, tracking_uri=ctx.tracking_uri,

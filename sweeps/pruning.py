@@ -39,20 +39,37 @@ class OptunaPruning(pl.Callback):
 
 
 class StepTimer(pl.Callback):
-    """Wall-clock seconds per training step, measured after ``warmup`` steps (for converting seconds to steps)."""
+    """Wall-clock seconds per training step, measured after ``warmup`` steps (for converting seconds to steps),
+    with the process's CPU seconds over the same steps and the intra-op threads the steps ran with: a step
+    whose process waited for a core shows as wall-clock the CPU did not spend (:attr:`utilisation`)."""
 
     def __init__(self, warmup: int = 10):
         self.warmup = warmup
         self.t0: float | None = None
+        self.cpu0 = 0.0
         self.step0 = 0
         self.seconds_per_step: float | None = None
+        self.cpu_seconds_per_step: float | None = None
+        self.threads = 1
 
     def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        import torch
+
         step = trainer.global_step
         if step == self.warmup:
-            self.t0, self.step0 = time.perf_counter(), step
+            self.t0, self.cpu0, self.step0 = time.perf_counter(), time.process_time(), step
+            self.threads = torch.get_num_threads()
         elif self.t0 is not None and step > self.step0:
             self.seconds_per_step = (time.perf_counter() - self.t0) / (step - self.step0)
+            self.cpu_seconds_per_step = (time.process_time() - self.cpu0) / (step - self.step0)
+
+    @property
+    def utilisation(self) -> float | None:
+        """CPU seconds the process spent per wall-clock second per intra-op thread over the timed steps: about 1
+        for a one-thread run that had its core, well below 1 for one that shared it; None before a timed step."""
+        if not self.seconds_per_step or self.cpu_seconds_per_step is None:
+            return None
+        return self.cpu_seconds_per_step / (self.seconds_per_step * self.threads)
 
 
 class PoolTimer(pl.Callback):

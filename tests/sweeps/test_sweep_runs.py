@@ -204,6 +204,14 @@ def test_a_sweep_trial_of_several_seeds_trains_each_pays_for_its_ground_truth_an
         assert float(run.data.params["budget.ground_truth_seconds"]) == pytest.approx(cost, abs=0.01)
         assert int(run.data.params["budget.trajectories"]) == n == int(run.data.params["data.max_trajectories"])
         assert run.data.params["budget.steps"] == runs[0].data.params["budget.steps"]
+        # the machine's mood at the measurement, and what the steps then really cost (issue: calibration)
+        params, metrics = run.data.params, run.data.metrics
+        assert int(params["budget.calibration_tries"]) >= 2  # HL: two phases, each measured at least once
+        assert 0 < float(params["budget.calibration_utilisation"]) <= 1.5
+        assert params["budget.calibration_contended"] in ("true", "false") and float(params["budget.load_average"]) >= 0
+        assert metrics["timing/seconds_per_step"] > 0 and 0 < metrics["timing/cpu_utilisation"] <= 1.5
+        assert metrics["timing/over_calibrated"] == pytest.approx(
+            metrics["timing/seconds_per_step"] / float(params["budget.seconds_per_step"]), rel=1e-3)
     parent = study.user_attrs["mlflow_parent_run_id"]
     assert {r.info.run_id for r in _children(stores, parent)} == {r.info.run_id for r in runs}
     assert summary.loc[0, "mlflow_run_ids"].split() == [r.info.run_id for r in runs]
