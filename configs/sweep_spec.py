@@ -61,6 +61,9 @@ class Choice(_Param):
     kind: Literal["choice"]
     values: list[Scalar] = Field(min_length=1)
 
+    def refuses(self, value) -> str | None:
+        return None if value in self.values else f"{value!r} is not one of {self.values}"
+
 
 class FloatRange(_Param):
     kind: Literal["float"]
@@ -75,6 +78,10 @@ class FloatRange(_Param):
         if self.log and self.low <= 0:
             raise ValueError(f"low: a log range needs low > 0, got {self.low}")
         return self
+
+    def refuses(self, value) -> str | None:
+        ok = isinstance(value, int | float) and not isinstance(value, bool) and self.low <= value <= self.high
+        return None if ok else f"{value!r} is not a number in [{self.low:g}, {self.high:g}]"
 
 
 class IntRange(_Param):
@@ -91,6 +98,11 @@ class IntRange(_Param):
         if self.log and (self.low <= 0 or self.step != 1):
             raise ValueError("log: a log integer range needs low > 0 and step 1")
         return self
+
+    def refuses(self, value) -> str | None:
+        ok = (isinstance(value, int) and not isinstance(value, bool) and self.low <= value <= self.high
+              and (value - self.low) % self.step == 0)
+        return None if ok else f"{value!r} is not an integer of range({self.low}, {self.high} + 1, {self.step})"
 
 
 Param = Annotated[Choice | FloatRange | IntRange, Field(discriminator="kind")]
@@ -221,6 +233,10 @@ class SweepSpec(_Spec):
     #: with a seconds budget, what a method that trains on ground truth (SL, HL) may buy of ``data``: it pays the
     #: recorded solver seconds of the trajectories it uses, as a comparison's cells do
     ground_truth: GroundTruthRule = GroundTruthRule()
+    #: configurations tried first, in order, before the sampler proposes any (Optuna's enqueued trials): each a
+    #: value for every search-space key that is active for it, e.g. the base preset's own settings, so that the
+    #: study shows what its best configuration beats. They count in ``trials``
+    first_trials: list[dict[str, Scalar]] = Field(default_factory=list)
 
     @field_validator("base")
     @classmethod
@@ -258,6 +274,26 @@ class SweepSpec(_Spec):
                                  f"search_space.{conditional[0]}.when or use another sampler")
         if self.pruner.name != "none" and len(self.objectives) > 1:
             raise ValueError("pruner.name: Optuna cannot prune multi-objective studies; use none")
+        if len(self.first_trials) > self.trials:
+            raise ValueError(f"first_trials: {len(self.first_trials)} configurations, more than trials = "
+                             f"{self.trials}; raise trials or drop some")
+        for i, values in enumerate(self.first_trials):
+            for key, value in values.items():
+                if key not in self.search_space:
+                    raise ValueError(f"first_trials[{i}].{key}: not a search_space key; use one of "
+                                     f"{sorted(self.search_space)}")
+                param = self.search_space[key]
+                wanted = all(values.get(o) == v for o, v in param.when.items())
+                if not wanted:
+                    raise ValueError(f"first_trials[{i}].{key}: inactive here (its when {param.when} does not "
+                                     f"hold); leave it out")
+                refusal = param.refuses(value)
+                if refusal:
+                    raise ValueError(f"first_trials[{i}].{key}: {refusal}")
+            for key, param in self.search_space.items():
+                if key not in values and all(values.get(o) == v for o, v in param.when.items()):
+                    raise ValueError(f"first_trials[{i}].{key}: missing; give every active search_space key "
+                                     f"a value")
         if self.seeds is not None and len(set(self.seeds)) != len(self.seeds):
             raise ValueError(f"seeds: must be unique, got {self.seeds}")
         if self.seeds is not None and len(self.seeds) > 1 and self.pruner.name != "none":

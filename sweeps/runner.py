@@ -180,6 +180,8 @@ def launch(spec, stores: Stores, *, workers: int = 1, threads: int | None = None
         from sweeps.space import check_space
 
         check_space(spec)
+        for values in spec.first_trials:  # once: a relaunch finds them (waiting, run or failed) and skips them
+            study.enqueue_trial(values, skip_if_exists=True)
     datasets = prepare_datasets(spec, stores.workdir, jobs=max(1, workers))
     recorded = study.user_attrs.get(DATASETS_ATTR)
     if recorded is not None and recorded != datasets:

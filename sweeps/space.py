@@ -144,7 +144,7 @@ def _probe_values(spec: SweepSpec) -> list[dict[str, Any]]:
 
 def check_space(spec: SweepSpec) -> None:
     """Refuse a search space the base preset cannot take, naming the parameter (checked at the spec's step
-    budget when it is one, else at the preset's own length)."""
+    budget when it is one, else at the preset's own length), and each of ``first_trials``."""
     steps = spec.budget.steps
     for values in _probe_values(spec):
         try:
@@ -152,3 +152,8 @@ def check_space(spec: SweepSpec) -> None:
         except ValueError as exc:
             moved = [k for k in values if str(k) in str(exc)] or list(values)
             raise ValueError(f"search_space.{moved[0]}: the base preset {spec.base} refuses {values}: {exc}") from None
+    for i, values in enumerate(spec.first_trials):
+        try:
+            trial_config(spec, values, steps)
+        except ValueError as exc:
+            raise ValueError(f"first_trials[{i}]: the base preset {spec.base} refuses {values}: {exc}") from None

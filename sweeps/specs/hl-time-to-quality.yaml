@@ -4,8 +4,10 @@
 # and is scored on its worst one: a configuration that collides on one seed in three is not a good one.
 # Scored on 200 X_GT starts of seed 3000, disjoint from the training pool (seed 0) and from the comparisons'
 # test sets (seeds 1000 and 2000), so tuning here does not tune on the tests.
-# Cost: a trial is three 450 s trainings plus their evaluations, about 25 minutes with one worker; 20 trials
-# about 4 hours with two workers (`nashlab sweep hl-time-to-quality --workers 2`); rerunning resumes.
+# The first trial is intersection/hl-fast's own settings, the configuration the others must beat.
+# Cost: a trial is three 450 s trainings plus their evaluations, about 25 minutes with one worker; 8 trials
+# about 1 h 45 min with two workers (`nashlab sweep hl-time-to-quality --workers 2`), sized to finish in one
+# sitting on the 2-core machine; rerunning resumes.
 kind: sweep
 name: hl-time-to-quality
 description: HL settings that reach quality inside 450 s with ground truth charged, worst of three seeds, Case 1 (a,a)
@@ -27,7 +29,11 @@ sampler: {name: tpe, seed: 0}
 pruner: {name: none}
 objectives:
   - {metric: avoidable_collision_rate}
-trials: 20
+trials: 8
+first_trials:
+  - {preset: intersection/hl-fast, hybrid.supervised_share: 0.75, data.time_window.growth_steps: 15000,
+     data.supervised_batch: 1024, data.collocation_points: 1024, optimiser.learning_rate.start: 1.0e-3,
+     network.width: 64, network.depth: 4, network.activation: tanh}
 budget: {seconds: 450}
 ground_truth: {max_share: 0.5, min_trajectories: 50}
 seeds: [0, 1, 2]

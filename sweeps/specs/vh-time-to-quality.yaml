@@ -3,7 +3,9 @@
 # collocation batch and time window that reach the fewest avoidable collisions in 450 s of wall-clock, each
 # trial trained on three seeds and scored on its worst. VH trains on no ground truth, so the whole budget
 # trains. Scored on 200 X_GT starts of seed 3000, disjoint from the comparisons' test sets (seeds 1000, 2000).
-# Cost: about 25 minutes a trial with one worker; 20 trials about 4 hours with two workers; rerunning resumes.
+# The first trial is intersection/vh-fast's own settings, the configuration the others must beat.
+# Cost: about 25 minutes a trial with one worker; 8 trials about 1 h 45 min with two workers, sized to finish
+# in one sitting on the 2-core machine; rerunning resumes.
 kind: sweep
 name: vh-time-to-quality
 description: VH hardening schedule and batches that reach quality inside 450 s, worst of three seeds, Case 1 (a,a)
@@ -23,7 +25,11 @@ sampler: {name: tpe, seed: 0}
 pruner: {name: none}
 objectives:
   - {metric: avoidable_collision_rate}
-trials: 20
+trials: 8
+first_trials:
+  - {hardening.levels: 50, hardening.gamma_start: 0.001, hardening.gamma_end: 5.0, hardening.spacing: linear,
+     data.collocation_points: 2048, data.time_window.growth_steps: 760, optimiser.learning_rate.start: 1.0e-3,
+     network.width: 64}
 budget: {seconds: 450}
 seeds: [0, 1, 2]
 seed_aggregate: worst

@@ -58,6 +58,12 @@ def test_every_shipped_spec_runs_two_tiny_trials(name, stores):
         assert run.info.status == "FINISHED"
         assert run.data.tags["nashlab.study"] == spec.name
         assert any(k.startswith("eval/") for k in run.data.metrics)
+    if spec.kind == "sweep" and spec.first_trials:  # tried first, as written, and enqueued once only
+        first = min(study.get_trials(), key=lambda t: t.number)
+        assert first.params == spec.first_trials[0]
+        launch(spec, stores, workers=1, poll_seconds=1)
+        again = optuna.load_study(study_name=spec.name, storage=st.open_storage(stores.storage_url)).get_trials()
+        assert len(again) == len(study.get_trials())
 
 
 @pytest.mark.slow
@@ -183,6 +189,7 @@ def test_a_sweep_trial_of_several_seeds_trains_each_pays_for_its_ground_truth_an
 
     raw = shrink("hl-time-to-quality", trials=1, seeds=[0, 1], budget={"seconds": 25}).model_dump(mode="json")
     raw["search_space"] = {"network.width": {"kind": "choice", "values": [16]}}  # one cheap configuration
+    raw["first_trials"] = []  # the shipped first trial names the keys dropped above
     raw["ground_truth"]["min_trajectories"] = 2
     spec = parse_spec(raw)
     summary, done, _ = launch(spec, stores, workers=1, poll_seconds=1)

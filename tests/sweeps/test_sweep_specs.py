@@ -93,6 +93,13 @@ def _sweep(**changes) -> dict:
     ({"seeds": []}, "seeds"),
     ({"seeds": [0, 1], "pruner": {"name": "median"}}, "pruner.name: a trial of several seeds"),
     ({"seed_aggregate": "best"}, "seed_aggregate"),
+    ({"first_trials": [{"method.boundary_norm": "l1", "trainer.seed": 0, "network.width": 8}]},
+     "first_trials[0].network.width: not a search_space key"),
+    ({"first_trials": [{"method.boundary_norm": "l3", "trainer.seed": 0}]},
+     "first_trials[0].method.boundary_norm: 'l3' is not one of"),
+    ({"first_trials": [{"method.boundary_norm": "l1"}]}, "first_trials[0].trainer.seed: missing"),
+    ({"first_trials": [{"method.boundary_norm": "l1", "trainer.seed": s} for s in (0, 1, 2, 0, 1, 2, 0)]},
+     "first_trials: 7 configurations, more than trials = 6"),
 ])
 def test_bad_sweep_specs_are_refused_naming_the_field(change, field):
     with pytest.raises(ValueError) as err:
@@ -115,12 +122,12 @@ def test_the_phase_split_key_moves_hl_s_boundary_and_window_start_together():
     assert config.data.time_window.growth_steps == load_config("intersection/hl-fast").data.time_window.growth_steps
     rescaled = trial_config(spec, {"hybrid.supervised_share": 0.5}, 1200)  # a budget keeps the split
     assert rescaled.method.supervised_steps == rescaled.data.time_window.start_step == 600
-    vh = parse_spec({**load_spec("vh-time-to-quality").model_dump(mode="json"),
+    vh = parse_spec({**load_spec("vh-time-to-quality").model_dump(mode="json"), "first_trials": [],
                      "search_space": {"hybrid.supervised_share": {"kind": "choice", "values": [0.5]}}})
     with pytest.raises(ValueError, match=r"^search_space\.hybrid\.supervised_share: .*not a hybrid"):
         check_space(vh)
-    wide = parse_spec({**raw, "search_space": {"hybrid.supervised_share": {"kind": "float", "low": 0.5,
-                                                                           "high": 1.0}}})
+    wide = parse_spec({**raw, "first_trials": [],
+                       "search_space": {"hybrid.supervised_share": {"kind": "float", "low": 0.5, "high": 1.0}}})
     with pytest.raises(ValueError, match=r"^search_space\.hybrid\.supervised_share"):
         check_space(wide)
 
@@ -371,3 +378,38 @@ def test_a_preset_budget_trains_each_method_on_its_own_schedule(tmp_path):
     assert plan.params["budget.mode"] == "preset" and plan.max_time is None
     with pytest.raises(ValueError, match="exactly one"):
         Budget(preset=True, steps=10)
+
+
+@pytest.mark.parametrize("change, field", [
+    ({"network.depth": 6}, "first_trials[0].network.depth: 6 is not an integer"),
+    ({"network.depth": 4.0}, "first_trials[0].network.depth: 4.0 is not an integer"),
+    ({"hybrid.supervised_share": 0.7}, "first_trials[0].hybrid.supervised_share: 0.7 is not one of"),
+])
+def test_a_first_trial_outside_the_search_space_is_refused_naming_the_key(change, field):
+    raw = load_spec("hl-time-to-quality").model_dump(mode="json")
+    raw["first_trials"][0].update(change)
+    with pytest.raises(ValueError) as err:
+        parse_spec(raw)
+    assert str(err.value).startswith(field), str(err.value)
+
+
+def test_a_first_trial_sets_exactly_its_active_keys():
+    raw = _sweep(search_space={"network.activation": {"kind": "choice", "values": ["tanh", "sine"]},
+                               "network.sine_omega_0": {"kind": "float", "low": 1.0, "high": 30.0,
+                                                        "when": {"network.activation": "sine"}}},
+                 sampler={"name": "tpe"})
+    parse_spec({**raw, "first_trials": [{"network.activation": "tanh"},
+                                        {"network.activation": "sine", "network.sine_omega_0": 10.0}]})
+    with pytest.raises(ValueError, match=r"^first_trials\[0\].network.sine_omega_0: inactive here"):
+        parse_spec({**raw, "first_trials": [{"network.activation": "tanh", "network.sine_omega_0": 10.0}]})
+    with pytest.raises(ValueError, match=r"^first_trials\[0\].network.sine_omega_0: missing"):
+        parse_spec({**raw, "first_trials": [{"network.activation": "sine"}]})
+
+
+@pytest.mark.parametrize("name", ["hl-time-to-quality", "vh-time-to-quality"])
+def test_a_time_to_quality_study_tries_its_base_preset_first(name):
+    """Its first trial is the preset it tunes, exactly: what the study's best must beat."""
+    from sweeps.space import trial_config
+
+    spec = load_spec(name)
+    assert trial_config(spec, spec.first_trials[0], None) == load_config(spec.base, types=spec.types)
