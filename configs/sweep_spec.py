@@ -56,6 +56,10 @@ class _Param(Frozen):
     #: sample this parameter only when each named parameter took the given value
     when: dict[str, Scalar] = Field(default_factory=dict)
 
+    def active_for(self, values: dict[str, Any]) -> bool:
+        """Whether this parameter's ``when`` conditions hold for ``values`` (the other parameters' values)."""
+        return all(values.get(other) == wanted for other, wanted in self.when.items())
+
 
 class Choice(_Param):
     kind: Literal["choice"]
@@ -283,15 +287,14 @@ class SweepSpec(_Spec):
                     raise ValueError(f"first_trials[{i}].{key}: not a search_space key; use one of "
                                      f"{sorted(self.search_space)}")
                 param = self.search_space[key]
-                wanted = all(values.get(o) == v for o, v in param.when.items())
-                if not wanted:
+                if not param.active_for(values):
                     raise ValueError(f"first_trials[{i}].{key}: inactive here (its when {param.when} does not "
                                      f"hold); leave it out")
                 refusal = param.refuses(value)
                 if refusal:
                     raise ValueError(f"first_trials[{i}].{key}: {refusal}")
             for key, param in self.search_space.items():
-                if key not in values and all(values.get(o) == v for o, v in param.when.items()):
+                if key not in values and param.active_for(values):
                     raise ValueError(f"first_trials[{i}].{key}: missing; give every active search_space key "
                                      f"a value")
         if self.seeds is not None and len(set(self.seeds)) != len(self.seeds):

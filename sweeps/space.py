@@ -21,7 +21,7 @@ from configs.sweep_spec import HARDENING_KEYS, PHASE_KEY, PRESET_KEY, Choice, Fl
 
 def active(spec: SweepSpec, values: dict[str, Any], key: str) -> bool:
     """Whether ``key``'s ``when`` conditions hold for the values sampled so far."""
-    return all(values.get(other) == wanted for other, wanted in spec.search_space[key].when.items())
+    return spec.search_space[key].active_for(values)
 
 
 def _ordered(spec: SweepSpec) -> list[str]:
