@@ -406,7 +406,22 @@ def test_a_first_trial_sets_exactly_its_active_keys():
         parse_spec({**raw, "first_trials": [{"network.activation": "sine"}]})
 
 
-@pytest.mark.parametrize("name", ["hl-time-to-quality", "vh-time-to-quality"])
+#: hl-time-to-quality's best trial (2026-12-24, docs/results/hl-time-to-quality): what intersection/hl-450s holds
+HL_TIME_TO_QUALITY_BEST = {
+    "preset": "intersection/hl-fast", "hybrid.supervised_share": 0.5, "data.time_window.growth_steps": 15000,
+    "data.supervised_batch": 256, "data.collocation_points": 256, "optimiser.learning_rate.start": 3.0e-4,
+    "network.width": 64, "network.depth": 5, "network.activation": "gelu"}
+
+
+def test_the_tuned_hl_preset_is_its_studys_best_configuration_exactly():
+    from sweeps.space import trial_config
+
+    spec = load_spec("hl-time-to-quality")
+    best, preset = trial_config(spec, HL_TIME_TO_QUALITY_BEST, None), load_config("intersection/hl-450s")
+    assert preset.model_copy(update={"name": best.name, "description": best.description}) == best
+
+
+@pytest.mark.parametrize("name", ["hl-time-to-quality", "vh-time-to-quality", "sl-time-to-quality"])
 def test_a_time_to_quality_study_tries_its_base_preset_first(name):
     """Its first trial is the preset it tunes, exactly: what the study's best must beat."""
     from sweeps.space import trial_config

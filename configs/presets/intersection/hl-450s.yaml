@@ -1,0 +1,18 @@
+# Hybrid learning, Case 1 (a,a), for the default comparison's budget: 450 s of wall-clock with the ground truth
+# charged (`nashlab compare compare-default`). The best of `nashlab sweep hl-time-to-quality` (each
+# configuration on three seeds, scored on its worst; docs/results/hl-time-to-quality): intersection/hl-fast with
+# half the steps supervised instead of three quarters, minibatches of 256 ground-truth and 256 collocation
+# points (32 of them at t = T) instead of 1 024 each, a deeper network (5 hidden layers of 64, GELU) and a
+# cosine learning rate from 3e-4 instead of 1e-3. Smaller batches buy about 1.3x as many steps in the budget;
+# the budget rescales the 120 000 steps below to what it buys, keeping the phases in proportion.
+extends: intersection/hl-fast
+description: HL, intersection (a,a), tuned for the default comparison's 450 s budget
+network: {depth: 5, activation: gelu}
+method:
+  supervised_steps: 60000
+data:
+  supervised_batch: 256
+  collocation_points: 256
+  time_window: {start_step: 60000, growth_steps: 15000}
+optimiser:
+  learning_rate: {start: 3.0e-4}
