@@ -58,6 +58,9 @@ class ReportSettings:
     artifact_location: str | None = None
     #: torch device of Table III's value models (its rollouts' costates); figures are drawn on the CPU
     device: str = "cpu"
+    #: Table I holds every run whatever its activation (a comparison's own report: each of its methods a row),
+    #: not only tanh's as the paper's
+    every_activation: bool = False
 
 
 def _pick(records: list[Record]) -> Record:
@@ -171,8 +174,8 @@ def build_report(tracking_uri: str, out, settings: ReportSettings | None = None,
         log.info("report: no evaluated run in %s; the report is Table III of the given models",
                  tracking_uri if use_store else "(no store)")
     out.mkdir(parents=True, exist_ok=True)
-    tables = {t.name: t for t in (table1(records), table2(records), table4(records), *game_tables(records))
-              if t is not None} if records else {}
+    tables = {t.name: t for t in (table1(records, every_activation=settings.every_activation), table2(records),
+                                  table4(records), *game_tables(records)) if t is not None} if records else {}
     files: list[Path] = []
 
     if belief_given is not None:

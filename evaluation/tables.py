@@ -274,11 +274,13 @@ def _split_by_cell(groups: dict[tuple, list[Record]]) -> dict[tuple, list[Record
     return out
 
 
-def table1(records: list[Record], game: str | None = None) -> Table | None:
+def table1(records: list[Record], game: str | None = None, every_activation: bool = False) -> Table | None:
     """Table I of the games that fill it; with ``game``, that game's own table ``table_<game>``, same layout. A row
     is a method as the runs' identity names it (``HL (L2)``, ``SSL-adaptive``), or, where that one name holds the
-    cells of several methods of a comparison, each of them under the comparison's label."""
-    rows = [r for r in records if _of(r, "table1", game) and r.activation in (None, "tanh")
+    cells of several methods of a comparison, each of them under the comparison's label. The paper's Table I is
+    tanh's (the other activations are Table II's); ``every_activation`` (a comparison's own report) keeps every
+    run, so that a comparison method with another activation has its row beside the others."""
+    rows = [r for r in records if _of(r, "table1", game) and (every_activation or r.activation in (None, "tanh"))
             and "avoidable_collisions" in r.metrics]  # test sets with ground truth only
     if not rows:
         return None

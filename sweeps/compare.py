@@ -269,5 +269,5 @@ def comparison_tables(stores, spec, summary) -> list:
         return []
     out = stores.workdir / "studies" / spec.name / "report"
     result = build_report(stores.tracking_uri, out, ReportSettings(runs=tuple(runs), belief=False,
-                                                                  log_to_mlflow=False))
+                                                                  log_to_mlflow=False, every_activation=True))
     return result["files"]

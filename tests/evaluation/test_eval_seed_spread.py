@@ -122,3 +122,18 @@ def test_table1_gives_each_comparison_method_its_row_where_the_run_identity_name
     # one comparison method per name (the default comparison): rows as the identity names them, cells or not
     alike = [replace(_case1("HL", 0, 3, norm="L2"), cell="HL"), replace(_case1("SL", 0, 2), cell="SL")]
     assert sorted(table1(alike).display["Method"]) == ["HL (L2)", "SL"]
+
+
+def test_a_comparisons_table1_keeps_a_method_with_another_activation_the_papers_does_not():
+    """hl-450s-vs-hl-fast (2026-12-24): HL-450s trains a GELU network, and its comparison's Table I showed only
+    hl-fast's row (the paper's Table I is tanh's; GELU went to Table II alone)."""
+    from dataclasses import replace
+
+    from evaluation.tables import table1
+
+    runs = [replace(_case1("HL", 0, 54, norm="L2"), cell="HL"),
+            replace(_case1("HL", 0, 4, norm="L2", activation="gelu"), cell="HL-450s")]
+    assert list(table1(runs).display["Method"]) == ["HL (L2)"]  # the paper's layout: tanh only
+    shown = table1(runs, every_activation=True).display.set_index("Method")
+    assert sorted(shown.index) == ["HL", "HL-450s"]
+    assert shown.loc["HL-450s", "Col.% (avoidable) [95% CI]"].startswith("0.67% [")  # 4 of 600
