@@ -13,7 +13,12 @@ Budget modes (``budget`` of a :class:`~configs.sweep_spec.ComparisonSpec`):
   that fit, rescales every schedule of the preset to them, and caps the run at the remaining seconds (a cap
   that cuts the schedule is tagged on the run, ``nashlab.stopped_early``). With residual-adaptive collocation
   (``data.adaptive``) the rate adds one pool rebuild, timed separately, per ``refresh_steps`` steps of the
-  collocation phase. What the steps then really cost is logged beside it (``timing/*`` metrics).
+  collocation phase. What the steps then really cost is logged beside it (``timing/*`` metrics). The plan is
+  checked once inside the run (:func:`plan_check`, after ``REPLAN_AT`` of its steps): steps that cost more than
+  ``1 / SAFETY`` of the measurement (a neighbour that began training after it) could not finish the schedule,
+  so the run is abandoned (KILLED, tagged ``nashlab.abandoned``) and a new one trains on the rate it met, in
+  the seconds left (:func:`replan`; ``budget.replanned_from_steps``, ``budget.replan_slowdown``,
+  ``budget.replan_spent_seconds``). Once: a slowdown after the check still meets the cap.
 * ``steps``: every cell trains that many gradient steps (schedules rescaled), ground truth free.
 * ``points``: every cell sees that many points (steps = points / rows per step of its preset).
 
@@ -22,6 +27,7 @@ Everything decided here is recorded as ``budget.*`` params of the cell's MLflow 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import math
@@ -52,6 +58,9 @@ CALIBRATION_STEPS = 40
 CONTENDED_UTILISATION = 0.8
 #: measurements of a phase at most, the least contended kept
 CALIBRATION_TRIES = 3
+#: a seconds-budget run checks its plan once, after this share of its steps (and at least REPLAN_MIN_STEPS)
+REPLAN_AT = 0.04
+REPLAN_MIN_STEPS = 100
 
 
 @dataclass(frozen=True)
@@ -59,6 +68,9 @@ class CellPlan:
     config: object  # ExperimentConfig, every schedule rescaled to the cell's steps
     params: dict[str, str]
     max_time: timedelta | None
+    base: object = None  # the config before rescaling (seconds mode: what a new plan rescales)
+    first_phase_seconds_per_step: float | None = None  # seconds mode: what a step of the run's first phase cost
+    replanned: bool = False  # planned again after a run proved slower (:func:`replan`): checked no more
 
 
 def afford(seconds: list[float], budget_seconds: float, rule: GroundTruthRule) -> tuple[int, float]:
@@ -134,6 +146,7 @@ class StepRate:
     """A cell's measured step rate (:func:`measure_step_rate`)."""
 
     seconds_per_step: float  # phase-weighted
+    first_phase_seconds_per_step: float  # the phase a run starts in (HL's supervised one, PR's pre-training)
     fixed_seconds: float  # a run around its steps: building the learner and data, final validation, export
     measuring_seconds: float  # what the measurement took, every try included
     utilisation: float  # the lowest over phases of the kept measurement's CPU / (wall x threads)
@@ -160,7 +173,7 @@ def measure_step_rate(config, workdir: Path) -> StepRate:
     from training.fit import fit
 
     started = time.perf_counter()
-    cost, fixed, lowest, tries, still_contended = 0.0, None, math.inf, 0, False
+    cost, fixed, lowest, tries, still_contended, first = 0.0, None, math.inf, 0, False, None
     for variant, weight in phase_variants(config):
         best = None
         for _ in range(CALIBRATION_TRIES):
@@ -190,21 +203,22 @@ def measure_step_rate(config, workdir: Path) -> StepRate:
                         CALIBRATION_TRIES, 1e3 * per_step)
         cost += weight * per_step
         lowest = min(lowest, utilisation)
-    return StepRate(cost, fixed, time.perf_counter() - started, lowest, tries, still_contended, os.getloadavg()[0])
+        if first is None and weight > 0:
+            first = per_step
+    return StepRate(cost, first, fixed, time.perf_counter() - started, lowest, tries, still_contended,
+                    os.getloadavg()[0])
 
 
 def spend(config, budget, workdir: Path, charged: float = 0.0, trajectories: int | None = None) -> CellPlan:
     """``config`` rescaled to what ``budget`` buys, after ``charged`` seconds of ground truth (seconds mode)."""
     params = {"budget.mode": budget.mode}
-    max_time = None
+    max_time = first_phase = None
     if budget.seconds is not None:
         rate = measure_step_rate(config, workdir)
         per_step, fixed, measuring = rate.seconds_per_step, rate.fixed_seconds, rate.measuring_seconds
+        first_phase = rate.first_phase_seconds_per_step
         training = budget.seconds - charged - measuring - fixed - TRACKING_SECONDS
-        steps = int(SAFETY * training / per_step)
-        if steps < 10:
-            raise ValueError(f"budget.seconds: {budget.seconds:g} s leaves {training:.0f} s of training "
-                             f"({per_step * 1e3:.1f} ms a step); raise the budget")
+        steps = _steps_that_fit(training, per_step, f"budget.seconds: {budget.seconds:g} s")
         max_time = timedelta(seconds=training)
         params.update({"budget.total_seconds": f"{budget.seconds:g}", "budget.ground_truth_seconds": f"{charged:.2f}",
                        "budget.trajectories": str(trajectories or 0), "budget.measuring_seconds": f"{measuring:.2f}",
@@ -222,11 +236,62 @@ def spend(config, budget, workdir: Path, charged: float = 0.0, trajectories: int
         steps = steps_for_points(config, budget.points)
         params["budget.points"] = str(budget.points)
     params["budget.steps"] = str(steps)
+    return CellPlan(_scaled(config, steps), params, max_time, config, first_phase)
+
+
+def _steps_that_fit(training: float, per_step: float, what: str) -> int:
+    steps = int(SAFETY * training / per_step)
+    if steps < 10:
+        raise ValueError(f"{what} leaves {training:.0f} s of training ({per_step * 1e3:.1f} ms a step); raise the "
+                         f"budget")
+    return steps
+
+
+def _scaled(config, steps: int):
     scaled = scale_to_steps(config, steps, name="budget")
     # logging is observation, not schedule: a shorter run logs no more often than its preset (MLflow writes cost)
     logging_every = min(config.trainer.log_every_steps, steps)
-    scaled = scaled.model_copy(update={"trainer": scaled.trainer.model_copy(update={"log_every_steps": logging_every})})
-    return CellPlan(scaled, params, max_time)
+    return scaled.model_copy(update={"trainer": scaled.trainer.model_copy(update={"log_every_steps": logging_every})})
+
+
+def first_phase_end(config) -> int:
+    """The step where the run of ``config`` leaves the phase it starts in (its last step + 1 for one phase)."""
+    method = config.method
+    if method.name == "hybrid" and method.supervised_steps > 0:
+        return method.supervised_steps
+    if method.name == "pontryagin" and method.pretrain_steps:
+        return method.pretrain_steps
+    return config.trainer.max_steps
+
+
+def plan_check(plan: CellPlan):
+    """The :class:`~sweeps.pruning.PlanCheck` of a seconds-budget plan: at ``REPLAN_AT`` of its steps (at least
+    ``REPLAN_MIN_STEPS``), inside its first phase, its steps' cost against the measured one of that phase. None
+    for another budget, a plan already made again, or a run too short for the check to leave room (the cap then
+    stands alone)."""
+    from sweeps.pruning import PlanCheck
+
+    if plan.max_time is None or plan.first_phase_seconds_per_step is None or plan.replanned:
+        return None
+    at = max(REPLAN_MIN_STEPS, math.ceil(REPLAN_AT * plan.config.trainer.max_steps))
+    if at >= min(first_phase_end(plan.config), plan.config.trainer.max_steps // 2):
+        return None
+    return PlanCheck(at, plan.first_phase_seconds_per_step, limit=1 / SAFETY)
+
+
+def replan(plan: CellPlan, slowdown: float, spent_seconds: float = 0.0) -> CellPlan:
+    """``plan`` again for steps ``slowdown`` times as costly as measured, in what is left of its training seconds
+    after ``spent_seconds`` (an abandoned attempt's wall-clock, charged to the cell: the budget stays the
+    budget). Every schedule is rescaled from the preset again, so the new run has the shape of the old one."""
+    per_step = float(plan.params["budget.seconds_per_step"]) * slowdown
+    training = plan.max_time.total_seconds() - spent_seconds
+    steps = _steps_that_fit(training, per_step, f"budget.seconds after {spent_seconds:.0f} s of an abandoned run")
+    first = plan.first_phase_seconds_per_step * slowdown
+    planned_before = plan.params.get("budget.replanned_from_steps", plan.params["budget.steps"])
+    params = {**plan.params, "budget.steps": str(steps), "budget.seconds_per_step": f"{per_step:.6f}",
+              "budget.training_seconds": f"{training:.2f}", "budget.replanned_from_steps": planned_before,
+              "budget.replan_slowdown": f"{slowdown:.3f}", "budget.replan_spent_seconds": f"{spent_seconds:.2f}"}
+    return CellPlan(_scaled(plan.base, steps), params, timedelta(seconds=training), plan.base, first, replanned=True)
 
 
 def plan_cell(spec: ComparisonSpec, cell: dict, datasets: dict[str, str], workdir: Path) -> CellPlan:
@@ -239,7 +304,7 @@ def plan_cell(spec: ComparisonSpec, cell: dict, datasets: dict[str, str], workdi
     params = {**plan.params, "budget.cell": cell["slot"]}
     if n is not None:
         params["budget.rule"] = f"largest n with solver seconds <= {spec.ground_truth.max_share:g} x budget"
-    return CellPlan(plan.config, params, plan.max_time)
+    return dataclasses.replace(plan, params=params)
 
 
 def check_cells(spec: ComparisonSpec, datasets: dict[str, str] | None = None) -> None:

@@ -9,6 +9,7 @@ every count and table.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -124,6 +125,34 @@ def _log_step_rate(tracking_uri: str, run_id: str, timer, plan) -> None:
     MlflowClient(tracking_uri=tracking_uri).log_batch(run_id, metrics=[Metric(k, v, now, 0) for k, v in values.items()])
 
 
+def fit_within_budget(train, plan, later=None):
+    """``train(plan)`` (a fit) with its plan checked inside the run (:func:`sweeps.compare.plan_check`): a run
+    whose steps prove too slow for its schedule to finish is abandoned and trained again once on
+    :func:`sweeps.compare.replan`, the abandoned attempt's seconds charged. Returns the result and the plan the
+    next run of the same trial (another seed) starts from: ``plan`` itself, or after a new plan ``later(plan,
+    new plan)`` (without ``later``, the new plan)."""
+    from sweeps.compare import replan
+    from training.interrupt import RunAbandoned
+
+    started = time.perf_counter()
+    try:
+        return train(plan), plan
+    except RunAbandoned as abandoned:
+        slowdown, spent = abandoned.details["slowdown"], time.perf_counter() - started
+        log.warning("%s; training again on %.2fx the measured step cost in the %.0f s left", abandoned, slowdown,
+                    plan.max_time.total_seconds() - spent)
+        again = replan(plan, slowdown, spent)
+        return train(again), (later(plan, again) if later else again)
+
+
+def _same_schedule(plan, again):
+    """What a trial's later seeds train after one of them was planned again: the new schedule (the seeds share
+    one) with the whole of the training seconds (only the abandoned run lost time)."""
+    params = {**again.params, "budget.training_seconds": plan.params["budget.training_seconds"],
+              "budget.replan_spent_seconds": "0.00"}
+    return dataclasses.replace(again, params=params, max_time=plan.max_time)
+
+
 def _aggregate(spec: SweepSpec, per_seed: list[dict[str, dict]]) -> dict[str, dict]:
     """The validation metrics of several seeds' runs as one: each metric per ``spec.seed_aggregate``, "worst"
     by the direction of the objective that names it (every metric is an error or a rate: lower is better)."""
@@ -162,7 +191,9 @@ def _with_seed(config, seed: int | None):
 
 def run_trial(trial: optuna.Trial, spec: SweepSpec | ComparisonSpec, ctx: TrialContext):
     """The Optuna objective of every nashlab trial: a comparison cell, or a sweep trial's one training per seed
-    (``spec.seeds``; each an MLflow child run, one schedule for all, the budget measured once)."""
+    (``spec.seeds``; each an MLflow child run, one schedule for all, the budget measured once and checked once
+    inside a run: :func:`fit_within_budget`)."""
+    from sweeps.compare import plan_check
     from sweeps.evaluate import evaluate_run
     from training.fit import Tracking, fit
 
@@ -191,15 +222,21 @@ def run_trial(trial: optuna.Trial, spec: SweepSpec | ComparisonSpec, ctx: TrialC
             callbacks.append(OptunaPruning(trial, spec.pruner.metric, spec.pruner.warmup_reports))
     per_seed, run_ids, steps = [], [], []
     for seed, run_name in zip(seeds, run_names):
-        params = plan.params if seed is None else {**plan.params, "sweep.seed": str(seed)}
-        tracking = Tracking(uri=ctx.tracking_uri, experiment=ctx.experiment, run_name=run_name, tags=tags,
-                            params=params, on_run=lambda run_id: _record(trial, "mlflow_run_id", run_id, ctx)
-                            if not run_ids else None)
-        timer = _step_timer(plan)
-        result = fit(_with_seed(plan.config, seed), ctx.workdir, tracking=tracking, max_time=plan.max_time,
-                     progress=False, callbacks=callbacks + ([timer] if timer else []))
-        if timer is not None and result.run_id:
-            _log_step_rate(ctx.tracking_uri, result.run_id, timer, plan)
+        first = not run_ids
+
+        def train(plan, seed=seed, run_name=run_name, first=first):
+            params = plan.params if seed is None else {**plan.params, "sweep.seed": str(seed)}
+            tracking = Tracking(uri=ctx.tracking_uri, experiment=ctx.experiment, run_name=run_name, tags=tags,
+                                params=params, on_run=lambda run_id: _record(trial, "mlflow_run_id", run_id, ctx)
+                                if first else None)
+            timer = _step_timer(plan)
+            result = fit(_with_seed(plan.config, seed), ctx.workdir, tracking=tracking, max_time=plan.max_time,
+                         progress=False, callbacks=callbacks + [c for c in (timer, plan_check(plan)) if c])
+            if timer is not None and result.run_id:
+                _log_step_rate(ctx.tracking_uri, result.run_id, timer, plan)
+            return result
+
+        result, plan = fit_within_budget(train, plan, later=_same_schedule)
         results = {}
         for label, path, test in _tests_of(spec, cell, ctx.datasets):
             results[label] = evaluate_run(result.run_id, Path(path), label=label, tracking_uri=ctx.tracking_uri,

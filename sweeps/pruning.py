@@ -96,3 +96,31 @@ class PoolTimer(pl.Callback):
             started = time.perf_counter()
             float(pl_module.collocation_scores(candidates, step).sum())  # waits for the device
             self.seconds = time.perf_counter() - started
+
+
+class PlanCheck(StepTimer):
+    """The one check of a wall-clock budget's plan inside its run: at step ``at`` (inside the run's first phase)
+    the steps since ``warmup`` are compared with ``planned``, the seconds a step of that phase was measured to
+    cost before the run. Slower by more than ``limit`` (the plan's slack, ``1 / SAFETY``: the schedule could
+    not finish inside the cap) raises :class:`~training.interrupt.RunAbandoned`, with the ratio in
+    :attr:`slowdown`, so that the caller plans the steps again on the rate the run really gets (a neighbour
+    that started training after the measurement) instead of letting the cap cut the schedule."""
+
+    def __init__(self, at: int, planned: float, limit: float, warmup: int = 5):
+        if not warmup < at:
+            raise ValueError(f"the plan check's step ({at}) must come after its warm-up ({warmup})")
+        super().__init__(warmup=warmup)
+        self.at, self.planned, self.limit = at, planned, limit
+        self.slowdown: float | None = None  # measured / planned at step ``at``
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        from training.interrupt import RunAbandoned
+
+        super().on_train_batch_end(trainer, pl_module, outputs, batch, batch_idx)
+        if trainer.global_step != self.at or not self.seconds_per_step:
+            return
+        self.slowdown = self.seconds_per_step / self.planned
+        if self.slowdown > self.limit:
+            raise RunAbandoned(f"at step {self.at} a step cost {1e3 * self.seconds_per_step:.1f} ms against the "
+                               f"{1e3 * self.planned:.1f} ms planned ({self.slowdown:.2f}x): planned again",
+                               slowdown=self.slowdown, step=self.at)

@@ -210,7 +210,10 @@ def test_a_sweep_trial_of_several_seeds_trains_each_pays_for_its_ground_truth_an
     for run in runs:  # both seeds bought the same trajectories out of the same budget, and trained as long
         assert float(run.data.params["budget.ground_truth_seconds"]) == pytest.approx(cost, abs=0.01)
         assert int(run.data.params["budget.trajectories"]) == n == int(run.data.params["data.max_trajectories"])
-        assert run.data.params["budget.steps"] == runs[0].data.params["budget.steps"]
+        # one schedule for all seeds, unless a run proved too slow for it and was planned again (then the later
+        # seeds train the new one: sweeps.objective.fit_within_budget)
+        if run.data.params["budget.steps"] != runs[0].data.params["budget.steps"]:
+            assert run.data.params["budget.replanned_from_steps"] == runs[0].data.params["budget.steps"]
         # the machine's mood at the measurement, and what the steps then really cost (issue: calibration)
         params, metrics = run.data.params, run.data.metrics
         assert int(params["budget.calibration_tries"]) >= 2  # HL: two phases, each measured at least once
@@ -220,7 +223,10 @@ def test_a_sweep_trial_of_several_seeds_trains_each_pays_for_its_ground_truth_an
         assert metrics["timing/over_calibrated"] == pytest.approx(
             metrics["timing/seconds_per_step"] / float(params["budget.seconds_per_step"]), rel=1e-3)
     parent = study.user_attrs["mlflow_parent_run_id"]
-    assert {r.info.run_id for r in _children(stores, parent)} == {r.info.run_id for r in runs}
+    children = _children(stores, parent)
+    kept = {r.info.run_id for r in children if "nashlab.abandoned" not in r.data.tags}
+    assert kept == {r.info.run_id for r in runs}
+    assert all(r.info.status == "KILLED" for r in children if r.info.run_id not in kept)  # abandoned for a new plan
     assert summary.loc[0, "mlflow_run_ids"].split() == [r.info.run_id for r in runs]
 
 
