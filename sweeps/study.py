@@ -29,6 +29,7 @@ import time
 import warnings
 from pathlib import Path
 
+import numpy as np
 import optuna
 from optuna.trial import TrialState
 
@@ -122,10 +123,10 @@ def open_storage(url: str, grace_period: int = GRACE_PERIOD):
 
 
 # ------------------------------------------------------------------------------------ studies
-def _sampler(spec):
+def _sampler(spec, seed: int | None = None):
     if isinstance(spec, ComparisonSpec):  # every cell is enqueued with its own settings: nothing to sample
         return optuna.samplers.RandomSampler(seed=0)
-    name, seed = spec.sampler.name, spec.sampler.seed
+    name, seed = spec.sampler.name, spec.sampler.seed if seed is None else seed
     if name == "grid":
         return optuna.samplers.GridSampler(spec.grid(), seed=seed)
     if name == "random":
@@ -133,6 +134,24 @@ def _sampler(spec):
     if name == "nsga2":
         return optuna.samplers.NSGAIISampler(seed=seed)
     return optuna.samplers.TPESampler(seed=seed)
+
+
+def trial_seed(seed: int, number: int) -> int:
+    """The sampler seed of trial ``number`` of a study seeded ``seed``."""
+    return int(np.random.SeedSequence([seed, number]).generate_state(1)[0])
+
+
+def ask(study: optuna.Study, spec) -> optuna.Trial:
+    """A new trial of ``study`` whose samples are drawn with a seed of its own, ``trial_seed(sampler.seed,
+    number)``. A sampler seeded once per process draws the same sequence in every process: two workers (or a
+    relaunch) of one study then proposed the same configurations, trial for trial (hl-time-to-quality,
+    2026-12-24: trials 1 and 3, 2 and 4, 5 and 6 identical). Seeded per trial, each sample is a function of
+    the study's history and the trial's number, whoever draws it. A grid sampler keeps its own: it takes a grid
+    point no other trial holds."""
+    trial = study.ask()
+    if isinstance(spec, SweepSpec) and spec.sampler.seed is not None and spec.sampler.name != "grid":
+        study.sampler = _sampler(spec, trial_seed(spec.sampler.seed, trial.number))  # what trial.suggest_* use
+    return trial
 
 
 def _pruner(spec):

@@ -192,7 +192,7 @@ class _Loop:
             # Optuna says heartbeats are meant for study.optimize, whose thread beats for the trial; here the
             # worker's own Heartbeat does, through storage outages (the module docstring says why)
             warnings.filterwarnings("ignore", message="Heartbeat of storage is supposed to be used with Study.optimize")
-            trial = study.ask()
+            trial = st.ask(study, spec)
         self.in_hand = (study.study_name, trial._trial_id)
         started = time.monotonic()
         log.info("study %s: trial %d started%s", study.study_name, trial.number,
