@@ -1,6 +1,7 @@
 """Benchmark: one parametric model against one model per type configuration (Case 1, Pontryagin rollouts).
 
-    python bench/parametric.py --workdir DIR [--preset pr-pno-fast] [--steps 12000] [--n 600] [--parallel 2]
+    python bench/parametric.py --workdir DIR [--preset pr-pno-fast] [--steps 12000] [--parametric-steps STEPS]
+                               [--n 600] [--parallel 2]
 
 Trains ``intersection_types/PRESET`` once (the player types in the state, drawn anywhere in [1, 5]) and
 ``intersection/PRESET`` once at each fixed type pair (``--types a,a`` ... ``--types na,na``: the same network,
@@ -10,6 +11,8 @@ on an X_GT test set of each fixed type pair (``intersection_types`` domain ``gt-
 per-configuration model on the X_GT test set of its own pair (``intersection --types T1,T2``), both ``--n``
 starts of seed 1000 at dt 0.02, and prints per pair the avoidable collisions with their Wilson intervals and
 the ratio parametric / per-configuration (the target: at most 1.5), with the training wall-clock of each.
+``--parametric-steps`` trains the parametric model longer than each per-configuration one: ``4 x --steps`` is
+equal total compute (one model for the four pairs against four models).
 
 Resumable: rerun the same command. Test sets resume like ``nashlab generate``; a finished training or
 evaluation is recorded in ``DIR/bench-parametric/*.json`` (written to a ``.partial`` file and renamed) and never
@@ -60,9 +63,10 @@ def test_sets(work: Path, n: int, env: dict, logs: Path) -> dict[tuple[str, str]
     return out
 
 
-def train(model: str, steps: int, env: dict, logs: Path) -> dict:
-    """Train ``model`` (``nashlab train`` arguments: a preset, perhaps with ``--types``) once."""
-    stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", model)
+def train(model: str, steps: int, env: dict, logs: Path, suffix: str = "") -> dict:
+    """Train ``model`` (``nashlab train`` arguments: a preset, perhaps with ``--types``) once; ``suffix`` tells
+    its record from one of the same model at another length."""
+    stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", model) + suffix
     record = logs / f"train-{stem}.json"
     if record.exists():
         return json.loads(record.read_text())
@@ -97,6 +101,8 @@ def main(argv=None) -> int:
     p.add_argument("--preset", choices=PRESETS, default=PRESETS[0],
                    help="the PR preset of both kinds of model (default pr-pno-fast, PR with the PNO ingredients)")
     p.add_argument("--steps", type=int, default=12000, help="training steps of every model (default 12000)")
+    p.add_argument("--parametric-steps", type=int, default=None,
+                   help="training steps of the parametric model (default --steps; 4 x --steps: equal total compute)")
     p.add_argument("--n", type=int, default=600, help="X_GT test starts per type pair (default 600)")
     p.add_argument("--parallel", type=int, default=2, help="trainings at a time (default 2: one per core)")
     args = p.parse_args(argv)
@@ -109,20 +115,30 @@ def main(argv=None) -> int:
     tests = test_sets(work, args.n, env, logs)
     one = parametric(args.preset)
     models = [one] + [per_config(args.preset, pair) for pair in PAIRS]
+    longer = args.parametric_steps not in (None, args.steps)
+    one_steps = args.parametric_steps if longer else args.steps
+    suffix = f"-{one_steps}steps" if longer else ""  # the records of a default run keep their names
+
+    def train_one(model):
+        if model == one:
+            return train(model, one_steps, env, logs, suffix)
+        return train(model, args.steps, env, logs)
+
     with ThreadPoolExecutor(max_workers=max(1, args.parallel)) as pool:
-        trained = dict(zip(models, pool.map(lambda model: train(model, args.steps, env, logs), models)))
+        trained = dict(zip(models, pool.map(train_one, models)))
     rows = []
     for pair in PAIRS:
         single = trained[per_config(args.preset, pair)]
         tag = "" if args.preset == "pr-fast" else f"{args.preset}-"  # pr-fast's records keep their first names
-        m_par = evaluate(trained[one]["run_id"], tests["intersection_types", pair], f"parametric-{tag}{pair}", env,
-                         logs)
+        m_par = evaluate(trained[one]["run_id"], tests["intersection_types", pair],
+                         f"parametric-{tag}{pair}{suffix}", env, logs)
         m_one = evaluate(single["run_id"], tests["intersection", pair], f"per-config-{tag}{pair}", env, logs)
         base = m_one["avoidable_collision_rate"]
         ratio = m_par["avoidable_collision_rate"] / base if base else float("nan")
         rows.append({"pair": pair, "parametric": m_par, "per_config": m_one, "ratio": ratio})
-    write_json(logs / f"results-{args.preset}.json",
-               {"preset": args.preset, "steps": args.steps, "n": args.n, "trained": trained, "rows": rows})
+    write_json(logs / f"results-{args.preset}{suffix}.json",
+               {"preset": args.preset, "steps": args.steps, "parametric_steps": one_steps, "n": args.n,
+                "trained": trained, "rows": rows})
 
     total = sum(t["train_seconds"] for t in trained.values())
     print("| types | parametric (one model): avoidable [95% Wilson] | value MAE | per-configuration model | "
@@ -131,8 +147,8 @@ def main(argv=None) -> int:
         print(f"| ({r['pair'].replace('-', ',')}) | {_cell(r['parametric'])} | {r['parametric']['value_mae']:.2f} | "
               f"{_cell(r['per_config'])} | {r['per_config']['value_mae']:.2f} | {r['ratio']:.2f} |")
     print(f"training wall-clock: parametric {trained[one]['train_seconds']:.0f} s (one training); "
-          f"per-configuration {total - trained[one]['train_seconds']:.0f} s (four); {args.steps} steps each, "
-          f"preset {args.preset}")
+          f"per-configuration {total - trained[one]['train_seconds']:.0f} s (four); {one_steps} parametric steps, "
+          f"{args.steps} per-configuration, preset {args.preset}")
     return 0
 
 
