@@ -6,9 +6,6 @@ met, in the seconds left, so the schedule finishes."""
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from datetime import timedelta
 
 import pytest
@@ -71,16 +68,24 @@ def test_a_new_plan_charges_the_spent_seconds_and_keeps_the_schedule_shape():
 
 @pytest.mark.slow
 def test_a_run_slowed_after_its_measurement_is_trained_again_and_finishes_its_schedule(tmp_path):
-    """The step rate measured on a core of its own; then a real process burns that core beside the run (both
-    pinned to it), as a neighbour that starts training does. The first attempt is abandoned at its check (KILLED
-    in MLflow, tagged), the second is planned on the rate it met and finishes every step of its schedule."""
+    """The step rate measured as usual; then every step of the run waits 10 ms more, as a step whose core another
+    process took does (a wait, not CPU load beside it: shares of a core depend on what else the machine runs,
+    the wait does not). The first attempt is abandoned at its check (KILLED in MLflow, tagged), the second is
+    planned on the rate it met, in the seconds left, and finishes every step of its schedule."""
+    import time as clock
+
+    import pytorch_lightning as pl
     from mlflow.tracking import MlflowClient
 
     from sweeps.objective import fit_within_budget
     from training.fit import Tracking, fit
 
+    class Waiting(pl.Callback):
+        def on_train_batch_end(self, *args):
+            clock.sleep(0.01)
+
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    MlflowClient(tracking_uri=uri).create_experiment("replan")  # the store's tables made before the slowdown
+    MlflowClient(tracking_uri=uri).create_experiment("replan")  # the store's tables made before the run
     plan = spend(_toy(10_000), Budget(seconds=20), tmp_path)
     assert plan_check(plan) is not None
     runs = []
@@ -88,20 +93,9 @@ def test_a_run_slowed_after_its_measurement_is_trained_again_and_finishes_its_sc
     def train(plan):
         tracking = Tracking(uri=uri, experiment="replan", params=plan.params, on_run=runs.append)
         return fit(plan.config, tmp_path, tracking=tracking, max_time=plan.max_time, progress=False,
-                   callbacks=[c for c in (plan_check(plan),) if c])
+                   callbacks=[Waiting(), *(c for c in (plan_check(plan),) if c)])
 
-    core, mine = min(os.sched_getaffinity(0)), os.sched_getaffinity(0)
-    burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"])]
-    try:
-        for burner in burners:
-            os.sched_setaffinity(burner.pid, {core})
-        os.sched_setaffinity(0, {core})
-        result, later = fit_within_budget(train, plan)
-    finally:
-        os.sched_setaffinity(0, mine)
-        for burner in burners:
-            burner.kill()
-            burner.wait()
+    result, later = fit_within_budget(train, plan)
     abandoned, kept = runs
     client = MlflowClient(tracking_uri=uri)
     assert client.get_run(abandoned).info.status == "KILLED"
@@ -109,6 +103,7 @@ def test_a_run_slowed_after_its_measurement_is_trained_again_and_finishes_its_sc
     final = client.get_run(kept)
     assert final.info.status == "FINISHED" and "nashlab.stopped_early" not in final.data.tags
     assert later.replanned and float(later.params["budget.replan_slowdown"]) > 1 / SAFETY
+    assert 0 < float(later.params["budget.replan_spent_seconds"]) < float(plan.params["budget.training_seconds"])
     assert result.stopped_early is None
     assert result.steps == later.config.trainer.max_steps < plan.config.trainer.max_steps
     assert final.data.params["budget.replanned_from_steps"] == plan.params["budget.steps"]
