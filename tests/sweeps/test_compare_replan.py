@@ -85,7 +85,8 @@ def test_a_run_slowed_after_its_measurement_is_trained_again_and_finishes_its_sc
             clock.sleep(0.01)
 
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    MlflowClient(tracking_uri=uri).create_experiment("replan")  # the store's tables made before the run
+    # the store's tables made before the run, its artifacts in the test's directory (not ./mlruns of the checkout)
+    MlflowClient(tracking_uri=uri).create_experiment("replan", artifact_location=(tmp_path / "artifacts").as_uri())
     plan = spend(_toy(10_000), Budget(seconds=20), tmp_path)
     assert plan_check(plan) is not None
     runs = []
