@@ -1,6 +1,6 @@
 # Time to quality for VH (value hardening), whose outcome is bimodal by seed at the default comparison's
 # budget (a seed collides on under 1% or on 82% of the test starts): the hardening schedule, learning rate,
-# collocation batch and time window that reach the fewest avoidable collisions in 450 s of wall-clock, each
+# collocation batch, time window, width and activation that reach the fewest avoidable collisions in 450 s of wall-clock, each
 # trial trained on three seeds and scored on its worst. VH trains on no ground truth, so the whole budget
 # trains. Scored on 200 X_GT starts of seed 3000, disjoint from the comparisons' test sets (seeds 1000, 2000).
 # The first trial is intersection/vh-fast's own settings, the configuration the others must beat.
@@ -21,6 +21,7 @@ search_space:
   data.time_window.growth_steps: {kind: choice, values: [760, 5000, 15000]}
   optimiser.learning_rate.start: {kind: choice, values: [3.0e-3, 1.0e-3, 3.0e-4]}
   network.width: {kind: choice, values: [32, 64, 128]}
+  network.activation: {kind: choice, values: [tanh, gelu]}  # GELU carried hl-time-to-quality's best trial
 sampler: {name: tpe, seed: 0}
 pruner: {name: none}
 objectives:
@@ -29,7 +30,7 @@ trials: 8
 first_trials:
   - {hardening.levels: 50, hardening.gamma_start: 0.001, hardening.gamma_end: 5.0, hardening.spacing: linear,
      data.collocation_points: 2048, data.time_window.growth_steps: 760, optimiser.learning_rate.start: 1.0e-3,
-     network.width: 64}
+     network.width: 64, network.activation: tanh}
 budget: {seconds: 450}
 seeds: [0, 1, 2]
 seed_aggregate: worst
