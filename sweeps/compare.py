@@ -128,17 +128,26 @@ def phase_variants(config) -> list[tuple[object, float]]:
     probe = scale_to_steps(config, max(config.trainer.max_steps, 10 * CALIBRATION_STEPS))
     if uses_collocation(config.method):
         probe = _with(probe, "data", time_window=TimeWindow(start_step=0, growth_steps=1))
-    method, last = config.method, probe.trainer.max_steps - 1
+    opening, last = _opening_phase(config), probe.trainer.max_steps - 1
+    if opening is None:
+        return [(probe, 1.0)]
+    field, steps = opening
+    share = steps / config.trainer.max_steps
+    first, rest = _with(probe, "method", **{field: last}), _with(probe, "method", **{field: 0})
+    if field == "pretrain_steps":  # PR's pre-training: every collocation point at t = T, no window
+        first = _with(first, "data", time_window=TimeWindow(start_step=probe.trainer.max_steps, growth_steps=1))
+    return [(first, share), (rest, 1.0 - share)]
+
+
+def _opening_phase(config) -> tuple[str, int] | None:
+    """The method field that ends the phase a run of ``config`` starts in, and its steps: HL's supervised steps
+    (0 for a hybrid run without them), PR's terminal pre-training; None for a method of one phase."""
+    method = config.method
     if method.name == "hybrid":
-        share = method.supervised_steps / config.trainer.max_steps
-        return [(_with(probe, "method", supervised_steps=last), share),
-                (_with(probe, "method", supervised_steps=0), 1.0 - share)]
+        return "supervised_steps", method.supervised_steps
     if method.name == "pontryagin" and method.pretrain_steps:
-        share = method.pretrain_steps / config.trainer.max_steps
-        pretraining = _with(_with(probe, "method", pretrain_steps=last), "data",
-                            time_window=TimeWindow(start_step=probe.trainer.max_steps, growth_steps=1))
-        return [(pretraining, share), (_with(probe, "method", pretrain_steps=0), 1.0 - share)]
-    return [(probe, 1.0)]
+        return "pretrain_steps", method.pretrain_steps
+    return None
 
 
 @dataclass(frozen=True)
@@ -256,12 +265,8 @@ def _scaled(config, steps: int):
 
 def first_phase_end(config) -> int:
     """The step where the run of ``config`` leaves the phase it starts in (its last step + 1 for one phase)."""
-    method = config.method
-    if method.name == "hybrid" and method.supervised_steps > 0:
-        return method.supervised_steps
-    if method.name == "pontryagin" and method.pretrain_steps:
-        return method.pretrain_steps
-    return config.trainer.max_steps
+    opening = _opening_phase(config)
+    return opening[1] if opening and opening[1] > 0 else config.trainer.max_steps
 
 
 def plan_check(plan: CellPlan):
@@ -279,7 +284,7 @@ def plan_check(plan: CellPlan):
     return PlanCheck(at, plan.first_phase_seconds_per_step, limit=1 / SAFETY)
 
 
-def replan(plan: CellPlan, slowdown: float, spent_seconds: float = 0.0) -> CellPlan:
+def replan(plan: CellPlan, slowdown: float, spent_seconds: float) -> CellPlan:
     """``plan`` again for steps ``slowdown`` times as costly as measured, in what is left of its training seconds
     after ``spent_seconds`` (an abandoned attempt's wall-clock, charged to the cell: the budget stays the
     budget). Every schedule is rescaled from the preset again, so the new run has the shape of the old one."""

@@ -125,12 +125,11 @@ def _log_step_rate(tracking_uri: str, run_id: str, timer, plan) -> None:
     MlflowClient(tracking_uri=tracking_uri).log_batch(run_id, metrics=[Metric(k, v, now, 0) for k, v in values.items()])
 
 
-def fit_within_budget(train, plan, later=None):
+def fit_within_budget(train, plan):
     """``train(plan)`` (a fit) with its plan checked inside the run (:func:`sweeps.compare.plan_check`): a run
     whose steps prove too slow for its schedule to finish is abandoned and trained again once on
-    :func:`sweeps.compare.replan`, the abandoned attempt's seconds charged. Returns the result and the plan the
-    next run of the same trial (another seed) starts from: ``plan`` itself, or after a new plan ``later(plan,
-    new plan)`` (without ``later``, the new plan)."""
+    :func:`sweeps.compare.replan`, the abandoned attempt's seconds charged. Returns the result and the plan it
+    was trained on (``plan`` itself, or the new plan)."""
     from sweeps.compare import replan
     from training.interrupt import RunAbandoned
 
@@ -142,7 +141,7 @@ def fit_within_budget(train, plan, later=None):
         log.warning("%s; training again on %.2fx the measured step cost in the %.0f s left", abandoned, slowdown,
                     plan.max_time.total_seconds() - spent)
         again = replan(plan, slowdown, spent)
-        return train(again), (later(plan, again) if later else again)
+        return train(again), again
 
 
 def _same_schedule(plan, again):
@@ -236,7 +235,9 @@ def run_trial(trial: optuna.Trial, spec: SweepSpec | ComparisonSpec, ctx: TrialC
                 _log_step_rate(ctx.tracking_uri, result.run_id, timer, plan)
             return result
 
-        result, plan = fit_within_budget(train, plan, later=_same_schedule)
+        result, trained = fit_within_budget(train, plan)
+        if trained is not plan:
+            plan = _same_schedule(plan, trained)
         results = {}
         for label, path, test in _tests_of(spec, cell, ctx.datasets):
             results[label] = evaluate_run(result.run_id, Path(path), label=label, tracking_uri=ctx.tracking_uri,

@@ -421,6 +421,22 @@ def test_the_tuned_hl_preset_is_its_studys_best_configuration_exactly():
     assert preset.model_copy(update={"name": best.name, "description": best.description}) == best
 
 
+VH_TIME_TO_QUALITY_BEST = {  # trial 3 of vh-time-to-quality (docs/results/vh-time-to-quality)
+    "hardening.levels": 27, "hardening.gamma_start": 0.291237795482143, "hardening.gamma_end": 4.2814412006676505,
+    "hardening.spacing": "linear", "data.collocation_points": 512, "data.time_window.growth_steps": 760,
+    "optimiser.learning_rate.start": 3.0e-3, "network.width": 128, "network.activation": "gelu"}
+
+
+def test_the_tuned_vh_preset_is_its_studys_best_configuration_exactly():
+    from sweeps.space import trial_config
+
+    spec = load_spec("vh-time-to-quality")
+    best, preset = trial_config(spec, VH_TIME_TO_QUALITY_BEST, None), load_config("intersection/vh-450s")
+    assert preset.model_copy(update={"name": best.name, "description": best.description}) == best
+    assert preset.method.hardening_gamma.n_values * preset.method.hardening_gamma.steps_per_value <= \
+        preset.trainer.max_steps  # every level inside the schedule
+
+
 @pytest.mark.parametrize("name", ["hl-time-to-quality", "vh-time-to-quality", "sl-time-to-quality"])
 def test_a_time_to_quality_study_tries_its_base_preset_first(name):
     """Its first trial is the preset it tunes, exactly: what the study's best must beat."""
