@@ -74,8 +74,10 @@ def _hardening(raw: dict, values: dict[str, Any]) -> dict | None:
     spacing = chosen.get("spacing", base["kind"] if base["kind"] != "custom" else "linear")
     if spacing not in ("linear", "geometric"):
         raise ValueError(f"search_space.hardening.spacing: {spacing!r}; use linear or geometric")
-    return {"kind": spacing, "start": start, "end": end, "n_values": levels,
-            "steps_per_value": span // levels, "start_step": int(base.get("start_step", 0))}
+    # the new staircase spans the base one exactly: levels that do not divide it share it (a step more or less)
+    length = {"steps_per_value": span // levels} if span % levels == 0 else {"steps": span}
+    return {"kind": spacing, "start": start, "end": end, "n_values": levels, **length,
+            "start_step": int(base.get("start_step", 0))}
 
 
 def _phase_split(raw: dict, share: float) -> None:

@@ -90,7 +90,7 @@ def test_hardening_levels_keep_their_share_and_at_least_one_step(preset):
         scaled = scale_to_steps(config, steps).method.hardening_gamma
         counts = Counter(scaled.index_at(k) for k in range(steps))
         assert sorted(counts) == list(range(levels)) and scaled.levels() == gamma.levels()
-        assert all(abs(counts[i] - gamma.steps_per_value * steps / config.trainer.max_steps) < 1 for i in counts)
+        assert all(abs(counts[i] - gamma.length / levels * steps / config.trainer.max_steps) < 1 for i in counts)
         assert scaled.end_step == steps and scaled.value_at(steps - 1) == gamma.levels()[-1]
         if config.data.time_window.end_step == gamma.steps_per_value and steps > levels:
             # the window's growth still ends with the first gamma value, as in the reference

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections import Counter
 import subprocess
 import sys
 from pathlib import Path
@@ -192,6 +193,17 @@ def test_conditional_parameters_and_hardening_keys():
     assert gamma.levels()[-1] == pytest.approx(values["hardening.gamma_end"])
     assert config.network.sine_omega_0 == values["network.sine_omega_0"]
     assert config.trainer.max_steps == 600 and gamma.end_step <= 600
+
+
+@pytest.mark.parametrize("levels", [27, 50, 7])
+def test_hardening_levels_span_the_base_staircase_whether_or_not_they_divide_it(levels):
+    """vh-fast's staircase is 50 x 960 = 48 000 steps; 27 levels of 48 000 // 27 = 1 777 would end 21 steps
+    early and hold the last gamma for a stretch of its own (vh-time-to-quality's trials ran so)."""
+    spec = load_spec("vh-time-to-quality")
+    gamma = trial_config(spec, {"hardening.levels": levels}, None).method.hardening_gamma
+    counts = Counter(gamma.index_at(k) for k in range(48_000))
+    assert gamma.end_step == 48_000 and sorted(counts) == list(range(levels))
+    assert max(counts.values()) - min(counts.values()) <= 1
 
 
 def test_enqueue_is_idempotent_and_retries_failed_cells(tmp_path):
@@ -433,8 +445,7 @@ def test_the_tuned_vh_preset_is_its_studys_best_configuration_exactly():
     spec = load_spec("vh-time-to-quality")
     best, preset = trial_config(spec, VH_TIME_TO_QUALITY_BEST, None), load_config("intersection/vh-450s")
     assert preset.model_copy(update={"name": best.name, "description": best.description}) == best
-    assert preset.method.hardening_gamma.n_values * preset.method.hardening_gamma.steps_per_value <= \
-        preset.trainer.max_steps  # every level inside the schedule
+    assert preset.method.hardening_gamma.end_step == preset.trainer.max_steps  # the last level ends with the run
 
 
 @pytest.mark.parametrize("name", ["hl-time-to-quality", "vh-time-to-quality", "sl-time-to-quality"])
