@@ -1,11 +1,11 @@
 # Time to quality for VH (value hardening), whose outcome is bimodal by seed at the default comparison's
 # budget (a seed collides on under 1% or on 82% of the test starts): the hardening schedule, learning rate,
-# collocation batch, time window, width and activation that reach the fewest avoidable collisions in 450 s of wall-clock, each
-# trial trained on three seeds and scored on its worst. VH trains on no ground truth, so the whole budget
-# trains. Scored on 200 X_GT starts of seed 3000, disjoint from the comparisons' test sets (seeds 1000, 2000).
-# The first trial is intersection/vh-fast's own settings, the configuration the others must beat.
-# Cost: about 25 minutes a trial with one worker; 8 trials about 1 h 45 min with two workers, sized to finish
-# in one sitting on the 2-core machine; rerunning resumes.
+# collocation batch, time window, width and activation that reach the fewest avoidable collisions in 450 s of
+# wall-clock, each trial trained on three seeds and scored on its worst. VH trains on no ground truth, so the
+# whole budget trains. Scored on 200 X_GT starts of seed 3000, disjoint from the comparisons' test sets (seeds
+# 1000, 2000). The first trial is intersection/vh-fast's own settings, the configuration the others must beat.
+# Cost: 8 trials took 78 minutes with two workers on the 2-core machine (docs/results/vh-time-to-quality);
+# rerunning resumes.
 kind: sweep
 name: vh-time-to-quality
 description: VH hardening schedule and batches that reach quality inside 450 s, worst of three seeds, Case 1 (a,a)
