@@ -68,10 +68,13 @@ def test_a_new_plan_charges_the_spent_seconds_and_keeps_the_schedule_shape():
 
 @pytest.mark.slow
 def test_a_run_slowed_after_its_measurement_is_trained_again_and_finishes_its_schedule(tmp_path):
-    """The step rate measured as usual; then every step of the run waits 10 ms more, as a step whose core another
-    process took does (a wait, not CPU load beside it: shares of a core depend on what else the machine runs,
-    the wait does not). The first attempt is abandoned at its check (KILLED in MLflow, tagged), the second is
-    planned on the rate it met, in the seconds left, and finishes every step of its schedule."""
+    """The step rate measured as usual; then every step of the run is paced to 20 ms of wall-clock (several times
+    its ~3 ms), as a step whose core another process took is. A pace, not a fixed wait or CPU load beside it: the
+    share of a core a step gets depends on what else the machine runs (under xdist another test's), and a fixed
+    10 ms wait on top of a contended ~3 ms step still varied by 17% between the two attempts (CI failed); a pace
+    absorbs that variation, so the rate the first attempt meets is the rate the second gets. The first attempt is
+    abandoned at its check (KILLED in MLflow, tagged), the second is planned on the rate it met, in the seconds
+    left, and finishes every step of its schedule."""
     import time as clock
 
     import pytorch_lightning as pl
@@ -80,9 +83,17 @@ def test_a_run_slowed_after_its_measurement_is_trained_again_and_finishes_its_sc
     from sweeps.objective import fit_within_budget
     from training.fit import Tracking, fit
 
-    class Waiting(pl.Callback):
+    class Paced(pl.Callback):
+        """Each step ends PACE seconds after the one before (its own work, validation included, inside them)."""
+        PACE = 0.02
+
+        def __init__(self):
+            self.last = None
+
         def on_train_batch_end(self, *args):
-            clock.sleep(0.01)
+            if self.last is not None:
+                clock.sleep(max(0.0, self.last + self.PACE - clock.perf_counter()))
+            self.last = clock.perf_counter()
 
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     # the store's tables made before the run, its artifacts in the test's directory (not ./mlruns of the checkout)
@@ -94,7 +105,7 @@ def test_a_run_slowed_after_its_measurement_is_trained_again_and_finishes_its_sc
     def train(plan):
         tracking = Tracking(uri=uri, experiment="replan", params=plan.params, on_run=runs.append)
         return fit(plan.config, tmp_path, tracking=tracking, max_time=plan.max_time, progress=False,
-                   callbacks=[Waiting(), *(c for c in (plan_check(plan),) if c)])
+                   callbacks=[Paced(), *(c for c in (plan_check(plan),) if c)])
 
     result, later = fit_within_budget(train, plan)
     abandoned, kept = runs

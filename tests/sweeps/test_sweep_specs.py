@@ -448,6 +448,19 @@ def test_the_tuned_vh_preset_is_its_studys_best_configuration_exactly():
     assert preset.method.hardening_gamma.end_step == preset.trainer.max_steps  # the last level ends with the run
 
 
+SL_TIME_TO_QUALITY_BEST = {  # trial 3 of sl-time-to-quality (docs/results/sl-time-to-quality)
+    "data.supervised_batch": 512, "optimiser.learning_rate.start": 1.0e-3, "network.width": 128, "network.depth": 4,
+    "network.activation": "gelu"}
+
+
+def test_the_tuned_sl_preset_is_its_studys_best_configuration_exactly():
+    from sweeps.space import trial_config
+
+    spec = load_spec("sl-time-to-quality")
+    best, preset = trial_config(spec, SL_TIME_TO_QUALITY_BEST, None), load_config("intersection/sl-450s")
+    assert preset.model_copy(update={"name": best.name, "description": best.description}) == best
+
+
 @pytest.mark.parametrize("name", ["hl-time-to-quality", "vh-time-to-quality", "sl-time-to-quality"])
 def test_a_time_to_quality_study_tries_its_base_preset_first(name):
     """Its first trial is the preset it tunes, exactly: what the study's best must beat."""
