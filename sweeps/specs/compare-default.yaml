@@ -2,16 +2,19 @@
 # method, Pontryagin rollouts (PR, intersection/pr-pno-fast: with the Pontryagin Neural Operator's ingredients,
 # no ground truth; intersection/pr-fast until 2026-12-24), three seeds, each cell 450 s of
 # wall-clock that includes the ground truth it trains on (SL and HL pay the recorded solver seconds of their
-# trajectories; SSL, VH and PR pay nothing). 15 cells; with --workers 2 about an hour here.
+# trajectories; SSL, VH and PR pay nothing). SL, HL and VH train their presets tuned for this budget
+# (intersection/{sl,hl,vh}-450s: `nashlab sweep {sl,hl,vh}-time-to-quality`; their fast presets until
+# 2026-12-24); SSL stays at ssl-fast (the paper's point is that it fails). 15 cells; with --workers 2 about an
+# hour here.
 kind: comparison
 name: compare-default
 description: SL vs SSL vs HL vs VH vs PR on Case 1 (a,a), equal wall-clock budget with ground truth charged
 game: intersection
 methods:
-  - {label: SL, preset: intersection/sl-fast}
+  - {label: SL, preset: intersection/sl-450s}
   - {label: SSL, preset: intersection/ssl-fast}
-  - {label: HL, preset: intersection/hl-fast}
-  - {label: VH, preset: intersection/vh-fast}
+  - {label: HL, preset: intersection/hl-450s}
+  - {label: VH, preset: intersection/vh-450s}
   - {label: PR, preset: intersection/pr-pno-fast}
 types: ["a,a"]
 seeds: [0, 1, 2]

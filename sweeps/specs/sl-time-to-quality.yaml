@@ -4,8 +4,7 @@
 # trial trains its configuration on three seeds and is scored on its worst one. Scored on 200 X_GT starts of
 # seed 3000, disjoint from the training pool (seed 0) and from the comparisons' test sets (seeds 1000, 2000).
 # The first trial is intersection/sl-fast's own settings, the configuration the others must beat.
-# Cost: about 25 minutes a trial with one worker; 8 trials about 1 h 45 min with two workers
-# (`nashlab sweep sl-time-to-quality --workers 2`), sized to finish in one sitting on the 2-core machine;
+# Cost: 8 trials took 74 minutes with two workers on the 2-core machine (docs/results/sl-time-to-quality);
 # rerunning resumes.
 kind: sweep
 name: sl-time-to-quality
