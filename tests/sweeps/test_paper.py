@@ -13,9 +13,11 @@ from service.cli import main
 from tests.sweeps.conftest import shrink
 
 
-def _spec_file(tmp_path, name, labels):
+def _spec_file(tmp_path, name, labels, types=None):
     spec = shrink(name, seeds=[0]).model_dump(mode="json")
     spec["methods"] = [m for m in spec["methods"] if m["label"] in labels]
+    if types is not None:
+        spec["types"] = types
     path = tmp_path / f"{name}.json"
     path.write_text(json.dumps(spec))
     return str(path)
@@ -30,7 +32,9 @@ def _runs(stores):
 @pytest.mark.slow
 def test_paper_runs_its_comparisons_then_one_report_with_the_published_numbers_and_resumes(stores, tmp_path,
                                                                                           capsys):
-    table1 = _spec_file(tmp_path, "compare-default", {"HL"})
+    # Table I's own spec (tanh presets), at one type pair; compare-default's HL is GELU since 2026-12-24, a
+    # Table II (activation) cell when reported beside paper-table2
+    table1 = _spec_file(tmp_path, "paper-table1", {"HL"}, types=["a,a"])
     table2 = _spec_file(tmp_path, "paper-table2", {"HL-relu", "HL-L1"})
     out = tmp_path / "paper"
     argv = ["paper", "--specs", table1, table2, "--workdir", str(stores.workdir), "--out", str(out), "--no-belief",
@@ -49,7 +53,7 @@ def test_paper_runs_its_comparisons_then_one_report_with_the_published_numbers_a
     assert t2.loc["HL", "activation_relu_n"] == 4 and t2.loc["HL", "norm_L2_n"] == t2.loc["HL", "norm_L1_n"] == 4
 
     timings = json.loads((stores.workdir / "paper-runs.json").read_text())
-    assert [t["spec"] for t in timings] == ["compare-default", "paper-table2"] and all(t["done"] for t in timings)
+    assert [t["spec"] for t in timings] == ["paper-table1", "paper-table2"] and all(t["done"] for t in timings)
     trained = _runs(stores)
     assert len(trained) == 3 + 2  # one run per cell, plus each comparison's parent run
 
