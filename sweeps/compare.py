@@ -14,11 +14,14 @@ Budget modes (``budget`` of a :class:`~configs.sweep_spec.ComparisonSpec`):
   that cuts the schedule is tagged on the run, ``nashlab.stopped_early``). With residual-adaptive collocation
   (``data.adaptive``) the rate adds one pool rebuild, timed separately, per ``refresh_steps`` steps of the
   collocation phase. What the steps then really cost is logged beside it (``timing/*`` metrics). The plan is
-  checked once inside the run (:func:`plan_check`, after ``REPLAN_AT`` of its steps): steps that cost more than
+  checked inside the run (:func:`plan_check`, after ``REPLAN_AT`` of its steps): steps that cost more than
   ``1 / SAFETY`` of the measurement (a neighbour that began training after it) could not finish the schedule,
-  so the run is abandoned (KILLED, tagged ``nashlab.abandoned``) and a new one trains on the rate it met, in
-  the seconds left (:func:`replan`; ``budget.replanned_from_steps``, ``budget.replan_slowdown``,
-  ``budget.replan_spent_seconds``). Once: a slowdown after the check still meets the cap.
+  and steps that cost less than ``REPLAN_FASTER`` of it (the machine busier at the measurement than in the
+  run: these VMs drift by 20-30% within minutes) would leave more than a quarter of the seconds unused, so in
+  either case the run is abandoned (KILLED, tagged ``nashlab.abandoned``) and a new one trains on the rate it
+  met, in the seconds left (:func:`replan`; ``budget.replans``, ``budget.replanned_from_steps``,
+  ``budget.replan_slowdown``, ``budget.replan_spent_seconds``). A new run is checked again, up to
+  ``MAX_REPLANS`` new plans; a change after the last check still meets the cap.
 * ``steps``: every cell trains that many gradient steps (schedules rescaled), ground truth free.
 * ``points``: every cell sees that many points (steps = points / rows per step of its preset).
 
@@ -58,9 +61,14 @@ CALIBRATION_STEPS = 40
 CONTENDED_UTILISATION = 0.8
 #: measurements of a phase at most, the least contended kept
 CALIBRATION_TRIES = 3
-#: a seconds-budget run checks its plan once, after this share of its steps (and at least REPLAN_MIN_STEPS)
+#: a seconds-budget run checks its plan after this share of its steps (and at least REPLAN_MIN_STEPS)
 REPLAN_AT = 0.04
 REPLAN_MIN_STEPS = 100
+#: steps cheaper than this share of the plan's are planned again (more steps): at the plan's SAFETY the schedule
+#: would leave over a quarter of the training seconds unused, more than the check's own cost (about 4%) buys back
+REPLAN_FASTER = 0.8
+#: new plans a cell makes at most (each after a check of the run before); the last run has only its cap
+MAX_REPLANS = 2
 
 
 @dataclass(frozen=True)
@@ -70,7 +78,11 @@ class CellPlan:
     max_time: timedelta | None
     base: object = None  # the config before rescaling (seconds mode: what a new plan rescales)
     first_phase_seconds_per_step: float | None = None  # seconds mode: what a step of the run's first phase cost
-    replanned: bool = False  # planned again after a run proved slower (:func:`replan`): checked no more
+    replans: int = 0  # new plans made so far (:func:`replan`), after runs that proved slower or faster
+
+    @property
+    def replanned(self) -> bool:
+        return self.replans > 0
 
 
 def afford(seconds: list[float], budget_seconds: float, rule: GroundTruthRule) -> tuple[int, float]:
@@ -271,32 +283,39 @@ def first_phase_end(config) -> int:
 
 def plan_check(plan: CellPlan):
     """The :class:`~sweeps.pruning.PlanCheck` of a seconds-budget plan: at ``REPLAN_AT`` of its steps (at least
-    ``REPLAN_MIN_STEPS``), inside its first phase, its steps' cost against the measured one of that phase. None
-    for another budget, a plan already made again, or a run too short for the check to leave room (the cap then
-    stands alone)."""
+    ``REPLAN_MIN_STEPS``), inside its first phase, its steps' cost against the measured one of that phase, with
+    the slack ``1 / SAFETY`` above and ``REPLAN_FASTER`` below. None for another budget, a plan already made
+    ``MAX_REPLANS`` times, or a run too short for the check to leave room (the cap then stands alone)."""
     from sweeps.pruning import PlanCheck
 
-    if plan.max_time is None or plan.first_phase_seconds_per_step is None or plan.replanned:
+    if plan.max_time is None or plan.first_phase_seconds_per_step is None or plan.replans >= MAX_REPLANS:
         return None
     at = max(REPLAN_MIN_STEPS, math.ceil(REPLAN_AT * plan.config.trainer.max_steps))
     if at >= min(first_phase_end(plan.config), plan.config.trainer.max_steps // 2):
         return None
-    return PlanCheck(at, plan.first_phase_seconds_per_step, limit=1 / SAFETY)
+    return PlanCheck(at, plan.first_phase_seconds_per_step, limit=1 / SAFETY, faster=REPLAN_FASTER)
 
 
 def replan(plan: CellPlan, slowdown: float, spent_seconds: float) -> CellPlan:
-    """``plan`` again for steps ``slowdown`` times as costly as measured, in what is left of its training seconds
-    after ``spent_seconds`` (an abandoned attempt's wall-clock, charged to the cell: the budget stays the
-    budget). Every schedule is rescaled from the preset again, so the new run has the shape of the old one."""
+    """``plan`` again for steps ``slowdown`` times as costly as it planned on (below 1: cheaper), in what is left
+    of its training seconds after ``spent_seconds`` (the abandoned attempt's wall-clock, charged to the cell: the
+    budget stays the budget). Every schedule is rescaled from the preset again, so the new run has the shape of
+    the old one. The record is cumulative: ``budget.replan_slowdown`` is the new rate over the first
+    measurement's, ``budget.replan_spent_seconds`` every abandoned attempt's seconds, ``budget.replanned_from_steps``
+    the first plan's steps."""
     per_step = float(plan.params["budget.seconds_per_step"]) * slowdown
     training = plan.max_time.total_seconds() - spent_seconds
     steps = _steps_that_fit(training, per_step, f"budget.seconds after {spent_seconds:.0f} s of an abandoned run")
     first = plan.first_phase_seconds_per_step * slowdown
     planned_before = plan.params.get("budget.replanned_from_steps", plan.params["budget.steps"])
+    slowdown_in_all = float(plan.params.get("budget.replan_slowdown", 1.0)) * slowdown
+    spent_in_all = float(plan.params.get("budget.replan_spent_seconds", 0.0)) + spent_seconds
     params = {**plan.params, "budget.steps": str(steps), "budget.seconds_per_step": f"{per_step:.6f}",
               "budget.training_seconds": f"{training:.2f}", "budget.replanned_from_steps": planned_before,
-              "budget.replan_slowdown": f"{slowdown:.3f}", "budget.replan_spent_seconds": f"{spent_seconds:.2f}"}
-    return CellPlan(_scaled(plan.base, steps), params, timedelta(seconds=training), plan.base, first, replanned=True)
+              "budget.replans": str(plan.replans + 1), "budget.replan_slowdown": f"{slowdown_in_all:.3f}",
+              "budget.replan_spent_seconds": f"{spent_in_all:.2f}"}
+    return CellPlan(_scaled(plan.base, steps), params, timedelta(seconds=training), plan.base, first,
+                    replans=plan.replans + 1)
 
 
 def plan_cell(spec: ComparisonSpec, cell: dict, datasets: dict[str, str], workdir: Path) -> CellPlan:

@@ -127,29 +127,32 @@ def _log_step_rate(tracking_uri: str, run_id: str, timer, plan) -> None:
 
 def fit_within_budget(train, plan):
     """``train(plan)`` (a fit) with its plan checked inside the run (:func:`sweeps.compare.plan_check`): a run
-    whose steps prove too slow for its schedule to finish is abandoned and trained again once on
-    :func:`sweeps.compare.replan`, the abandoned attempt's seconds charged. Returns the result and the plan it
-    was trained on (``plan`` itself, or the new plan)."""
+    whose steps prove too slow for its schedule to finish, or so fast that much of the budget would go unused, is
+    abandoned and trained again on :func:`sweeps.compare.replan`, the abandoned attempt's seconds charged, and the
+    new run checked again (at most ``MAX_REPLANS`` new plans). Returns the result and the plan it was trained on
+    (``plan`` itself, or the last new plan)."""
     from sweeps.compare import replan
     from training.interrupt import RunAbandoned
 
-    started = time.perf_counter()
-    try:
-        return train(plan), plan
-    except RunAbandoned as abandoned:
-        slowdown, spent = abandoned.details["slowdown"], time.perf_counter() - started
-        log.warning("%s; training again on %.2fx the measured step cost in the %.0f s left", abandoned, slowdown,
-                    plan.max_time.total_seconds() - spent)
-        again = replan(plan, slowdown, spent)
-        return train(again), again
+    while True:
+        started = time.perf_counter()
+        try:
+            return train(plan), plan
+        except RunAbandoned as abandoned:
+            slowdown, spent = abandoned.details["slowdown"], time.perf_counter() - started
+            log.warning("%s; training again on %.2fx the planned step cost in the %.0f s left", abandoned, slowdown,
+                        plan.max_time.total_seconds() - spent)
+            plan = replan(plan, slowdown, spent)
 
 
 def _same_schedule(plan, again):
     """What a trial's later seeds train after one of them was planned again: the new schedule (the seeds share
-    one) with the whole of the training seconds (only the abandoned run lost time)."""
+    one) with the whole of the training seconds (only the abandoned runs lost time), checked no more."""
+    from sweeps.compare import MAX_REPLANS
+
     params = {**again.params, "budget.training_seconds": plan.params["budget.training_seconds"],
               "budget.replan_spent_seconds": "0.00"}
-    return dataclasses.replace(again, params=params, max_time=plan.max_time)
+    return dataclasses.replace(again, params=params, max_time=plan.max_time, replans=MAX_REPLANS)
 
 
 def _aggregate(spec: SweepSpec, per_seed: list[dict[str, dict]]) -> dict[str, dict]:
@@ -190,8 +193,8 @@ def _with_seed(config, seed: int | None):
 
 def run_trial(trial: optuna.Trial, spec: SweepSpec | ComparisonSpec, ctx: TrialContext):
     """The Optuna objective of every nashlab trial: a comparison cell, or a sweep trial's one training per seed
-    (``spec.seeds``; each an MLflow child run, one schedule for all, the budget measured once and checked once
-    inside a run: :func:`fit_within_budget`)."""
+    (``spec.seeds``; each an MLflow child run, one schedule for all, the budget measured once and checked inside
+    a run: :func:`fit_within_budget`)."""
     from sweeps.compare import plan_check
     from sweeps.evaluate import evaluate_run
     from training.fit import Tracking, fit

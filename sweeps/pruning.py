@@ -99,18 +99,22 @@ class PoolTimer(pl.Callback):
 
 
 class PlanCheck(StepTimer):
-    """The one check of a wall-clock budget's plan inside its run: at step ``at`` (inside the run's first phase)
-    the steps since ``warmup`` are compared with ``planned``, the seconds a step of that phase was measured to
-    cost before the run. Slower by more than ``limit`` (the plan's slack, ``1 / SAFETY``: the schedule could
-    not finish inside the cap) raises :class:`~training.interrupt.RunAbandoned`, with the ratio in
-    :attr:`slowdown`, so that the caller plans the steps again on the rate the run really gets (a neighbour
-    that started training after the measurement) instead of letting the cap cut the schedule."""
+    """The check of a wall-clock budget's plan inside its run: at step ``at`` (inside the run's first phase) the
+    steps since ``warmup`` are compared with ``planned``, the seconds a step of that phase was measured to cost
+    before the run. Slower by more than ``limit`` (the plan's slack, ``1 / SAFETY``: the schedule could not finish
+    inside the cap), or faster than ``faster`` of the plan (the schedule would leave much of the budget unused),
+    raises :class:`~training.interrupt.RunAbandoned` with the ratio in :attr:`slowdown`, so that the caller plans
+    the steps again on the rate the run really gets (a neighbour that started training after the measurement,
+    or stopped) instead of letting the cap cut the schedule or the budget go unspent."""
 
-    def __init__(self, at: int, planned: float, limit: float, warmup: int = 5):
+    def __init__(self, at: int, planned: float, limit: float, faster: float = 0.0, warmup: int = 5):
         if not warmup < at:
             raise ValueError(f"the plan check's step ({at}) must come after its warm-up ({warmup})")
+        if not 0 <= faster < 1 < limit:
+            raise ValueError(f"the plan check's bounds must bracket the plan: 0 <= faster ({faster:g}) < 1 < "
+                             f"limit ({limit:g})")
         super().__init__(warmup=warmup)
-        self.at, self.planned, self.limit = at, planned, limit
+        self.at, self.planned, self.limit, self.faster = at, planned, limit, faster
         self.slowdown: float | None = None  # measured / planned at step ``at``
 
     def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
@@ -120,7 +124,8 @@ class PlanCheck(StepTimer):
         if trainer.global_step != self.at or not self.seconds_per_step:
             return
         self.slowdown = self.seconds_per_step / self.planned
-        if self.slowdown > self.limit:
+        if self.slowdown > self.limit or self.slowdown < self.faster:
+            way = "fewer" if self.slowdown > self.limit else "more"
             raise RunAbandoned(f"at step {self.at} a step cost {1e3 * self.seconds_per_step:.1f} ms against the "
-                               f"{1e3 * self.planned:.1f} ms planned ({self.slowdown:.2f}x): planned again",
-                               slowdown=self.slowdown, step=self.at)
+                               f"{1e3 * self.planned:.1f} ms planned ({self.slowdown:.2f}x): planned again "
+                               f"({way} steps)", slowdown=self.slowdown, step=self.at)

@@ -2,16 +2,31 @@
 ``sweeps.objective.fit_within_budget``). The main job of 2026-12-24 had six of 15 schedules cut by the cap at
 90-97%: each was planned on a step rate measured while the other worker was not training, then trained beside
 it. A run whose first steps cost more than the plan's slack allows is abandoned and trained again on the rate it
-met, in the seconds left, so the schedule finishes."""
+met, in the seconds left, so the schedule finishes. The next main job had the reverse: HL's runs finished in
+254-308 s of the 384-399 s they were given (steps 13-27% cheaper than measured), so a run whose steps cost less
+than ``REPLAN_FASTER`` of the plan is planned again too, with more steps; each new run is checked again, up to
+``MAX_REPLANS`` new plans."""
 
 from __future__ import annotations
 
+import time
 from datetime import timedelta
 
 import pytest
+import pytorch_lightning as pl
 
 from configs import Budget, load_config
-from sweeps.compare import REPLAN_MIN_STEPS, SAFETY, CellPlan, first_phase_end, plan_check, replan, spend
+from sweeps.compare import (
+    MAX_REPLANS,
+    REPLAN_FASTER,
+    REPLAN_MIN_STEPS,
+    SAFETY,
+    CellPlan,
+    first_phase_end,
+    plan_check,
+    replan,
+    spend,
+)
 from training.interrupt import RunAbandoned
 
 
@@ -29,11 +44,32 @@ def test_the_check_abandons_a_run_whose_steps_cost_more_than_planned_and_passes_
         fit(config, tmp_path, tracking=None, progress=False, export=False,
             callbacks=[PlanCheck(at=50, planned=1e-7, limit=1 / SAFETY)])
     assert raised.value.details["step"] == 50 and raised.value.details["slowdown"] > 1e3
-    check = PlanCheck(at=50, planned=10.0, limit=1 / SAFETY)
+    with pytest.raises(RunAbandoned, match=r"planned again \(fewer steps\)"):
+        fit(config, tmp_path, tracking=None, progress=False, export=False,
+            callbacks=[PlanCheck(at=50, planned=1e-7, limit=1 / SAFETY, faster=REPLAN_FASTER)])
+    with pytest.raises(RunAbandoned, match=r"planned again \(more steps\)") as raised:
+        fit(config, tmp_path, tracking=None, progress=False, export=False,
+            callbacks=[PlanCheck(at=50, planned=10.0, limit=1 / SAFETY, faster=REPLAN_FASTER)])
+    assert raised.value.details["slowdown"] < 1e-2
+    check = PlanCheck(at=50, planned=10.0, limit=1 / SAFETY)  # no lower bound given: none
     result = fit(config, tmp_path, tracking=None, progress=False, export=False, callbacks=[check])
     assert result.steps == 400 and result.stopped_early is None and check.slowdown < 1e-2
     with pytest.raises(ValueError, match="after its warm-up"):
         PlanCheck(at=5, planned=1.0, limit=1.1)
+    with pytest.raises(ValueError, match="bracket the plan"):
+        PlanCheck(at=50, planned=1.0, limit=1.1, faster=1.2)
+
+
+class _Paced(pl.Callback):
+    """Each step ends ``pace`` seconds after the one before (its own work, validation included, inside them)."""
+
+    def __init__(self, pace: float):
+        self.pace, self.last = pace, None
+
+    def on_train_batch_end(self, *args):
+        if self.last is not None:
+            time.sleep(max(0.0, self.last + self.pace - time.perf_counter()))
+        self.last = time.perf_counter()
 
 
 def _plan(config, steps: int, per_step: float, first: float, seconds: float) -> CellPlan:
@@ -50,7 +86,8 @@ def test_a_new_plan_charges_the_spent_seconds_and_keeps_the_schedule_shape():
     assert check.at == 800 and check.at < first_phase_end(plan.config) and check.planned == 0.015  # 4% of 20 000
     again = replan(plan, slowdown=1.5, spent_seconds=20.0)
     assert again.config.trainer.max_steps == int(SAFETY * 380.0 / 0.03)
-    assert again.max_time == timedelta(seconds=380.0) and again.replanned and plan_check(again) is None
+    assert again.max_time == timedelta(seconds=380.0) and again.replanned and again.replans == 1
+    assert plan_check(again).planned == 0.0225  # the new run is checked again, against its own plan
     # the phases in proportion: HL's supervised share and time window, rescaled from the preset again
     share = hl.method.supervised_steps / hl.trainer.max_steps
     assert again.config.method.supervised_steps / again.config.trainer.max_steps == pytest.approx(share, abs=1e-3)
@@ -58,9 +95,17 @@ def test_a_new_plan_charges_the_spent_seconds_and_keeps_the_schedule_shape():
     assert window.start_step == again.config.method.supervised_steps
     assert window.growth_steps / again.config.trainer.max_steps == pytest.approx(
         hl.data.time_window.growth_steps / hl.trainer.max_steps, abs=1e-3)
-    assert again.params["budget.replanned_from_steps"] == "20000"
+    assert again.params["budget.replanned_from_steps"] == "20000" and again.params["budget.replans"] == "1"
     assert again.params["budget.replan_slowdown"] == "1.500" and again.params["budget.replan_spent_seconds"] == "20.00"
     assert again.params["budget.seconds_per_step"] == "0.030000" and again.first_phase_seconds_per_step == 0.0225
+    # faster than planned: planned up in what is left, and the record adds up over the new plans
+    up = replan(again, slowdown=0.5, spent_seconds=10.0)
+    assert up.config.trainer.max_steps == int(SAFETY * 370.0 / 0.015) > again.config.trainer.max_steps
+    assert up.max_time == timedelta(seconds=370.0) and up.replans == 2 and up.params["budget.replans"] == "2"
+    assert up.params["budget.replanned_from_steps"] == "20000"  # the first plan's, not the second's
+    assert up.params["budget.replan_slowdown"] == "0.750" and up.params["budget.replan_spent_seconds"] == "30.00"
+    assert up.config.method.supervised_steps / up.config.trainer.max_steps == pytest.approx(share, abs=1e-3)
+    assert MAX_REPLANS == 2 and plan_check(up) is None  # the last new plan has only its cap
     # a run too short to be checked inside its first phase is left to its cap
     assert plan_check(_plan(hl, 2 * REPLAN_MIN_STEPS, 0.02, 0.015, 10.0)) is None
     assert plan_check(CellPlan(plan.config, plan.params, None)) is None  # not a seconds budget
@@ -75,25 +120,10 @@ def test_a_run_slowed_after_its_measurement_is_trained_again_and_finishes_its_sc
     absorbs that variation, so the rate the first attempt meets is the rate the second gets. The first attempt is
     abandoned at its check (KILLED in MLflow, tagged), the second is planned on the rate it met, in the seconds
     left, and finishes every step of its schedule."""
-    import time as clock
-
-    import pytorch_lightning as pl
     from mlflow.tracking import MlflowClient
 
     from sweeps.objective import fit_within_budget
     from training.fit import Tracking, fit
-
-    class Paced(pl.Callback):
-        """Each step ends PACE seconds after the one before (its own work, validation included, inside them)."""
-        PACE = 0.02
-
-        def __init__(self):
-            self.last = None
-
-        def on_train_batch_end(self, *args):
-            if self.last is not None:
-                clock.sleep(max(0.0, self.last + self.PACE - clock.perf_counter()))
-            self.last = clock.perf_counter()
 
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     # the store's tables made before the run, its artifacts in the test's directory (not ./mlruns of the checkout)
@@ -105,7 +135,7 @@ def test_a_run_slowed_after_its_measurement_is_trained_again_and_finishes_its_sc
     def train(plan):
         tracking = Tracking(uri=uri, experiment="replan", params=plan.params, on_run=runs.append)
         return fit(plan.config, tmp_path, tracking=tracking, max_time=plan.max_time, progress=False,
-                   callbacks=[Paced(), *(c for c in (plan_check(plan),) if c)])
+                   callbacks=[_Paced(0.02), *(c for c in (plan_check(plan),) if c)])
 
     result, later = fit_within_budget(train, plan)
     abandoned, kept = runs
@@ -119,3 +149,45 @@ def test_a_run_slowed_after_its_measurement_is_trained_again_and_finishes_its_sc
     assert result.stopped_early is None
     assert result.steps == later.config.trainer.max_steps < plan.config.trainer.max_steps
     assert final.data.params["budget.replanned_from_steps"] == plan.params["budget.steps"]
+
+
+@pytest.mark.slow
+def test_a_run_faster_than_its_measurement_is_trained_again_on_more_steps_and_spends_its_budget(tmp_path):
+    """The reverse: a plan made on 60 ms a step (a busy machine at the measurement) whose run is paced to 20 ms
+    (the machine free again). The first attempt is abandoned at its check as too fast, the new plan schedules
+    over twice the steps in the seconds left (less the first attempt's ~2 s at 100 steps and its setup), its own check passes (the rate it planned on is the rate it
+    gets), and it finishes every step of its longer schedule inside the budget."""
+    from mlflow.tracking import MlflowClient
+
+    from sweeps.compare import _scaled
+    from sweeps.objective import fit_within_budget
+    from training.fit import Tracking, fit
+
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    MlflowClient(tracking_uri=uri).create_experiment("replan", artifact_location=(tmp_path / "artifacts").as_uri())
+    base, seconds, measured = _toy(10_000), 20.0, 0.06
+    steps = int(SAFETY * seconds / measured)
+    params = {"budget.mode": "seconds", "budget.steps": str(steps), "budget.seconds_per_step": f"{measured:.6f}",
+              "budget.training_seconds": f"{seconds:.2f}"}
+    plan = CellPlan(_scaled(base, steps), params, timedelta(seconds=seconds), base, measured)
+    runs, checks = [], []
+
+    def train(plan):
+        tracking = Tracking(uri=uri, experiment="replan", params=plan.params, on_run=runs.append)
+        check = plan_check(plan)
+        checks.append(check)
+        return fit(plan.config, tmp_path, tracking=tracking, max_time=plan.max_time, progress=False,
+                   callbacks=[_Paced(0.02), *(c for c in (check,) if c)])
+
+    result, later = fit_within_budget(train, plan)
+    abandoned, kept = runs
+    client = MlflowClient(tracking_uri=uri)
+    assert client.get_run(abandoned).info.status == "KILLED"
+    assert "more steps" in client.get_run(abandoned).data.tags["nashlab.abandoned"]
+    assert checks[0].slowdown < REPLAN_FASTER and REPLAN_FASTER <= checks[1].slowdown <= 1 / SAFETY
+    final = client.get_run(kept)
+    assert final.info.status == "FINISHED" and "nashlab.stopped_early" not in final.data.tags
+    assert later.replans == 1 and float(later.params["budget.replan_slowdown"]) < REPLAN_FASTER
+    assert result.stopped_early is None
+    assert result.steps == later.config.trainer.max_steps > 1.5 * plan.config.trainer.max_steps
+    assert final.data.params["budget.replanned_from_steps"] == str(steps)

@@ -210,7 +210,7 @@ def test_a_sweep_trial_of_several_seeds_trains_each_pays_for_its_ground_truth_an
     for run in runs:  # both seeds bought the same trajectories out of the same budget, and trained as long
         assert float(run.data.params["budget.ground_truth_seconds"]) == pytest.approx(cost, abs=0.01)
         assert int(run.data.params["budget.trajectories"]) == n == int(run.data.params["data.max_trajectories"])
-        # one schedule for all seeds, unless a run proved too slow for it and was planned again (then the later
+        # one schedule for all seeds, unless a run proved slower or faster than planned and was planned again (later
         # seeds train the new one: sweeps.objective.fit_within_budget)
         if run.data.params["budget.steps"] != runs[0].data.params["budget.steps"]:
             assert run.data.params["budget.replanned_from_steps"] == runs[0].data.params["budget.steps"]
