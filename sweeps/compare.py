@@ -14,7 +14,8 @@ Budget modes (``budget`` of a :class:`~configs.sweep_spec.ComparisonSpec`):
   that cuts the schedule is tagged on the run, ``nashlab.stopped_early``). With residual-adaptive collocation
   (``data.adaptive``) the rate adds one pool rebuild, timed separately, per ``refresh_steps`` steps of the
   collocation phase. What the steps then really cost is logged beside it (``timing/*`` metrics). The plan is
-  checked inside the run (:func:`plan_check`, after ``REPLAN_AT`` of its steps): steps that cost more than
+  checked inside the run (:func:`plan_check`, over ``REPLAN_AT`` of its steps in the phase measured, after
+  any boundary-only opening, :func:`boundary_only_steps`): steps that cost more than
   ``1 / SAFETY`` of the measurement (a neighbour that began training after it) could not finish the schedule,
   and steps that cost less than ``REPLAN_FASTER`` of it (the machine busier at the measurement than in the
   run: these VMs drift by 20-30% within minutes) would leave more than a quarter of the seconds unused, so in
@@ -281,19 +282,39 @@ def first_phase_end(config) -> int:
     return opening[1] if opening and opening[1] > 0 else config.trainer.max_steps
 
 
+def boundary_only_steps(config) -> int:
+    """The steps a run of ``config`` opens with before the phase its first measurement is of: those of a
+    collocation method of one phase (SSL, VH) whose time window opens at ``data.time_window.start_step``, where
+    every collocation point sits at the terminal time and a step evaluates values only, no input gradients
+    (about half the cost of the steps measured, :func:`phase_variants`, whose window is open from step 0);
+    0 for a run that has none, or one whose opening phase is measured apart (HL's supervised, PR's terminal
+    pre-training)."""
+    opening = _opening_phase(config)
+    if (opening and opening[1] > 0) or not uses_collocation(config.method):
+        return 0
+    data = config.data
+    if data.terminal_points == data.collocation_points or data.time_window.start_step == 0:
+        return 0  # every step or none is boundary-only beyond step 0, the measured ones alike
+    return data.time_window.start_step + 1  # the window is still 0 on its start step
+
+
 def plan_check(plan: CellPlan):
-    """The :class:`~sweeps.pruning.PlanCheck` of a seconds-budget plan: at ``REPLAN_AT`` of its steps (at least
-    ``REPLAN_MIN_STEPS``), inside its first phase, its steps' cost against the measured one of that phase, with
-    the slack ``1 / SAFETY`` above and ``REPLAN_FASTER`` below. None for another budget, a plan already made
-    ``MAX_REPLANS`` times, or a run too short for the check to leave room (the cap then stands alone)."""
+    """The :class:`~sweeps.pruning.PlanCheck` of a seconds-budget plan: its steps' cost against the measured one of
+    the phase it starts in, with the slack ``1 / SAFETY`` above and ``REPLAN_FASTER`` below, timed over
+    ``REPLAN_AT`` of its steps (at least ``REPLAN_MIN_STEPS``) inside that phase, after its boundary-only opening
+    steps (:func:`boundary_only_steps`: timing them against the open window's cost read a run as twice as fast
+    as it was). None for another budget, a plan already made ``MAX_REPLANS`` times, or a run too short for the
+    check to leave room (the cap then stands alone)."""
     from sweeps.pruning import PlanCheck
 
     if plan.max_time is None or plan.first_phase_seconds_per_step is None or plan.replans >= MAX_REPLANS:
         return None
-    at = max(REPLAN_MIN_STEPS, math.ceil(REPLAN_AT * plan.config.trainer.max_steps))
+    opened = boundary_only_steps(plan.config)
+    at = opened + max(REPLAN_MIN_STEPS, math.ceil(REPLAN_AT * plan.config.trainer.max_steps))
     if at >= min(first_phase_end(plan.config), plan.config.trainer.max_steps // 2):
         return None
-    return PlanCheck(at, plan.first_phase_seconds_per_step, limit=1 / SAFETY, faster=REPLAN_FASTER)
+    return PlanCheck(at, plan.first_phase_seconds_per_step, limit=1 / SAFETY, faster=REPLAN_FASTER,
+                     warmup=opened + 5)
 
 
 def replan(plan: CellPlan, slowdown: float, spent_seconds: float) -> CellPlan:
@@ -348,8 +369,67 @@ def check_cells(spec: ComparisonSpec, datasets: dict[str, str] | None = None) ->
             raise ValueError(f"{exc} (cell {cell['slot']})") from None
 
 
+#: the columns of a comparison's ``cells.csv`` (:func:`cell_spending`), in order
+CELL_COLUMNS = ("method", "types", "seed", "steps", "seconds_per_step_planned", "seconds_per_step_run",
+                "ground_truth_seconds", "trajectories", "replans", "replanned_from_steps", "replan_slowdown",
+                "replan_spent_seconds", "stopped_early", "gt_avoidable", "gt_n", "gt_rate", "gt_value_mae",
+                "xp_avoidable", "xp_n", "xp_rate", "xp_value_mae", "training_seconds_budgeted", "run_seconds",
+                "commit", "mlflow_run_id")
+
+
+def cell_spending(runs):
+    """One row per cell run (MLflow ``Run`` objects of a comparison's complete cells): what its budget bought
+    and what that gave, read back from the run's ``budget.*`` params, ``timing/*`` and ``eval/*`` metrics and
+    tags, never recomputed. ``seconds_per_step_planned`` is the rate the last plan was made on (after a
+    re-plan, the rate the abandoned run met), ``seconds_per_step_run`` what the steps then cost;
+    ``stopped_early`` the cap's tag (``max_time at step S of N``) where it cut the schedule; ``run_seconds``
+    the MLflow run's start to end; the test-set columns are the records labelled ``gt`` and ``xp`` (empty
+    where the run was not evaluated on one). Columns: :data:`CELL_COLUMNS`; rows sorted by method and seed."""
+    import pandas as pd
+
+    from evaluation.metrics import count_key
+    from evaluation.records import records_from_runs
+
+    def number(text, kind=float):
+        return kind(text) if text not in (None, "") else None
+
+    rows = []
+    for run in runs:
+        params, metrics, tags = run.data.params, run.data.metrics, run.data.tags
+        method, types, seed = (tags.get("nashlab.cell", "") + "||").split("|")[:3]
+        row = {"method": method or tags.get("nashlab.method"), "types": types, "seed": number(seed, int),
+               "steps": number(params.get("budget.steps"), int),
+               "seconds_per_step_planned": number(params.get("budget.seconds_per_step")),
+               "seconds_per_step_run": metrics.get("timing/seconds_per_step"),
+               "ground_truth_seconds": number(params.get("budget.ground_truth_seconds")),
+               "trajectories": number(params.get("budget.trajectories"), int),
+               "replans": number(params.get("budget.replans", "0"), int),
+               "replanned_from_steps": number(params.get("budget.replanned_from_steps"), int),
+               "replan_slowdown": number(params.get("budget.replan_slowdown")),
+               "replan_spent_seconds": number(params.get("budget.replan_spent_seconds")),
+               "stopped_early": tags.get("nashlab.stopped_early"),
+               "training_seconds_budgeted": number(params.get("budget.training_seconds")),
+               "run_seconds": (run.info.end_time - run.info.start_time) / 1000 if run.info.end_time else None,
+               "commit": (tags.get("mlflow.source.git.commit") or "")[:7] or None, "mlflow_run_id": run.info.run_id}
+        for record in records_from_runs([run]):
+            if record.label in ("gt", "xp"):
+                rate = record.rate("avoidable_collision")
+                row.update({f"{record.label}_avoidable": record.metrics.get(count_key("avoidable_collision")),
+                            f"{record.label}_n": record.metrics.get("n_starts"),
+                            f"{record.label}_rate": rate.rate if rate else None,
+                            f"{record.label}_value_mae": record.metrics.get("value_mae")})
+        rows.append(row)
+    table = pd.DataFrame(rows, columns=list(CELL_COLUMNS))
+    for name in ("gt_avoidable", "gt_n", "xp_avoidable", "xp_n"):
+        table[name] = table[name].astype("Int64")
+    return table.sort_values(["method", "types", "seed"], kind="stable").reset_index(drop=True)
+
+
 def comparison_tables(stores, spec, summary) -> list:
-    """Table I (and the figures) of the comparison's complete cells, under WORKDIR/studies/NAME/report/."""
+    """Table I (and the figures) of the comparison's complete cells, and ``cells.csv`` (what each cell spent,
+    :func:`cell_spending`), under WORKDIR/studies/NAME/report/."""
+    from mlflow.tracking import MlflowClient
+
     from evaluation.report import ReportSettings, build_report
 
     complete = summary[summary["state"] == "COMPLETE"] if not summary.empty else summary
@@ -359,4 +439,9 @@ def comparison_tables(stores, spec, summary) -> list:
     out = stores.workdir / "studies" / spec.name / "report"
     result = build_report(stores.tracking_uri, out, ReportSettings(runs=tuple(runs), belief=False,
                                                                   log_to_mlflow=False, every_activation=True))
-    return result["files"]
+    client = MlflowClient(tracking_uri=stores.tracking_uri)
+    cells = out / "cells.csv"
+    partial = cells.with_name(f".{cells.name}.partial")  # a half-written table is never read as the table
+    cell_spending([client.get_run(r) for r in runs]).to_csv(partial, index=False)
+    os.replace(partial, cells)
+    return [*result["files"], cells]

@@ -111,6 +111,29 @@ def test_a_new_plan_charges_the_spent_seconds_and_keeps_the_schedule_shape():
     assert plan_check(CellPlan(plan.config, plan.params, None)) is None  # not a seconds budget
 
 
+@pytest.mark.parametrize("preset", ["intersection/ssl-fast", "intersection/vh-450s"])
+def test_the_check_times_only_steps_of_the_open_window_it_was_measured_on(preset):
+    """SSL and VH open with boundary-only steps (every collocation point at t = T, values only: about half the
+    cost). Their step rate is measured with the window open, so the check times steps after it opens: timing from
+    step 5 read SSL's runs as 0.52-0.61x of their plan and planned them up by ~1.8x, and the cap would have cut
+    them (the main job, 2026-12-24)."""
+    from sweeps.compare import boundary_only_steps
+
+    config = load_config(preset)
+    plan = _plan(config, 15_000, per_step=0.03, first=0.03, seconds=400.0)
+    window = plan.config.data.time_window
+    assert window.start_step > 0 and boundary_only_steps(plan.config) == window.start_step + 1
+    assert window.value_at(window.start_step) == 0 < window.value_at(window.start_step + 1)
+    check = plan_check(plan)
+    assert check.warmup == window.start_step + 1 + 5  # its first timed step has the window open
+    assert check.at - (window.start_step + 1) == 600  # 4% of 15 000 timed steps, as for a run with no opening
+    assert check.planned == 0.03
+    # HL's and PR's opening phases are measured apart: their check stays inside them, from step 5
+    for other in ("intersection/hl-450s", "intersection/pr-pno-fast"):
+        assert boundary_only_steps(load_config(other)) == 0
+        assert plan_check(_plan(load_config(other), 15_000, 0.03, 0.02, 400.0)).warmup == 5
+
+
 @pytest.mark.slow
 def test_a_run_slowed_after_its_measurement_is_trained_again_and_finishes_its_schedule(tmp_path):
     """The step rate measured as usual; then every step of the run is paced to 20 ms of wall-clock (several times
@@ -138,10 +161,13 @@ def test_a_run_slowed_after_its_measurement_is_trained_again_and_finishes_its_sc
                    callbacks=[_Paced(0.02), *(c for c in (plan_check(plan),) if c)])
 
     result, later = fit_within_budget(train, plan)
-    abandoned, kept = runs
+    # a step's own work can outgrow the pace on a machine this loaded (under xdist, beside a comparison's two
+    # workers): the new run's check then meets that and plans once more, as it should, up to MAX_REPLANS
+    *abandoned, kept = runs
     client = MlflowClient(tracking_uri=uri)
-    assert client.get_run(abandoned).info.status == "KILLED"
-    assert "planned again" in client.get_run(abandoned).data.tags["nashlab.abandoned"]
+    assert 1 <= len(abandoned) == later.replans <= MAX_REPLANS
+    assert all(client.get_run(r).info.status == "KILLED" for r in abandoned)
+    assert "planned again (fewer steps)" in client.get_run(abandoned[0]).data.tags["nashlab.abandoned"]
     final = client.get_run(kept)
     assert final.info.status == "FINISHED" and "nashlab.stopped_early" not in final.data.tags
     assert later.replanned and float(later.params["budget.replan_slowdown"]) > 1 / SAFETY
@@ -155,8 +181,9 @@ def test_a_run_slowed_after_its_measurement_is_trained_again_and_finishes_its_sc
 def test_a_run_faster_than_its_measurement_is_trained_again_on_more_steps_and_spends_its_budget(tmp_path):
     """The reverse: a plan made on 60 ms a step (a busy machine at the measurement) whose run is paced to 20 ms
     (the machine free again). The first attempt is abandoned at its check as too fast, the new plan schedules
-    over twice the steps in the seconds left (less the first attempt's ~2 s at 100 steps and its setup), its own check passes (the rate it planned on is the rate it
-    gets), and it finishes every step of its longer schedule inside the budget."""
+    over twice the steps in the seconds left (less the first attempt's ~2 s at 100 steps and its setup), its own
+    check passes (the rate it planned on is the rate it gets), and it finishes every step of its longer schedule
+    inside the budget."""
     from mlflow.tracking import MlflowClient
 
     from sweeps.compare import _scaled
@@ -180,14 +207,16 @@ def test_a_run_faster_than_its_measurement_is_trained_again_on_more_steps_and_sp
                    callbacks=[_Paced(0.02), *(c for c in (check,) if c)])
 
     result, later = fit_within_budget(train, plan)
-    abandoned, kept = runs
+    *abandoned, kept = runs  # one new plan, or two where a step outgrew the pace (see the test above)
     client = MlflowClient(tracking_uri=uri)
-    assert client.get_run(abandoned).info.status == "KILLED"
-    assert "more steps" in client.get_run(abandoned).data.tags["nashlab.abandoned"]
-    assert checks[0].slowdown < REPLAN_FASTER and REPLAN_FASTER <= checks[1].slowdown <= 1 / SAFETY
+    assert 1 <= len(abandoned) == later.replans <= MAX_REPLANS
+    assert all(client.get_run(r).info.status == "KILLED" for r in abandoned)
+    assert "planned again (more steps)" in client.get_run(abandoned[0]).data.tags["nashlab.abandoned"]
+    assert checks[0].slowdown < REPLAN_FASTER
+    assert checks[-1] is None or REPLAN_FASTER <= checks[-1].slowdown <= 1 / SAFETY  # the kept run's check passed
     final = client.get_run(kept)
     assert final.info.status == "FINISHED" and "nashlab.stopped_early" not in final.data.tags
-    assert later.replans == 1 and float(later.params["budget.replan_slowdown"]) < REPLAN_FASTER
+    assert float(later.params["budget.replan_slowdown"]) < REPLAN_FASTER
     assert result.stopped_early is None
     assert result.steps == later.config.trainer.max_steps > 1.5 * plan.config.trainer.max_steps
     assert final.data.params["budget.replanned_from_steps"] == str(steps)

@@ -134,6 +134,19 @@ def test_comparison_with_two_workers_gives_one_complete_trial_per_cell_and_a_tab
         prefix = "/".join(_metric_part(p) for p in (row.method, row.domain, row.types))
         assert metrics[f"{prefix}/avoidable_collision_rate"] == pytest.approx(row.avoidable_rate)
         assert metrics[f"{prefix}/runs"] == 2
+    # what each cell spent, one row a cell, read back from its run: the same counts the pooled table adds up
+    cells = pd.read_csv(next(f for f in files if f.name == "cells.csv"))
+    assert sorted(f"{r.method}|{r.types}|{r.seed}" for r in cells.itertuples()) == sorted(complete)
+    client = MlflowClient(tracking_uri=stores.tracking_uri)
+    for row in cells.itertuples():
+        run = client.get_run(row.mlflow_run_id)
+        assert run.data.tags["nashlab.cell"] == f"{row.method}|{row.types}|{row.seed}"
+        assert row.steps == int(run.data.params["budget.steps"]) == int(run.data.params["trainer.max_steps"])
+        assert row.gt_n == 4 and row.gt_avoidable / row.gt_n == pytest.approx(row.gt_rate)
+        assert row.replans == 0 and row.run_seconds > 0
+    for row in frame[frame["domain"] == "gt"].itertuples():
+        mine = cells[cells["method"] == row.method.split()[0]]
+        assert mine["gt_avoidable"].sum() / mine["gt_n"].sum() == pytest.approx(row.avoidable_rate)
 
 
 @pytest.mark.slow
