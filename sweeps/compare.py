@@ -420,8 +420,9 @@ def cell_spending(runs):
                             f"{record.label}_value_mae": record.metrics.get("value_mae")})
         rows.append(row)
     table = pd.DataFrame(rows, columns=list(CELL_COLUMNS))
-    for name in ("gt_avoidable", "gt_n", "xp_avoidable", "xp_n"):
-        table[name] = table[name].astype("Int64")
+    for name in ("seed", "steps", "trajectories", "replans", "replanned_from_steps", "gt_avoidable", "gt_n",
+                 "xp_avoidable", "xp_n"):
+        table[name] = table[name].astype("Int64")  # counts stay counts where a cell has none (not 25016.0)
     return table.sort_values(["method", "types", "seed"], kind="stable").reset_index(drop=True)
 
 
