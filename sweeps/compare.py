@@ -432,6 +432,7 @@ def comparison_tables(stores, spec, summary) -> list:
     from mlflow.tracking import MlflowClient
 
     from evaluation.report import ReportSettings, build_report
+    from games.pmp.dataset import atomic_write_bytes
 
     complete = summary[summary["state"] == "COMPLETE"] if not summary.empty else summary
     runs = [r for r in complete.get("mlflow_run_id", []) if isinstance(r, str)]
@@ -442,7 +443,5 @@ def comparison_tables(stores, spec, summary) -> list:
                                                                   log_to_mlflow=False, every_activation=True))
     client = MlflowClient(tracking_uri=stores.tracking_uri)
     cells = out / "cells.csv"
-    partial = cells.with_name(f".{cells.name}.partial")  # a half-written table is never read as the table
-    cell_spending([client.get_run(r) for r in runs]).to_csv(partial, index=False)
-    os.replace(partial, cells)
+    atomic_write_bytes(cells, cell_spending([client.get_run(r) for r in runs]).to_csv(index=False).encode())
     return [*result["files"], cells]
