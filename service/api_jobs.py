@@ -143,14 +143,14 @@ def prepare(studies: Studies, name: str, jobs: int) -> None:
 def finish(studies: Studies, name: str) -> None:
     from mlflow.tracking import MlflowClient
 
-    from sweeps.compare import comparison_tables
+    from sweeps.compare import study_tables
     from sweeps.parent import PARENT_ATTR, finish_parent_run
     from sweeps.runner import trials_summary
 
     study, spec = studies.load(name)
     stores = studies.stores
     summary = trials_summary(study)
-    files = comparison_tables(stores, spec, summary) if spec.kind == "comparison" else []
+    files = study_tables(stores, spec, summary)
     runs = summary["mlflow_run_id"].dropna().tolist() if "mlflow_run_id" in summary else []
     done = not remaining(study, spec)
     parent = study.user_attrs[PARENT_ATTR]

@@ -96,12 +96,10 @@ def run_study(args, kind: str) -> int:
     def report(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
-    tabulate = None
-    if kind == "comparison":
-        from sweeps.compare import comparison_tables
+    from sweeps.compare import study_tables
 
-        def tabulate(summary):
-            return comparison_tables(stores, spec, summary)
+    def tabulate(summary):
+        return study_tables(stores, spec, summary)
 
     summary, done, files = launch(spec, stores, workers=args.workers, threads=args.threads, device=args.device,
                                   report=report, poll_seconds=args.progress_seconds, tabulate=tabulate,
@@ -114,6 +112,9 @@ def run_study(args, kind: str) -> int:
     if table is not None:
         print(table.read_text())
         print(f"tables and figures: {table.parent}")
+    runs = next((f for f in files if f.name == "runs.csv"), None)
+    if runs is not None:
+        print(f"every run's budget and validation: {runs}")
     print(f"browse: {browse_command(stores)}")
     link = experiment_link(stores)
     if link:

@@ -1,4 +1,5 @@
-"""``cells.csv``: what each comparison cell spent, read back from its real MLflow run (sqlite store)."""
+"""``cells.csv`` and ``runs.csv``: what each comparison cell and each sweep run spent, read back from its real
+MLflow run (sqlite store)."""
 
 from __future__ import annotations
 
@@ -57,3 +58,40 @@ def test_each_cells_budget_and_results_are_read_back_from_its_run(tmp_path):
     assert second["gt_rate"] == pytest.approx(493 / 600)
     for name in ("replanned_from_steps", "stopped_early", "xp_avoidable", "xp_rate"):
         assert table.isna().loc[1, name], name  # absent, not zero
+
+
+def test_a_sweeps_runs_are_one_row_per_seed_with_the_trials_values_and_its_validation(tmp_path):
+    """``runs.csv``: a sweep trial of two seeds is two rows carrying the trial's sampled values, a trial of one
+    seed (no ``mlflow_run_ids``) one row; an incomplete trial is no row."""
+    import pandas as pd
+
+    from sweeps.compare import SWEEP_RUN_COLUMNS, sweep_spending
+
+    client = MlflowClient(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}")
+    experiment = client.create_experiment("sweep")
+
+    def seed_run(seed, steps, avoidable, planned, stopped=None):
+        tags = {"eval/validation/label": "validation", **({"nashlab.stopped_early": stopped} if stopped else {})}
+        return _run(client, experiment, "", {"sweep.seed": str(seed), "budget.steps": str(steps),
+                                             "budget.seconds_per_step": planned, "budget.training_seconds": "446.00"},
+                    {"timing/seconds_per_step": 0.03, "eval/validation/avoidable_collisions": avoidable,
+                     "eval/validation/n_starts": 200, "eval/validation/value_mae": 2.0 + seed}, tags)
+
+    a0, a1 = seed_run(0, 9000, 2, "0.031000"), seed_run(1, 9000, 7, "0.031000", "max_time at step 8500 of 9000")
+    b0 = seed_run(0, 14000, 0, "0.020000")
+    summary = pd.DataFrame([
+        {"trial": 1, "state": "COMPLETE", "param.data.collocation_points": 256, "mlflow_run_id": b0.info.run_id},
+        {"trial": 0, "state": "COMPLETE", "param.data.collocation_points": 1024, "mlflow_run_id": a0.info.run_id,
+         "mlflow_run_ids": f"{a0.info.run_id} {a1.info.run_id}"}])
+    runs = {r.info.run_id: r for r in (a0, a1, b0)}
+    table = sweep_spending(summary, runs)
+    assert list(table.columns) == [*SWEEP_RUN_COLUMNS[:2], "param.data.collocation_points", *SWEEP_RUN_COLUMNS[2:]]
+    assert list(table["trial"]) == [0, 0, 1] and list(table["seed"]) == [0, 1, 0]  # sorted by trial, then seed
+    assert list(table["mlflow_run_id"]) == [a0.info.run_id, a1.info.run_id, b0.info.run_id]
+    assert list(table["param.data.collocation_points"]) == [1024, 1024, 256]
+    assert list(table["steps"]) == [9000, 9000, 14000]
+    assert list(table["validation_avoidable"]) == [2, 7, 0] and list(table["validation_n"]) == [200] * 3
+    assert list(table["validation_rate"]) == pytest.approx([0.01, 0.035, 0.0])
+    assert list(table["validation_value_mae"]) == pytest.approx([2.0, 3.0, 2.0])
+    assert table.loc[1, "stopped_early"] == "max_time at step 8500 of 9000" and table.isna().loc[0, "stopped_early"]
+    assert "gt_rate" not in table  # a sweep scores on its validation set only

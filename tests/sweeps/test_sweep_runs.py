@@ -10,6 +10,7 @@ import sys
 import time
 
 import optuna
+import pandas as pd
 import pytest
 from mlflow.tracking import MlflowClient
 
@@ -205,7 +206,10 @@ def test_a_sweep_trial_of_several_seeds_trains_each_pays_for_its_ground_truth_an
     raw["first_trials"] = []  # the shipped first trial names the keys dropped above
     raw["ground_truth"]["min_trajectories"] = 2
     spec = parse_spec(raw)
-    summary, done, _ = launch(spec, stores, workers=1, poll_seconds=1)
+    from sweeps.compare import study_tables
+
+    summary, done, files = launch(spec, stores, workers=1, poll_seconds=1,
+                                  tabulate=lambda summary: study_tables(stores, spec, summary))
     assert done, summary.to_string()
     study = optuna.load_study(study_name=spec.name, storage=st.open_storage(stores.storage_url))
     (trial,) = [t for t in study.get_trials() if t.state == optuna.trial.TrialState.COMPLETE]
@@ -241,6 +245,15 @@ def test_a_sweep_trial_of_several_seeds_trains_each_pays_for_its_ground_truth_an
     assert kept == {r.info.run_id for r in runs}
     assert all(r.info.status == "KILLED" for r in children if r.info.run_id not in kept)  # abandoned for a new plan
     assert summary.loc[0, "mlflow_run_ids"].split() == [r.info.run_id for r in runs]
+    # runs.csv: one row per seed run, read back from it (the abandoned attempts are not rows)
+    assert files == [stores.workdir / "studies" / spec.name / "report" / "runs.csv"]
+    table = pd.read_csv(files[0])
+    assert list(table["mlflow_run_id"]) == [r.info.run_id for r in runs]
+    assert list(table["trial"]) == [trial.number] * 2 and list(table["seed"]) == [0, 1]
+    assert list(table["param.network.width"]) == [16, 16]
+    assert list(table["steps"]) == [int(r.data.params["budget.steps"]) for r in runs]
+    assert list(table["validation_n"]) == [spec.validation.n] * 2
+    assert list(table["validation_rate"]) == pytest.approx([per_seed[s]["avoidable_collision_rate"] for s in "01"])
 
 
 def test_a_reused_dataset_is_charged_its_recorded_cost(stores):

@@ -461,7 +461,8 @@ def test_the_tuned_sl_preset_is_its_studys_best_configuration_exactly():
     assert preset.model_copy(update={"name": best.name, "description": best.description}) == best
 
 
-@pytest.mark.parametrize("name", ["hl-time-to-quality", "vh-time-to-quality", "sl-time-to-quality"])
+@pytest.mark.parametrize("name", ["hl-time-to-quality", "vh-time-to-quality", "sl-time-to-quality",
+                                  "pr-time-to-quality"])
 def test_a_time_to_quality_study_tries_its_base_preset_first(name):
     """Its first trial is the preset it tunes, exactly: what the study's best must beat."""
     from sweeps.space import trial_config
