@@ -261,9 +261,10 @@ def _train(trainer, learner, datamodule, config, checkpoint_dir: Path, resume, s
     if step < end:
         cause = "stop_after_steps" if stop_after_steps is not None and step >= stop_after_steps else "max_time"
         stopped_early = f"{cause} at step {step} of {end}"
-        # a cut the caller asked for (stop_after_steps: a step-rate measurement, a test) is no surprise
-        level = logging.INFO if cause == "stop_after_steps" else logging.WARNING
-        log.log(level, "stopped early: %s (the schedule did not finish; --resume %s continues it)", stopped_early,
-                checkpoint)
+        if cause == "max_time":
+            log.warning("stopped early: %s (the schedule did not finish; --resume %s continues it)", stopped_early,
+                        checkpoint)
+        else:  # a cut the caller asked for (a step-rate calibration, a benchmark) is no news: its FitResult says it
+            log.debug("stopped as asked: %s", stopped_early)
     return FitResult(None, step, checkpoint, None, {k: float(v) for k, v in metrics.items()}, learner,
                      stopped_early=stopped_early)

@@ -5,6 +5,7 @@ a wall-clock cap that cuts the schedule short says so."""
 
 from __future__ import annotations
 
+import logging
 import os
 import re
 import signal
@@ -181,6 +182,16 @@ def toy_mid_run(workdir):
     result = _toy_run(workdir, stop_after_steps=10)
     assert result.stopped_early == "stop_after_steps at step 10 of 20"
     return workdir, result.checkpoint
+
+
+def test_a_cut_the_caller_asked_for_is_said_in_the_result_not_logged_as_news(tmp_path, caplog):
+    """A step-rate calibration stops each of its probe runs after a few steps: no INFO line per probe telling the
+    user to --resume a throwaway checkpoint; a wall-clock cap that cuts a schedule still warns (below)."""
+    with caplog.at_level(logging.INFO, logger="training.fit"):
+        result = fit(load_config("toy/sl", TOY), workdir=tmp_path, tracking=None, progress=False, stop_after_steps=4)
+    assert result.stopped_early == "stop_after_steps at step 4 of 20"
+    said = [r.getMessage() for r in caplog.records if r.name == "training.fit" and r.levelno >= logging.INFO]
+    assert said == ["trained toy/sl for 4 steps"], said
 
 
 @pytest.fixture(scope="module")
