@@ -94,7 +94,8 @@ def test_the_type_pair_copies_are_gone_and_nothing_else():
     # the 32 that stayed, plus the presets added since (each a method, not a type pair's copy)
     assert set(list_presets()) - set(LEGACY_CONFIGS) == {"intersection/pr-pno-fast", "narrow_road/pr-pno-fast",
                                                          "intersection_types/pr-pno-fast", "intersection/hl-450s",
-                                                         "intersection/vh-450s", "intersection/sl-450s"}
+                                                         "intersection/vh-450s", "intersection/sl-450s",
+                                                         "intersection/pr-450s"}
     assert {_new_spelling(name)[1] for name in RETIRED} == {"a,na", "na,a", "na,na"}
     assert all(_new_spelling(name)[0] in LEGACY_CONFIGS for name in RETIRED)
 

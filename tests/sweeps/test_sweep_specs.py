@@ -461,6 +461,19 @@ def test_the_tuned_sl_preset_is_its_studys_best_configuration_exactly():
     assert preset.model_copy(update={"name": best.name, "description": best.description}) == best
 
 
+PR_TIME_TO_QUALITY_BEST = {  # trial 3 of pr-time-to-quality (docs/results/pr-time-to-quality)
+    "data.collocation_points": 256, "method.rollout_starts": 32}
+
+
+def test_the_tuned_pr_preset_is_its_studys_best_configuration_exactly():
+    from sweeps.space import trial_config
+
+    spec = load_spec("pr-time-to-quality")
+    best, preset = trial_config(spec, PR_TIME_TO_QUALITY_BEST, None), load_config("intersection/pr-450s")
+    assert preset.model_copy(update={"name": best.name, "description": best.description}) == best
+    assert best != load_config(spec.base, types=spec.types)  # it is not the base preset under another name
+
+
 @pytest.mark.parametrize("name", ["hl-time-to-quality", "vh-time-to-quality", "sl-time-to-quality",
                                   "pr-time-to-quality"])
 def test_a_time_to_quality_study_tries_its_base_preset_first(name):
