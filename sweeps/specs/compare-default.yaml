@@ -1,10 +1,10 @@
 # The default equal-budget comparison (Table I, Case 1 (a,a)): the paper's SL, SSL, HL and VH and a fifth
-# method, Pontryagin rollouts (PR, intersection/pr-pno-fast: with the Pontryagin Neural Operator's ingredients,
-# no ground truth; intersection/pr-fast until 2026-12-24), three seeds, each cell 450 s of
-# wall-clock that includes the ground truth it trains on (SL and HL pay the recorded solver seconds of their
-# trajectories; SSL, VH and PR pay nothing). SL, HL and VH train their presets tuned for this budget
-# (intersection/{sl,hl,vh}-450s: `nashlab sweep {sl,hl,vh}-time-to-quality`; their fast presets until
-# 2026-12-24); SSL stays at ssl-fast (the paper's point is that it fails). 15 cells; with --workers 2 about an
+# method, Pontryagin rollouts (PR: with the Pontryagin Neural Operator's ingredients, no ground truth), three
+# seeds, each cell 450 s of wall-clock that includes the ground truth it trains on (SL and HL pay the recorded
+# solver seconds of their trajectories; SSL, VH and PR pay nothing). SL, HL, VH and PR train their presets
+# tuned for this budget (intersection/{sl,hl,vh,pr}-450s: `nashlab sweep {sl,hl,vh,pr}-time-to-quality`;
+# SL, HL and VH their fast presets until 2026-12-24, PR pr-fast until 2026-12-24 and pr-pno-fast until
+# 2026-12-25); SSL stays at ssl-fast (the paper's point is that it fails). 15 cells; with --workers 2 about an
 # hour here.
 kind: comparison
 name: compare-default
@@ -15,7 +15,7 @@ methods:
   - {label: SSL, preset: intersection/ssl-fast}
   - {label: HL, preset: intersection/hl-450s}
   - {label: VH, preset: intersection/vh-450s}
-  - {label: PR, preset: intersection/pr-pno-fast}
+  - {label: PR, preset: intersection/pr-450s}
 types: ["a,a"]
 seeds: [0, 1, 2]
 budget: {seconds: 450}
