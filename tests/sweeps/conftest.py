@@ -45,6 +45,8 @@ def shrink(name: str, *, steps: int = 60, trials: int = 2, seeds=None, budget=No
         else:
             raw["overrides"] = {**raw.get("overrides", {}), **tiny_overrides(raw["base"])}
         raw["trials"] = trials
+        # a factorial written as first trials (pr-time-to-quality's four) keeps its first ones, in order
+        raw["first_trials"] = raw.get("first_trials", [])[:trials]
         if raw.get("data"):
             raw["data"]["n"] = 6
         raw["validation"].update(n=4, dt=0.1)
