@@ -143,9 +143,9 @@ def prepare(studies: Studies, name: str, jobs: int) -> None:
 def finish(studies: Studies, name: str) -> None:
     from mlflow.tracking import MlflowClient
 
-    from sweeps.compare import study_tables
     from sweeps.parent import PARENT_ATTR, finish_parent_run
     from sweeps.runner import trials_summary
+    from sweeps.tables import study_tables
 
     study, spec = studies.load(name)
     stores = studies.stores

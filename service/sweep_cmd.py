@@ -96,7 +96,7 @@ def run_study(args, kind: str) -> int:
     def report(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
-    from sweeps.compare import study_tables
+    from sweeps.tables import study_tables
 
     def tabulate(summary):
         return study_tables(stores, spec, summary)

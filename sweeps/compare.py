@@ -5,7 +5,8 @@ Budget modes (``budget`` of a :class:`~configs.sweep_spec.ComparisonSpec`):
 * ``seconds``: wall-clock per cell, **ground truth included** (the paper's sense). A method that trains on
   PMP trajectories (SL, HL) pays the recorded solver seconds of exactly the trajectories it uses, whether
   they were generated now or reused from the work directory, so a warm cache changes no result. It buys the
-  largest ``n`` (at most the pool's size) whose cost is at most ``ground_truth.max_share`` of the budget;
+  largest ``n`` (at most the pool's size, and at most the preset's ``data.max_trajectories`` where it sets one)
+  whose cost is at most ``ground_truth.max_share`` of the budget;
   methods without ground truth (SSL, VH) pay nothing. The rest, less the few seconds spent measuring the
   step rate and the fixed cost of a run around its steps (building it, the final validation, checkpoint,
   export and MLflow logging), trains: the trainer measures its own seconds per step on this machine (each
@@ -26,7 +27,8 @@ Budget modes (``budget`` of a :class:`~configs.sweep_spec.ComparisonSpec`):
 * ``steps``: every cell trains that many gradient steps (schedules rescaled), ground truth free.
 * ``points``: every cell sees that many points (steps = points / rows per step of its preset).
 
-Everything decided here is recorded as ``budget.*`` params of the cell's MLflow run.
+Everything decided here is recorded as ``budget.*`` params of the cell's MLflow run; the tables that read them
+back (``cells.csv``, a sweep's ``runs.csv``) are :mod:`sweeps.tables`.
 """
 
 from __future__ import annotations
@@ -100,10 +102,22 @@ def afford(seconds: list[float], budget_seconds: float, rule: GroundTruthRule) -
 
 def ground_truth_charge(config, budget, rule: GroundTruthRule, pool: str | None) -> tuple[int | None, float]:
     """``(n, seconds)``: the trajectories of ``pool`` that ``config``'s method buys under a seconds ``budget`` and
-    what they cost (:func:`afford`); ``(None, 0.0)`` for a method without ground truth or another budget."""
+    what they cost (:func:`afford`); ``(None, 0.0)`` for a method without ground truth or another budget.
+
+    A preset (or a sweep's sample) that sets ``data.max_trajectories`` buys at most that many, a prefix of the
+    pool, and pays only for those: fewer trajectories leave more of the budget to train on, which is what a study
+    of the ground truth's share weighs."""
     if budget.seconds is None or not uses_supervised(config.method) or not pool:
         return None, 0.0
-    return afford(trajectory_seconds(Path(pool)), budget.seconds, rule)
+    seconds = trajectory_seconds(Path(pool))
+    cap = config.data.max_trajectories
+    if cap is not None:
+        if cap < rule.min_trajectories:
+            raise ValueError(f"data.max_trajectories: {cap} is below the comparison's ground_truth.min_trajectories "
+                             f"= {rule.min_trajectories}; raise data.max_trajectories or lower "
+                             f"ground_truth.min_trajectories")
+        seconds = seconds[:cap]
+    return afford(seconds, budget.seconds, rule)
 
 
 def cell_config(spec: ComparisonSpec, cell: dict, datasets: dict[str, str], trajectories: int | None = None):
@@ -367,155 +381,3 @@ def check_cells(spec: ComparisonSpec, datasets: dict[str, str] | None = None) ->
             scale_to_steps(config, steps, name="budget")
         except ValueError as exc:
             raise ValueError(f"{exc} (cell {cell['slot']})") from None
-
-
-#: what a run spent and how fast (:func:`run_spending`), the columns shared by ``cells.csv`` and ``runs.csv``
-SPENDING_COLUMNS = ("steps", "seconds_per_step_planned", "seconds_per_step_run", "ground_truth_seconds",
-                    "trajectories", "replans", "replanned_from_steps", "replan_slowdown", "replan_spent_seconds",
-                    "stopped_early")
-#: what a run cost end to end and where it came from, the last columns of both tables
-RUN_COLUMNS = ("training_seconds_budgeted", "run_seconds", "commit", "mlflow_run_id")
-#: the columns of a comparison's ``cells.csv`` (:func:`cell_spending`), in order
-CELL_COLUMNS = ("method", "types", "seed", *SPENDING_COLUMNS, "gt_avoidable", "gt_n", "gt_rate", "gt_value_mae",
-                "xp_avoidable", "xp_n", "xp_rate", "xp_value_mae", *RUN_COLUMNS)
-#: the columns of a sweep's ``runs.csv`` (:func:`sweep_spending`) beside the trial's ``param.*`` columns
-SWEEP_RUN_COLUMNS = ("trial", "seed", *SPENDING_COLUMNS, "validation_avoidable", "validation_n", "validation_rate",
-                     "validation_value_mae", *RUN_COLUMNS)
-_COUNTS = ("seed", "steps", "trajectories", "replans", "replanned_from_steps", "gt_avoidable", "gt_n",
-           "xp_avoidable", "xp_n", "validation_avoidable", "validation_n", "trial")
-
-
-def _number(text, kind=float):
-    return kind(text) if text not in (None, "") else None
-
-
-def run_spending(run, labels: tuple[str, ...]) -> dict:
-    """What one MLflow run (a comparison cell or a sweep trial's seed) spent and gave, read back from its
-    ``budget.*`` params, ``timing/*`` and ``eval/*`` metrics and tags, never recomputed: the
-    :data:`SPENDING_COLUMNS` and :data:`RUN_COLUMNS`, and per evaluation record labelled one of ``labels``
-    ``<label>_avoidable``, ``_n``, ``_rate`` and ``_value_mae`` (absent where the run was not evaluated on it).
-    ``seconds_per_step_planned`` is the rate the last plan was made on (after a re-plan, the rate the abandoned
-    run met), ``seconds_per_step_run`` what the steps then cost; ``stopped_early`` the cap's tag (``max_time at
-    step S of N``) where it cut the schedule; ``run_seconds`` the MLflow run's start to end."""
-    from evaluation.metrics import count_key
-    from evaluation.records import records_from_runs
-
-    params, metrics, tags = run.data.params, run.data.metrics, run.data.tags
-    row = {"steps": _number(params.get("budget.steps"), int),
-           "seconds_per_step_planned": _number(params.get("budget.seconds_per_step")),
-           "seconds_per_step_run": metrics.get("timing/seconds_per_step"),
-           "ground_truth_seconds": _number(params.get("budget.ground_truth_seconds")),
-           "trajectories": _number(params.get("budget.trajectories"), int),
-           "replans": _number(params.get("budget.replans", "0"), int),
-           "replanned_from_steps": _number(params.get("budget.replanned_from_steps"), int),
-           "replan_slowdown": _number(params.get("budget.replan_slowdown")),
-           "replan_spent_seconds": _number(params.get("budget.replan_spent_seconds")),
-           "stopped_early": tags.get("nashlab.stopped_early"),
-           "training_seconds_budgeted": _number(params.get("budget.training_seconds")),
-           "run_seconds": (run.info.end_time - run.info.start_time) / 1000 if run.info.end_time else None,
-           "commit": (tags.get("mlflow.source.git.commit") or "")[:7] or None, "mlflow_run_id": run.info.run_id}
-    for record in records_from_runs([run]):
-        if record.label in labels:
-            rate = record.rate("avoidable_collision")
-            row.update({f"{record.label}_avoidable": record.metrics.get(count_key("avoidable_collision")),
-                        f"{record.label}_n": record.metrics.get("n_starts"),
-                        f"{record.label}_rate": rate.rate if rate else None,
-                        f"{record.label}_value_mae": record.metrics.get("value_mae")})
-    return row
-
-
-def _table(rows: list[dict], columns, order: list[str]):
-    import pandas as pd
-
-    table = pd.DataFrame(rows, columns=list(columns))
-    for name in _COUNTS:
-        if name in table:
-            table[name] = table[name].astype("Int64")  # counts stay counts where a row has none (not 25016.0)
-    return table.sort_values(order, kind="stable").reset_index(drop=True)
-
-
-def cell_spending(runs):
-    """One row per cell run (MLflow ``Run`` objects of a comparison's complete cells): its method, types and
-    seed, then what its budget bought and what that gave on the test sets labelled ``gt`` and ``xp``
-    (:func:`run_spending`). Columns: :data:`CELL_COLUMNS`; rows sorted by method and seed."""
-    rows = []
-    for run in runs:
-        tags = run.data.tags
-        method, types, seed = (tags.get("nashlab.cell", "") + "||").split("|")[:3]
-        rows.append({"method": method or tags.get("nashlab.method"), "types": types, "seed": _number(seed, int),
-                     **run_spending(run, ("gt", "xp"))})
-    return _table(rows, CELL_COLUMNS, ["method", "types", "seed"])
-
-
-def sweep_spending(summary, runs: dict):
-    """One row per seed run of a sweep's complete trials: the trial, its seed (``sweep.seed``), the trial's
-    sampled values (the summary's ``param.*`` columns), then what the run's budget bought and what that gave
-    on the validation set (:func:`run_spending`). ``summary``: :func:`sweeps.runner.trials_summary`; ``runs``:
-    MLflow ``Run`` objects by run id. Columns: :data:`SWEEP_RUN_COLUMNS` with the ``param.*`` columns after
-    ``seed``; rows sorted by trial and seed."""
-    params = [c for c in summary.columns if c.startswith("param.")]
-    rows = []
-    for record in summary.to_dict("records"):
-        several, one = record.get("mlflow_run_ids"), record.get("mlflow_run_id")  # NaN where a trial has none
-        ids = (several if isinstance(several, str) else one if isinstance(one, str) else "").split()
-        for run_id in ids:
-            run = runs[run_id]
-            rows.append({"trial": record["trial"], "seed": _number(run.data.params.get("sweep.seed"), int),
-                         **{c: record[c] for c in params}, **run_spending(run, ("validation",))})
-    columns = [*SWEEP_RUN_COLUMNS[:2], *params, *SWEEP_RUN_COLUMNS[2:]]
-    return _table(rows, columns, ["trial", "seed"])
-
-
-def _complete_runs(summary) -> tuple[object, list[str]]:
-    complete = summary[summary["state"] == "COMPLETE"] if not summary.empty else summary
-    ids = []
-    for column in ("mlflow_run_ids", "mlflow_run_id"):
-        for value in complete.get(column, []):
-            if isinstance(value, str):
-                ids += [i for i in value.split() if i not in ids]
-    return complete, ids
-
-
-def comparison_tables(stores, spec, summary) -> list:
-    """Table I (and the figures) of the comparison's complete cells, and ``cells.csv`` (what each cell spent,
-    :func:`cell_spending`), under WORKDIR/studies/NAME/report/."""
-    from mlflow.tracking import MlflowClient
-
-    from evaluation.report import ReportSettings, build_report
-    from games.pmp.dataset import atomic_write_bytes
-
-    _, runs = _complete_runs(summary)
-    if not runs:
-        return []
-    out = stores.workdir / "studies" / spec.name / "report"
-    result = build_report(stores.tracking_uri, out, ReportSettings(runs=tuple(runs), belief=False,
-                                                                  log_to_mlflow=False, every_activation=True))
-    client = MlflowClient(tracking_uri=stores.tracking_uri)
-    cells = out / "cells.csv"
-    atomic_write_bytes(cells, cell_spending([client.get_run(r) for r in runs]).to_csv(index=False).encode())
-    return [*result["files"], cells]
-
-
-def sweep_tables(stores, spec, summary) -> list:
-    """``runs.csv`` of a sweep's complete trials (one row per seed run, :func:`sweep_spending`) under
-    WORKDIR/studies/NAME/report/; nothing while no trial is complete."""
-    from mlflow.tracking import MlflowClient
-
-    from games.pmp.dataset import atomic_write_bytes
-
-    complete, ids = _complete_runs(summary)
-    if not ids:
-        return []
-    client = MlflowClient(tracking_uri=stores.tracking_uri)
-    out = stores.workdir / "studies" / spec.name / "report"
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / "runs.csv"
-    table = sweep_spending(complete, {i: client.get_run(i) for i in ids})
-    atomic_write_bytes(path, table.to_csv(index=False).encode())
-    return [path]
-
-
-def study_tables(stores, spec, summary) -> list:
-    """What a finished (or interrupted) study writes beside its MLflow parent run: a comparison's tables
-    (:func:`comparison_tables`), a sweep's runs (:func:`sweep_tables`)."""
-    return (comparison_tables if spec.kind == "comparison" else sweep_tables)(stores, spec, summary)

@@ -9,7 +9,7 @@ import pytest
 from mlflow.entities import Metric, Param, RunTag
 from mlflow.tracking import MlflowClient
 
-from sweeps.compare import CELL_COLUMNS, cell_spending
+from sweeps.tables import CELL_COLUMNS, cell_spending
 
 
 def _run(client, experiment, cell, params, metrics, tags=()):
@@ -65,7 +65,7 @@ def test_a_sweeps_runs_are_one_row_per_seed_with_the_trials_values_and_its_valid
     seed (no ``mlflow_run_ids``) one row; an incomplete trial is no row."""
     import pandas as pd
 
-    from sweeps.compare import SWEEP_RUN_COLUMNS, sweep_spending
+    from sweeps.tables import SWEEP_RUN_COLUMNS, sweep_spending
 
     client = MlflowClient(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}")
     experiment = client.create_experiment("sweep")

@@ -16,8 +16,8 @@ from mlflow.tracking import MlflowClient
 
 from configs.sweep_spec import list_specs, parse_spec
 from sweeps import study as st
-from sweeps.compare import comparison_tables
 from sweeps.runner import Stores, launch
+from sweeps.tables import comparison_tables
 from tests.conftest import POSTGRES, fresh_postgres_database
 from tests.sweeps.conftest import shrink
 
@@ -206,7 +206,7 @@ def test_a_sweep_trial_of_several_seeds_trains_each_pays_for_its_ground_truth_an
     raw["first_trials"] = []  # the shipped first trial names the keys dropped above
     raw["ground_truth"]["min_trajectories"] = 2
     spec = parse_spec(raw)
-    from sweeps.compare import study_tables
+    from sweeps.tables import study_tables
 
     summary, done, files = launch(spec, stores, workers=1, poll_seconds=1,
                                   tabulate=lambda summary: study_tables(stores, spec, summary))
@@ -278,6 +278,35 @@ def test_a_reused_dataset_is_charged_its_recorded_cost(stores):
     assert int(first.params["budget.trajectories"]) == n == first.config.data.max_trajectories
     ssl = next(c for c in spec.cells() if c["method"] == "SSL")
     assert plan_cell(spec, ssl, datasets, stores.workdir).params["budget.ground_truth_seconds"] == "0.00"
+
+
+def test_a_preset_that_caps_its_trajectories_buys_and_pays_for_only_those(stores):
+    """data.max_trajectories in a method's preset (or a sweep's sample) caps what a seconds budget buys: the
+    cell trains on and pays for that prefix of the pool, not the most the budget affords; a cap below the
+    comparison's minimum is refused naming the field."""
+    from sweeps.compare import afford, ground_truth_charge, plan_cell
+    from sweeps.data import trajectory_seconds
+    from sweeps.runner import prepare_datasets
+
+    raw = shrink("compare-default", seeds=[0], budget={"seconds": 30}).model_dump(mode="json")
+    raw["ground_truth"]["min_trajectories"] = 1
+    raw["methods"] = [m for m in raw["methods"] if m["label"] == "HL"]
+    uncapped = parse_spec(raw)
+    datasets = prepare_datasets(uncapped, stores.workdir, jobs=1)
+    seconds = trajectory_seconds(datasets["data/a,a"])
+    most, _ = afford(seconds, 30, uncapped.ground_truth)
+    assert most >= 3  # the budget affords more than the cap below: the cap, not the budget, decides
+    raw["methods"][0]["overrides"] = {**raw["methods"][0].get("overrides", {}), "data.max_trajectories": 2}
+    capped = parse_spec(raw)
+    (cell,) = capped.cells()
+    plan = plan_cell(capped, cell, datasets, stores.workdir)
+    assert int(plan.params["budget.trajectories"]) == 2 == plan.config.data.max_trajectories
+    assert float(plan.params["budget.ground_truth_seconds"]) == pytest.approx(sum(seconds[:2]), abs=0.01)
+    (cell,) = uncapped.cells()
+    assert int(plan_cell(uncapped, cell, datasets, stores.workdir).params["budget.trajectories"]) == most
+    strict = capped.ground_truth.model_copy(update={"min_trajectories": 3})
+    with pytest.raises(ValueError, match=r"^data\.max_trajectories: 2 is below .*min_trajectories = 3"):
+        ground_truth_charge(plan.config, capped.budget, strict, datasets["data/a,a"])
 
 
 def test_study_plots_are_drawn_without_optunas_experimental_warning(tmp_path):
