@@ -48,7 +48,15 @@ def shrink(name: str, *, steps: int = 60, trials: int = 2, seeds=None, budget=No
         # a factorial written as first trials (pr-time-to-quality's four) keeps its first ones, in order
         raw["first_trials"] = raw.get("first_trials", [])[:trials]
         if raw.get("data"):
-            raw["data"]["n"] = 6
+            full, raw["data"]["n"] = raw["data"]["n"], 6
+            # hl-ground-truth-share's shares of the pool stay shares of the tiny pool (1000 of 1000 -> 6 of 6)
+            cap = raw["search_space"].get("data.max_trajectories")
+            if cap:
+                def scaled(v):
+                    return max(1, round(v * 6 / full))
+                cap["values"] = [scaled(v) for v in cap["values"]]
+                for trial in raw["first_trials"]:
+                    trial["data.max_trajectories"] = scaled(trial["data.max_trajectories"])
         raw["validation"].update(n=4, dt=0.1)
         if seeds is not None and raw.get("seeds"):  # a several-seed sweep at test size
             raw["seeds"] = seeds
