@@ -6,8 +6,9 @@
 # half, three quarters or all of the pool (every value a first trial), the rest of the preset as it is. Each
 # trial trains on three seeds and is scored on its worst, on 200 X_GT starts of seed 3000, disjoint from the
 # training pool (seed 0) and from the comparisons' test sets (seeds 1000, 2000).
-# Cost: 4 trials x 3 seeds at 450 s, about 50 minutes with two workers on the 2-core machine
-# (`nashlab sweep hl-ground-truth-share --workers 2 --threads 1`); rerunning resumes.
+# Cost: 4 trials x 3 seeds at 450 s, about 36 minutes with two workers on the 2-core machine
+# (`nashlab sweep hl-ground-truth-share --workers 2 --threads 1`); rerunning resumes. Results:
+# docs/results/hl-ground-truth-share/.
 kind: sweep
 name: hl-ground-truth-share
 description: HL's trajectories bought against the steps they cost inside 450 s with ground truth charged, worst of three seeds, Case 1 (a,a)
