@@ -205,6 +205,13 @@ class GroundTruthRule(Frozen):
     #: fewest trajectories worth training on; a budget that cannot pay for them is refused
     min_trajectories: int = Field(default=20, gt=0)
 
+    def refuse_cap(self, cap: int | None) -> None:
+        """Refuse a method's ``data.max_trajectories`` (what it may buy at most) below ``min_trajectories``."""
+        if cap is not None and cap < self.min_trajectories:
+            raise ValueError(f"data.max_trajectories: {cap} is below the spec's ground_truth.min_trajectories "
+                             f"= {self.min_trajectories}; raise data.max_trajectories or lower "
+                             f"ground_truth.min_trajectories")
+
 
 # ------------------------------------------------------------------------------------ sweep
 class SweepSpec(_Spec):

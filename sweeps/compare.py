@@ -111,11 +111,8 @@ def ground_truth_charge(config, budget, rule: GroundTruthRule, pool: str | None)
         return None, 0.0
     seconds = trajectory_seconds(Path(pool))
     cap = config.data.max_trajectories
+    rule.refuse_cap(cap)
     if cap is not None:
-        if cap < rule.min_trajectories:
-            raise ValueError(f"data.max_trajectories: {cap} is below the comparison's ground_truth.min_trajectories "
-                             f"= {rule.min_trajectories}; raise data.max_trajectories or lower "
-                             f"ground_truth.min_trajectories")
         seconds = seconds[:cap]
     return afford(seconds, budget.seconds, rule)
 
@@ -368,11 +365,17 @@ def plan_cell(spec: ComparisonSpec, cell: dict, datasets: dict[str, str], workdi
 
 def check_cells(spec: ComparisonSpec, datasets: dict[str, str] | None = None) -> None:
     """Refuse, before any trial starts, a cell whose preset cannot take the budget (steps and points modes;
-    a wall-clock budget is converted to steps only inside the trial, where the step rate is measured)."""
+    a wall-clock budget is converted to steps only inside the trial, where the step rate is measured), or
+    whose ``data.max_trajectories`` is below what a wall-clock budget's ground-truth rule lets it buy."""
     datasets = datasets or {f"data/{t or '-'}": "not-generated-yet" for t in spec.types or [""]}
     for cell in spec.cells():
         config = cell_config(spec, cell, datasets)  # the preset, its overrides and the game
         if spec.budget.seconds is not None:
+            if uses_supervised(config.method):
+                try:
+                    spec.ground_truth.refuse_cap(config.data.max_trajectories)
+                except ValueError as exc:
+                    raise ValueError(f"{exc} (cell {cell['slot']})") from None
             continue
         if spec.budget.preset:
             continue  # the preset's own schedule always fits itself

@@ -15,6 +15,7 @@ import json
 from typing import Any
 
 from configs.budget import scale_to_steps
+from configs.experiment import uses_supervised
 from configs.loader import apply_overrides, read_preset, validate
 from configs.sweep_spec import HARDENING_KEYS, PHASE_KEY, PRESET_KEY, Choice, FloatRange, SweepSpec
 
@@ -146,11 +147,14 @@ def _probe_values(spec: SweepSpec) -> list[dict[str, Any]]:
 
 def check_space(spec: SweepSpec) -> None:
     """Refuse a search space the base preset cannot take, naming the parameter (checked at the spec's step
-    budget when it is one, else at the preset's own length), and each of ``first_trials``."""
+    budget when it is one, else at the preset's own length; with a wall-clock budget, a ``data.max_trajectories``
+    below the ground-truth rule's minimum too), and each of ``first_trials``."""
     steps = spec.budget.steps
     for values in _probe_values(spec):
         try:
-            trial_config(spec, values, steps)
+            config = trial_config(spec, values, steps)
+            if spec.budget.seconds is not None and uses_supervised(config.method):
+                spec.ground_truth.refuse_cap(config.data.max_trajectories)
         except ValueError as exc:
             moved = [k for k in values if str(k) in str(exc)] or list(values)
             raise ValueError(f"search_space.{moved[0]}: the base preset {spec.base} refuses {values}: {exc}") from None

@@ -115,6 +115,29 @@ def test_a_search_space_the_preset_refuses_is_named_before_any_trial():
         check_space(spec)
 
 
+def test_a_trajectory_cap_below_the_ground_truth_minimum_is_named_before_any_trial():
+    """A wall-clock budget refuses, before anything starts, a data.max_trajectories (sampled, or a method's
+    override) below ground_truth.min_trajectories, naming the search-space key or the cell; at or above the
+    minimum, or under a steps budget (which buys no ground truth), it passes."""
+    raw = load_spec("hl-ground-truth-share").model_dump(mode="json")
+    check_space(parse_spec(raw))  # 250 and up against the shipped minimum of 50
+    strict = parse_spec({**raw, "ground_truth": {**raw["ground_truth"], "min_trajectories": 300}})
+    with pytest.raises(ValueError, match=r"^search_space\.data\.max_trajectories: .*data\.max_trajectories: 250 "
+                                         r"is below the spec's ground_truth\.min_trajectories = 300"):
+        check_space(strict)
+    check_space(parse_spec({**raw, "ground_truth": {**raw["ground_truth"], "min_trajectories": 250}}))
+    check_space(parse_spec({**raw, "ground_truth": {**raw["ground_truth"], "min_trajectories": 300},
+                            "budget": {"steps": 2000}}))
+    comparison = load_spec("compare-default").model_dump(mode="json")
+    for method in comparison["methods"]:
+        if method["label"] in ("HL", "PR"):
+            method["overrides"] = {**method.get("overrides", {}), "data.max_trajectories": 10}
+    with pytest.raises(ValueError, match=r"^data\.max_trajectories: 10 is below .*= 50.*\(cell HL\|a,a\|0\)"):
+        check_cells(parse_spec(comparison))
+    comparison["methods"] = [m for m in comparison["methods"] if m["label"] == "PR"]  # no ground truth: no cap
+    check_cells(parse_spec(comparison))
+
+
 def test_the_phase_split_key_moves_hl_s_boundary_and_window_start_together():
     raw = load_spec("hl-time-to-quality").model_dump(mode="json")
     spec = parse_spec(raw)
