@@ -1,0 +1,65 @@
+"""The tuned presets (``intersection/*-450s``) are exactly their time-to-quality study's best trial, and each such
+study tries its base preset first (no training: the configs are compared)."""
+
+from __future__ import annotations
+
+import pytest
+
+from configs.loader import load_config
+from configs.sweep_spec import load_spec
+from sweeps.space import trial_config
+
+#: hl-time-to-quality's best trial (2026-12-24, docs/results/hl-time-to-quality): what intersection/hl-450s holds
+HL_TIME_TO_QUALITY_BEST = {
+    "preset": "intersection/hl-fast", "hybrid.supervised_share": 0.5, "data.time_window.growth_steps": 15000,
+    "data.supervised_batch": 256, "data.collocation_points": 256, "optimiser.learning_rate.start": 3.0e-4,
+    "network.width": 64, "network.depth": 5, "network.activation": "gelu"}
+
+
+def test_the_tuned_hl_preset_is_its_studys_best_configuration_exactly():
+    spec = load_spec("hl-time-to-quality")
+    best, preset = trial_config(spec, HL_TIME_TO_QUALITY_BEST, None), load_config("intersection/hl-450s")
+    assert preset.model_copy(update={"name": best.name, "description": best.description}) == best
+
+
+VH_TIME_TO_QUALITY_BEST = {  # trial 3 of vh-time-to-quality (docs/results/vh-time-to-quality)
+    "hardening.levels": 27, "hardening.gamma_start": 0.291237795482143, "hardening.gamma_end": 4.2814412006676505,
+    "hardening.spacing": "linear", "data.collocation_points": 512, "data.time_window.growth_steps": 760,
+    "optimiser.learning_rate.start": 3.0e-3, "network.width": 128, "network.activation": "gelu"}
+
+
+def test_the_tuned_vh_preset_is_its_studys_best_configuration_exactly():
+    spec = load_spec("vh-time-to-quality")
+    best, preset = trial_config(spec, VH_TIME_TO_QUALITY_BEST, None), load_config("intersection/vh-450s")
+    assert preset.model_copy(update={"name": best.name, "description": best.description}) == best
+    assert preset.method.hardening_gamma.end_step == preset.trainer.max_steps  # the last level ends with the run
+
+
+SL_TIME_TO_QUALITY_BEST = {  # trial 3 of sl-time-to-quality (docs/results/sl-time-to-quality)
+    "data.supervised_batch": 512, "optimiser.learning_rate.start": 1.0e-3, "network.width": 128, "network.depth": 4,
+    "network.activation": "gelu"}
+
+
+def test_the_tuned_sl_preset_is_its_studys_best_configuration_exactly():
+    spec = load_spec("sl-time-to-quality")
+    best, preset = trial_config(spec, SL_TIME_TO_QUALITY_BEST, None), load_config("intersection/sl-450s")
+    assert preset.model_copy(update={"name": best.name, "description": best.description}) == best
+
+
+PR_TIME_TO_QUALITY_BEST = {  # trial 3 of pr-time-to-quality (docs/results/pr-time-to-quality)
+    "data.collocation_points": 256, "method.rollout_starts": 32}
+
+
+def test_the_tuned_pr_preset_is_its_studys_best_configuration_exactly():
+    spec = load_spec("pr-time-to-quality")
+    best, preset = trial_config(spec, PR_TIME_TO_QUALITY_BEST, None), load_config("intersection/pr-450s")
+    assert preset.model_copy(update={"name": best.name, "description": best.description}) == best
+    assert best != load_config(spec.base, types=spec.types)  # it is not the base preset under another name
+
+
+@pytest.mark.parametrize("name", ["hl-time-to-quality", "vh-time-to-quality", "sl-time-to-quality",
+                                  "pr-time-to-quality"])
+def test_a_time_to_quality_study_tries_its_base_preset_first(name):
+    """Its first trial is the preset it tunes, exactly: what the study's best must beat."""
+    spec = load_spec(name)
+    assert trial_config(spec, spec.first_trials[0], None) == load_config(spec.base, types=spec.types)
