@@ -17,6 +17,11 @@ hardening ``gamma``), and the validation / checkpoint / logging cadences. The ru
 * cadences (``trainer.validate_every_steps``, ``checkpoint_every_steps``, ``log_every_steps``) scale too,
   clamped to ``[1, n]``, so a run validates and checkpoints as often relative to its length.
 
+Re-planning in flight (a wall-clock budget whose run meets another step rate than it was planned on) does not
+rescale: :func:`stretch_rest` keeps the steps trained and spreads the schedule steps still ahead over the new
+number of steps left, through ``trainer.schedule_clock`` (every schedule is read at its schedule step), priced
+by :class:`PlannedCost` and decided by :func:`replanned_steps`.
+
 ``n == max_steps`` gives back an equal config. Refusals are ``ValueError`` starting with ``--steps:`` (or
 the ``name`` passed) that say the smallest budget that fits.
 
@@ -35,6 +40,7 @@ from __future__ import annotations
 
 import math
 import re
+from dataclasses import dataclass
 from typing import Any, Literal
 
 from pydantic import Field, model_validator
@@ -291,6 +297,9 @@ def scale_to_steps(config: ExperimentConfig, steps: int, *, name: str = "--steps
 
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
         raise ValueError(f"{name}: {steps!r} is not a positive whole number of steps; e.g. {name} 5000")
+    if config.trainer.schedule_clock:
+        raise ValueError(f"{name}: {config.name} runs on a schedule clock (trainer.schedule_clock, set by a re-plan "
+                         "in flight); rescale the preset it was planned from, or set trainer.schedule_clock=[]")
     old, events = config.trainer.max_steps, _events(config)
     if steps < len(events) - 1 or _staircase_misfits(config, _move(events, old, max(steps, len(events) - 1))):
         raise ValueError(_too_few(config, steps, events, name))
@@ -307,6 +316,62 @@ def scale_to_steps(config: ExperimentConfig, steps: int, *, name: str = "--steps
         every = getattr(config.trainer, cadence)
         raw["trainer"][cadence] = min(max((2 * every * steps + old) // (2 * old), 1), steps)
     return validate(raw)
+
+
+def stretch_rest(config: ExperimentConfig, at: int, steps: int) -> ExperimentConfig:
+    """``config`` trained on from global step ``at`` to ``steps`` instead of ``trainer.max_steps``: the schedule
+    steps still ahead (``schedule_step(at)`` to ``schedule_steps``) spread evenly over the ``steps - at`` global
+    steps left (one more stretch of ``trainer.schedule_clock``), the steps before ``at`` reading the schedules
+    exactly as before. Every phase, window and ramp ahead keeps its shape in proportion; what was trained stays
+    what it was. A ``ValueError`` starting with ``trainer.schedule_clock:`` when nothing is left to stretch."""
+    from configs.loader import validate
+
+    trainer = config.trainer
+    here, end = trainer.schedule_step(at), trainer.schedule_steps
+    if not 0 < at < steps or here >= end:
+        raise ValueError(f"trainer.schedule_clock: cannot stretch the rest of {config.name} from step {at} to "
+                         f"{steps} (schedule step {here} of {end}); stretch from a step inside the run to a later one")
+    clock = [list(stretch) for stretch in trainer.schedule_clock if stretch[0] < at]
+    clock.append([at, here, end - here, steps - at])
+    raw = config.model_dump(mode="json")
+    raw["trainer"].update(max_steps=steps, schedule_clock=clock)
+    return validate(raw)
+
+
+# ------------------------------------------------------------------------------ re-planning in flight
+@dataclass(frozen=True)
+class PlannedCost:
+    """The seconds a plan priced a step at, by schedule step: ``first`` in the phase the run starts in (schedule
+    steps below ``boundary``), ``rest`` after it (the phase-weighted rate less the first phase's share)."""
+
+    first: float
+    rest: float
+    boundary: int
+
+    def of(self, schedule_step: int) -> float:
+        return self.first if schedule_step < self.boundary else self.rest
+
+    def between(self, start: int, end: int) -> float:
+        """The seconds of schedule steps ``[start, end)`` at one global step each."""
+        early = max(0, min(end, self.boundary) - start)
+        return self.first * early + self.rest * (end - start - early)
+
+
+def replanned_steps(cost: PlannedCost, slowdown: float, seconds_left: float, step: int, here: int, end: int,
+                    steps: int, tolerance: float, limits: tuple[float, float]) -> int | None:
+    """A wall-clock budget's re-plan in flight (:class:`sweeps.pruning.ElasticPlan`): the run's new last step at
+    global ``step`` of ``steps`` (schedule step ``here`` of ``end``), or None to keep
+    ``steps``: the schedule left is priced by ``cost`` times ``slowdown`` (what the latest steps cost over what
+    they were priced at), and the steps that fit ``seconds_left`` at that price replace those left when they
+    differ by more than ``tolerance`` of them, at most the factors ``limits`` of them."""
+    left = steps - step
+    if seconds_left <= 0 or here >= end or left < 1 or slowdown <= 0:
+        return None  # the cap decides
+    wanted = seconds_left / (slowdown * cost.between(here, end)) * (end - here)
+    wanted = min(max(wanted, limits[0] * left), limits[1] * left)
+    if abs(wanted - left) <= tolerance * left:
+        return None
+    return step + max(1, round(wanted))
 
 
 def _too_few(config: ExperimentConfig, steps: int, events: list[int], name: str) -> str:

@@ -307,6 +307,59 @@ class TrainerConfig(Frozen):
     #: torch's baseline CPU kernels (ATEN_CPU_CAPABILITY=default), MKL's COMPATIBLE code path, deterministic
     #: algorithms, a fixed thread count (cpu_threads, else 1); trains on the CPU. Slower (docs/learning.md)
     reproducible: bool = False
+    #: the schedule clock: stretches ``[step, schedule_step, schedule_steps, steps]``, each from global ``step``
+    #: (where the schedules stand at ``schedule_step``) spreading ``schedule_steps`` schedule steps evenly over
+    #: ``steps`` global steps, until the next stretch begins; the last ends at ``[max_steps, schedule end]``.
+    #: Every step-indexed schedule (phases, time window, learning rate, normalisers, hardening) is read at
+    #: :meth:`schedule_step`. Empty (the default): the identity. A wall-clock budget's re-plan in flight
+    #: (:func:`configs.budget.stretch_rest`) appends a stretch, so the steps already trained read as they did
+    schedule_clock: tuple[tuple[int, int, int, int], ...] = ()
+
+    @model_validator(mode="after")
+    def _continuous_clock(self):
+        previous = None  # the identity before the first stretch
+        for stretch in self.schedule_clock:
+            start, at, ahead, steps = stretch
+            if previous is not None:
+                if not previous[0] < start <= previous[0] + previous[3]:
+                    raise ValueError(f"trainer.schedule_clock: stretch {list(stretch)} must start after the one "
+                                     f"before ({list(previous)}) and no later than its end")
+                here = previous[1] + (start - previous[0]) * previous[2] // previous[3]
+            elif start < 1:
+                raise ValueError(f"trainer.schedule_clock: stretch {list(stretch)} starts at step {start}; "
+                                 "a stretch starts after step 0")
+            else:
+                here = start
+            if at != here or ahead < 1 or steps < 1:
+                raise ValueError(f"trainer.schedule_clock: stretch {list(stretch)} must start where the clock "
+                                 f"stands at step {start} (schedule step {here}) and span at least one step")
+            previous = stretch
+        if previous is not None and previous[0] + previous[3] != self.max_steps:
+            raise ValueError(f"trainer.schedule_clock: the last stretch ends at step {previous[0] + previous[3]}, "
+                             f"not at trainer.max_steps = {self.max_steps}; make them agree")
+        return self
+
+    @property
+    def schedule_steps(self) -> int:
+        """The length of the schedules: ``max_steps`` without a clock, the last stretch's end with one."""
+        if not self.schedule_clock:
+            return self.max_steps
+        _, at, ahead, _ = self.schedule_clock[-1]
+        return at + ahead
+
+    def schedule_step(self, step: int) -> int:
+        """The step every schedule is read at when the run is at global ``step`` (:attr:`schedule_clock`)."""
+        current = None
+        for stretch in self.schedule_clock:
+            if step < stretch[0]:
+                break
+            current = stretch
+        if current is None:
+            return step
+        start, at, ahead, steps = current
+        if step >= start + steps:  # past the end (a final validation): one for one
+            return at + ahead + step - start - steps
+        return at + (step - start) * ahead // steps
 
     @model_validator(mode="after")
     def _reproducible_on_cpu(self):
@@ -345,19 +398,21 @@ class ExperimentConfig(Frozen):
             game = self.game.build()
         except (ValueError, TypeError) as exc:  # unknown game, parameter or type
             raise ValueError(f"game ({self.game.name}): {exc}") from None
-        max_steps = self.trainer.max_steps
+        # with a schedule clock the schedules run over its schedule steps, not the global ones
+        max_steps = self.trainer.schedule_steps
+        length = "the schedule clock's end" if self.trainer.schedule_clock else "trainer.max_steps"
         for path, schedule in self.schedules().items():
             end = schedule.end_step
             if end is not None and end > max_steps:
-                raise ValueError(f"{path}: the schedule reaches its end at step {end}, after trainer.max_steps = "
+                raise ValueError(f"{path}: the schedule reaches its end at step {end}, after {length} = "
                                  f"{max_steps}; raise trainer.max_steps to {end} or shorten the schedule ({RESCALE})")
         method = self.method
         if method.name == "pontryagin" and method.pretrain_steps >= max_steps:
             raise ValueError(f"method.pretrain_steps: {method.pretrain_steps} leaves no rollout phase before "
-                             f"trainer.max_steps = {max_steps}; lower it or raise trainer.max_steps ({RESCALE})")
+                             f"{length} = {max_steps}; lower it or raise trainer.max_steps ({RESCALE})")
         if method.name == "hybrid" and method.supervised_steps >= max_steps:
             raise ValueError(f"method.supervised_steps: {method.supervised_steps} leaves no hybrid phase before "
-                             f"trainer.max_steps = {max_steps}; lower it or raise trainer.max_steps ({RESCALE})")
+                             f"{length} = {max_steps}; lower it or raise trainer.max_steps ({RESCALE})")
         if uses_collocation(method) and self.data.collocation_points == 0:
             raise ValueError(f"data.collocation_points: {method.name} needs collocation points; set it > 0")
         if not uses_collocation(method) and self.data.collocation_points > 0:

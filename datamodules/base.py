@@ -113,8 +113,8 @@ class StepDataModule(pl.LightningDataModule):
     def on_after_batch_transfer(self, batch, dataloader_idx: int):
         device = batch.device
         if self.trainer.training:
-            step = self.trainer.global_step
             learner = self.trainer.lightning_module
+            step = learner.schedule_step  # the schedules' step (trainer.schedule_clock), the global one without
             return self.training_batch(learner.batch_keys(step), step, self.generator(device), device,
                                        scorer=learner.collocation_scores)
         return self.validation_batch(device)

@@ -7,8 +7,10 @@ which named loss terms it forms from them (:meth:`ValueLearner.loss_terms`). Thi
   sums them: ``loss = sum_k term_k / normaliser_k(step)``;
 * logs every term, the total, the time window (in seconds of time to go), the hardening gamma and the
   learning rate;
+* reads every schedule at the schedule step (:attr:`ValueLearner.schedule_step`: the global step, or the
+  global step through ``trainer.schedule_clock`` after a wall-clock budget's re-plan);
 * builds Adam with the learning-rate schedule (a ``LambdaLR`` stepped every optimiser step, so the rate is
-  ``optimiser.learning_rate.value_at(global_step)``); Adam is torch's fused implementation (one kernel over
+  ``optimiser.learning_rate.value_at(step)``); Adam is torch's fused implementation (one kernel over
   every parameter instead of about ten per parameter: 0.2-0.25 ms less a step on one CPU thread,
   ``bench/step_breakdown.py``; its updates differ from the for-loop one's in the last bit);
 * scores collocation candidates for residual-adaptive sampling (:meth:`ValueLearner.collocation_scores`,
@@ -106,11 +108,22 @@ class ValueLearner(pl.LightningModule):
         """The loss of a step: every term divided by its normaliser at ``step``, summed."""
         return sum(term / self.normaliser(name, step) for name, term in terms.items())
 
+    @property
+    def schedule_step(self) -> int:
+        """The step the schedules are read at now: the global step through ``trainer.schedule_clock``."""
+        return self.config.trainer.schedule_step(self.global_step)
+
+    def reschedule(self, config) -> None:
+        """Train on from here with ``config``, the same run but for ``trainer.max_steps`` and
+        ``trainer.schedule_clock`` (a wall-clock budget's in-flight re-plan); later checkpoints record it."""
+        self.config = config
+        self.hparams["config"] = config.model_dump(mode="json")
+
     def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
-        step = self.global_step
+        step = self.schedule_step
         terms = self.loss_terms(batch, step)
         loss = self.total_loss(terms, step)
-        if (step + 1) % self.config.trainer.log_every_steps == 0:  # the steps Lightning writes; self.log is slow
+        if (self.global_step + 1) % self.config.trainer.log_every_steps == 0:  # what Lightning writes; self.log is slow
             metrics = self.step_metrics(step, loss, terms)
             self.log("train/loss", metrics.pop("train/loss"), prog_bar=True, batch_size=1)
             self.log_dict(metrics, batch_size=1)
@@ -131,8 +144,10 @@ class ValueLearner(pl.LightningModule):
         opt = self.config.optimiser
         optimiser = torch.optim.Adam(self.parameters(), lr=1.0, betas=opt.betas, eps=opt.eps,
                                      weight_decay=opt.weight_decay, fused=True)
-        learning_rate = opt.learning_rate  # base lr 1.0 times the schedule: lr = value_at(global_step)
-        schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, lambda step: learning_rate.value_at(step))
+        learning_rate = opt.learning_rate  # base lr 1.0 times the schedule: lr = value_at(schedule step)
+        # the clock is read when each step's rate is set: a re-plan (reschedule) changes it mid-run
+        schedule = torch.optim.lr_scheduler.LambdaLR(
+            optimiser, lambda step: learning_rate.value_at(self.config.trainer.schedule_step(step)))
         return {"optimizer": optimiser, "lr_scheduler": {"scheduler": schedule, "interval": "step"}}
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
@@ -153,7 +168,7 @@ class ValueLearner(pl.LightningModule):
             metrics["val/value_median_abs_error"] = value_errors.median()
             metrics["val/costate_mae"] = costate_errors.mean()
         if "collocation" in batch:
-            residuals, gamma = [], self.hardening_gamma(self.global_step)
+            residuals, gamma = [], self.hardening_gamma(self.schedule_step)
             for points in _chunks(batch["collocation"]):
                 evaluation = self.problem.evaluate(points, create_graph=False)
                 residuals.append(self.problem.residual(points, evaluation, gamma).detach().abs().flatten() / scale)

@@ -15,15 +15,18 @@ Budget modes (``budget`` of a :class:`~configs.sweep_spec.ComparisonSpec`):
   that cuts the schedule is tagged on the run, ``nashlab.stopped_early``). With residual-adaptive collocation
   (``data.adaptive``) the rate adds one pool rebuild, timed separately, per ``refresh_steps`` steps of the
   collocation phase. What the steps then really cost is logged beside it (``timing/*`` metrics). The plan is
-  checked inside the run (:func:`plan_check`, over ``REPLAN_AT`` of its steps in the phase measured, after
-  any boundary-only opening, :func:`boundary_only_steps`): steps that cost more than
-  ``1 / SAFETY`` of the measurement (a neighbour that began training after it) could not finish the schedule,
-  and steps that cost less than ``REPLAN_FASTER`` of it (the machine busier at the measurement than in the
-  run: these VMs drift by 20-30% within minutes) would leave more than a quarter of the seconds unused, so in
-  either case the run is abandoned (KILLED, tagged ``nashlab.abandoned``) and a new one trains on the rate it
-  met, in the seconds left (:func:`replan`; ``budget.replans``, ``budget.replanned_from_steps``,
-  ``budget.replan_slowdown``, ``budget.replan_spent_seconds``). A new run is checked again, up to
-  ``MAX_REPLANS`` new plans; a change after the last check still meets the cap.
+  re-made in flight (:func:`elastic_plan`, :class:`~sweeps.pruning.ElasticPlan`): every ``REPLAN_EVERY`` of
+  its steps (at least ``REPLAN_MIN_STEPS``; after any boundary-only opening, :func:`boundary_only_steps`) the
+  run compares what its last two stretches of steps cost with what the plan priced them at (each phase at its
+  own measured rate, :class:`PlannedCost`), and where the seconds left at that rate buy more than
+  ``REPLAN_TOLERANCE`` more or fewer steps than the schedule has left, it stretches or squeezes the rest of its
+  schedule to them (:func:`configs.budget.stretch_rest`: every phase, window and ramp ahead in proportion, the
+  steps trained untouched), planned to end at ``REPLAN_TARGET`` of the training seconds; no check after
+  ``REPLAN_UNTIL`` of the schedule, and at most ``WARP_LIMITS`` of the steps left per re-plan. These VMs drift
+  by 20-30% within minutes, so a run follows the machine it meets instead of one early reading: nothing is
+  abandoned or trained twice. What changed is recorded on the run (``budget.replans``,
+  ``budget.replanned_to_steps``, ``budget.replan_slowdown``, ``budget.replan_history``); the cap stays the
+  last word (a cut is tagged).
 * ``steps``: every cell trains that many gradient steps (schedules rescaled), ground truth free.
 * ``points``: every cell sees that many points (steps = points / rows per step of its preset).
 
@@ -45,7 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
-from configs.budget import scale_to_steps, steps_for_points
+from configs.budget import PlannedCost, scale_to_steps, steps_for_points
 from configs.experiment import uses_collocation, uses_supervised
 from configs.loader import load_config
 from configs.schedules import TimeWindow
@@ -64,14 +67,18 @@ CALIBRATION_STEPS = 40
 CONTENDED_UTILISATION = 0.8
 #: measurements of a phase at most, the least contended kept
 CALIBRATION_TRIES = 3
-#: a seconds-budget run checks its plan after this share of its steps (and at least REPLAN_MIN_STEPS)
-REPLAN_AT = 0.04
+#: a seconds-budget run re-plans in flight every this share of its first plan's steps (at least REPLAN_MIN_STEPS)
+REPLAN_EVERY = 0.05
 REPLAN_MIN_STEPS = 100
-#: steps cheaper than this share of the plan's are planned again (more steps): at the plan's SAFETY the schedule
-#: would leave over a quarter of the training seconds unused, more than the check's own cost (about 4%) buys back
-REPLAN_FASTER = 0.8
-#: new plans a cell makes at most (each after a check of the run before); the last run has only its cap
-MAX_REPLANS = 2
+#: ... when the seconds left buy more than this share more or fewer steps than its schedule has left
+REPLAN_TOLERANCE = 0.03
+#: ... planning the schedule's end at this share of the training seconds (validations are in the rate measured;
+#: the rest is slack for the last stretch, after the last check)
+REPLAN_TARGET = 0.97
+#: ... and not after this share of its schedule
+REPLAN_UNTIL = 0.9
+#: the steps left change by at most these factors in one re-plan (one reading never halves or doubles a run)
+WARP_LIMITS = (0.5, 2.0)
 
 
 @dataclass(frozen=True)
@@ -79,13 +86,8 @@ class CellPlan:
     config: object  # ExperimentConfig, every schedule rescaled to the cell's steps
     params: dict[str, str]
     max_time: timedelta | None
-    base: object = None  # the config before rescaling (seconds mode: what a new plan rescales)
+    base: object = None  # the config before rescaling
     first_phase_seconds_per_step: float | None = None  # seconds mode: what a step of the run's first phase cost
-    replans: int = 0  # new plans made so far (:func:`replan`), after runs that proved slower or faster
-
-    @property
-    def replanned(self) -> bool:
-        return self.replans > 0
 
 
 def afford(seconds: list[float], budget_seconds: float, rule: GroundTruthRule) -> tuple[int, float]:
@@ -309,45 +311,32 @@ def boundary_only_steps(config) -> int:
     return data.time_window.start_step + 1  # the window is still 0 on its start step
 
 
-def plan_check(plan: CellPlan):
-    """The :class:`~sweeps.pruning.PlanCheck` of a seconds-budget plan: its steps' cost against the measured one of
-    the phase it starts in, with the slack ``1 / SAFETY`` above and ``REPLAN_FASTER`` below, timed over
-    ``REPLAN_AT`` of its steps (at least ``REPLAN_MIN_STEPS``) inside that phase, after its boundary-only opening
-    steps (:func:`boundary_only_steps`: timing them against the open window's cost read a run as twice as fast
-    as it was). None for another budget, a plan already made ``MAX_REPLANS`` times, or a run too short for the
-    check to leave room (the cap then stands alone)."""
-    from sweeps.pruning import PlanCheck
+def planned_cost(plan: CellPlan) -> PlannedCost:
+    """What ``plan`` (seconds mode) priced each of its steps at: its first phase at the rate measured for it, the
+    rest at what makes the phase-weighted rate it bought its steps with (one rate for a method of one phase)."""
+    mean, first = float(plan.params["budget.seconds_per_step"]), plan.first_phase_seconds_per_step
+    boundary, steps = first_phase_end(plan.config), plan.config.trainer.max_steps
+    share = boundary / steps
+    rest = (mean - share * first) / (1 - share) if share < 1 else mean
+    return PlannedCost(first, rest if rest > 0 else mean, boundary)
 
-    if plan.max_time is None or plan.first_phase_seconds_per_step is None or plan.replans >= MAX_REPLANS:
+
+def elastic_plan(plan: CellPlan):
+    """The :class:`~sweeps.pruning.ElasticPlan` of a seconds-budget plan (None for another budget, or a run too
+    short to check: the cap then stands alone). Its first check comes ``REPLAN_EVERY`` of the steps after its
+    warm-up, which follows any boundary-only opening (:func:`boundary_only_steps`: its steps cost about half
+    the measured ones, and timing them against the open window's price read a run as twice as fast as it was)."""
+    from sweeps.pruning import ElasticPlan
+
+    if plan.max_time is None or plan.first_phase_seconds_per_step is None:
         return None
-    opened = boundary_only_steps(plan.config)
-    at = opened + max(REPLAN_MIN_STEPS, math.ceil(REPLAN_AT * plan.config.trainer.max_steps))
-    if at >= min(first_phase_end(plan.config), plan.config.trainer.max_steps // 2):
+    steps = plan.config.trainer.max_steps
+    every = max(REPLAN_MIN_STEPS, math.ceil(REPLAN_EVERY * steps))
+    warmup = boundary_only_steps(plan.config) + 5
+    if warmup + every > REPLAN_UNTIL * steps:
         return None
-    return PlanCheck(at, plan.first_phase_seconds_per_step, limit=1 / SAFETY, faster=REPLAN_FASTER,
-                     warmup=opened + 5)
-
-
-def replan(plan: CellPlan, slowdown: float, spent_seconds: float) -> CellPlan:
-    """``plan`` again for steps ``slowdown`` times as costly as it planned on (below 1: cheaper), in what is left
-    of its training seconds after ``spent_seconds`` (the abandoned attempt's wall-clock, charged to the cell: the
-    budget stays the budget). Every schedule is rescaled from the preset again, so the new run has the shape of
-    the old one. The record is cumulative: ``budget.replan_slowdown`` is the new rate over the first
-    measurement's, ``budget.replan_spent_seconds`` every abandoned attempt's seconds, ``budget.replanned_from_steps``
-    the first plan's steps."""
-    per_step = float(plan.params["budget.seconds_per_step"]) * slowdown
-    training = plan.max_time.total_seconds() - spent_seconds
-    steps = _steps_that_fit(training, per_step, f"budget.seconds after {spent_seconds:.0f} s of an abandoned run")
-    first = plan.first_phase_seconds_per_step * slowdown
-    planned_before = plan.params.get("budget.replanned_from_steps", plan.params["budget.steps"])
-    slowdown_in_all = float(plan.params.get("budget.replan_slowdown", 1.0)) * slowdown
-    spent_in_all = float(plan.params.get("budget.replan_spent_seconds", 0.0)) + spent_seconds
-    params = {**plan.params, "budget.steps": str(steps), "budget.seconds_per_step": f"{per_step:.6f}",
-              "budget.training_seconds": f"{training:.2f}", "budget.replanned_from_steps": planned_before,
-              "budget.replans": str(plan.replans + 1), "budget.replan_slowdown": f"{slowdown_in_all:.3f}",
-              "budget.replan_spent_seconds": f"{spent_in_all:.2f}"}
-    return CellPlan(_scaled(plan.base, steps), params, timedelta(seconds=training), plan.base, first,
-                    replans=plan.replans + 1)
+    return ElasticPlan(planned_cost(plan), plan.max_time.total_seconds(), warmup=warmup, every=every,
+                       target=REPLAN_TARGET, tolerance=REPLAN_TOLERANCE, until=REPLAN_UNTIL, limits=WARP_LIMITS)
 
 
 def plan_cell(spec: ComparisonSpec, cell: dict, datasets: dict[str, str], workdir: Path) -> CellPlan:

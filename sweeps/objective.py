@@ -9,7 +9,6 @@ every count and table.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 import time
@@ -106,53 +105,25 @@ def _step_timer(plan):
     return StepTimer(warmup=5)
 
 
-def _log_step_rate(tracking_uri: str, run_id: str, timer, plan) -> None:
-    """The run's measured step rate as metrics (a resumed trial logs again: metrics, unlike params, may):
-    ``timing/seconds_per_step`` over the steps this process trained, ``timing/cpu_utilisation`` (CPU / wall /
-    thread) and ``timing/over_calibrated``, the ratio to ``budget.seconds_per_step``: above ``1 / budget.safety``
-    the schedule could not finish inside the cap."""
-    from mlflow.entities import Metric
+def _log_spending(tracking_uri: str, run_id: str, timer, plan, elastic=None) -> None:
+    """What the run's steps really cost, as metrics (``timing/seconds_per_step`` over the steps this process
+    trained, ``timing/cpu_utilisation``: CPU / wall / thread, and ``timing/over_calibrated``, the ratio to
+    ``budget.seconds_per_step``), and the re-plans made in flight (``elastic``: :meth:`~sweeps.pruning.ElasticPlan.
+    record`) as ``budget.*`` params beside the plan's."""
+    from mlflow.entities import Metric, Param
     from mlflow.tracking import MlflowClient
 
-    if not timer.seconds_per_step:
-        return
-    now, values = int(time.time() * 1000), {"timing/seconds_per_step": timer.seconds_per_step}
-    if timer.utilisation is not None:
-        values["timing/cpu_utilisation"] = timer.utilisation
-    planned = float(plan.params.get("budget.seconds_per_step", "nan"))
-    if math.isfinite(planned) and planned > 0:
-        values["timing/over_calibrated"] = timer.seconds_per_step / planned
-    MlflowClient(tracking_uri=tracking_uri).log_batch(run_id, metrics=[Metric(k, v, now, 0) for k, v in values.items()])
-
-
-def fit_within_budget(train, plan):
-    """``train(plan)`` (a fit) with its plan checked inside the run (:func:`sweeps.compare.plan_check`): a run
-    whose steps prove too slow for its schedule to finish, or so fast that much of the budget would go unused, is
-    abandoned and trained again on :func:`sweeps.compare.replan`, the abandoned attempt's seconds charged, and the
-    new run checked again (at most ``MAX_REPLANS`` new plans). Returns the result and the plan it was trained on
-    (``plan`` itself, or the last new plan)."""
-    from sweeps.compare import replan
-    from training.interrupt import RunAbandoned
-
-    while True:
-        started = time.perf_counter()
-        try:
-            return train(plan), plan
-        except RunAbandoned as abandoned:
-            slowdown, spent = abandoned.details["slowdown"], time.perf_counter() - started
-            log.warning("%s; training again on %.2fx the planned step cost in the %.0f s left", abandoned, slowdown,
-                        plan.max_time.total_seconds() - spent)
-            plan = replan(plan, slowdown, spent)
-
-
-def _same_schedule(plan, again):
-    """What a trial's later seeds train after one of them was planned again: the new schedule (the seeds share
-    one) with the whole of the training seconds (only the abandoned runs lost time), checked no more."""
-    from sweeps.compare import MAX_REPLANS
-
-    params = {**again.params, "budget.training_seconds": plan.params["budget.training_seconds"],
-              "budget.replan_spent_seconds": "0.00"}
-    return dataclasses.replace(again, params=params, max_time=plan.max_time, replans=MAX_REPLANS)
+    now, values = int(time.time() * 1000), {}
+    if timer.seconds_per_step:
+        values["timing/seconds_per_step"] = timer.seconds_per_step
+        if timer.utilisation is not None:
+            values["timing/cpu_utilisation"] = timer.utilisation
+        planned = float(plan.params.get("budget.seconds_per_step", "nan"))
+        if math.isfinite(planned) and planned > 0:
+            values["timing/over_calibrated"] = timer.seconds_per_step / planned
+    params = [Param(k, v) for k, v in (elastic.record() if elastic is not None else {}).items()]
+    MlflowClient(tracking_uri=tracking_uri).log_batch(run_id, metrics=[Metric(k, v, now, 0) for k, v in values.items()],
+                                                      params=params)
 
 
 def _aggregate(spec: SweepSpec, per_seed: list[dict[str, dict]]) -> dict[str, dict]:
@@ -194,8 +165,8 @@ def _with_seed(config, seed: int | None):
 def run_trial(trial: optuna.Trial, spec: SweepSpec | ComparisonSpec, ctx: TrialContext):
     """The Optuna objective of every nashlab trial: a comparison cell, or a sweep trial's one training per seed
     (``spec.seeds``; each an MLflow child run, one schedule for all, the budget measured once and checked inside
-    a run: :func:`fit_within_budget`)."""
-    from sweeps.compare import plan_check
+    a run and re-made in flight by each: :func:`sweeps.compare.elastic_plan`)."""
+    from sweeps.compare import elastic_plan
     from sweeps.evaluate import evaluate_run
     from training.fit import Tracking, fit
 
@@ -226,21 +197,15 @@ def run_trial(trial: optuna.Trial, spec: SweepSpec | ComparisonSpec, ctx: TrialC
     for seed, run_name in zip(seeds, run_names):
         first = not run_ids
 
-        def train(plan, seed=seed, run_name=run_name, first=first):
-            params = plan.params if seed is None else {**plan.params, "sweep.seed": str(seed)}
-            tracking = Tracking(uri=ctx.tracking_uri, experiment=ctx.experiment, run_name=run_name, tags=tags,
-                                params=params, on_run=lambda run_id: _record(trial, "mlflow_run_id", run_id, ctx)
-                                if first else None)
-            timer = _step_timer(plan)
-            result = fit(_with_seed(plan.config, seed), ctx.workdir, tracking=tracking, max_time=plan.max_time,
-                         progress=False, callbacks=callbacks + [c for c in (timer, plan_check(plan)) if c])
-            if timer is not None and result.run_id:
-                _log_step_rate(ctx.tracking_uri, result.run_id, timer, plan)
-            return result
-
-        result, trained = fit_within_budget(train, plan)
-        if trained is not plan:
-            plan = _same_schedule(plan, trained)
+        params = plan.params if seed is None else {**plan.params, "sweep.seed": str(seed)}
+        tracking = Tracking(uri=ctx.tracking_uri, experiment=ctx.experiment, run_name=run_name, tags=tags,
+                            params=params, on_run=lambda run_id, first=first: _record(trial, "mlflow_run_id", run_id,
+                                                                                       ctx) if first else None)
+        timer, elastic = _step_timer(plan), elastic_plan(plan)
+        result = fit(_with_seed(plan.config, seed), ctx.workdir, tracking=tracking, max_time=plan.max_time,
+                     progress=False, callbacks=callbacks + [c for c in (timer, elastic) if c])
+        if timer is not None and result.run_id:
+            _log_spending(ctx.tracking_uri, result.run_id, timer, plan, elastic)
         results = {}
         for label, path, test in _tests_of(spec, cell, ctx.datasets):
             results[label] = evaluate_run(result.run_id, Path(path), label=label, tracking_uri=ctx.tracking_uri,

@@ -98,34 +98,78 @@ class PoolTimer(pl.Callback):
             self.seconds = time.perf_counter() - started
 
 
-class PlanCheck(StepTimer):
-    """The check of a wall-clock budget's plan inside its run: at step ``at`` (inside the run's first phase) the
-    steps since ``warmup`` are compared with ``planned``, the seconds a step of that phase was measured to cost
-    before the run. Slower by more than ``limit`` (the plan's slack, ``1 / SAFETY``: the schedule could not finish
-    inside the cap), or faster than ``faster`` of the plan (the schedule would leave much of the budget unused),
-    raises :class:`~training.interrupt.RunAbandoned` with the ratio in :attr:`slowdown`, so that the caller plans
-    the steps again on the rate the run really gets (a neighbour that started training after the measurement,
-    or stopped) instead of letting the cap cut the schedule or the budget go unspent."""
+def reschedule(trainer, learner, steps: int) -> None:
+    """Train on from the trainer's current step to ``steps`` with the rest of the learner's schedule stretched or
+    squeezed to fit (:func:`configs.budget.stretch_rest`): the learner, the datamodule and the loop go on with the
+    new config, and later checkpoints record it."""
+    from configs.budget import stretch_rest
 
-    def __init__(self, at: int, planned: float, limit: float, faster: float = 0.0, warmup: int = 5):
-        if not warmup < at:
-            raise ValueError(f"the plan check's step ({at}) must come after its warm-up ({warmup})")
-        if not 0 <= faster < 1 < limit:
-            raise ValueError(f"the plan check's bounds must bracket the plan: 0 <= faster ({faster:g}) < 1 < "
-                             f"limit ({limit:g})")
-        super().__init__(warmup=warmup)
-        self.at, self.planned, self.limit, self.faster = at, planned, limit, faster
-        self.slowdown: float | None = None  # measured / planned at step ``at``
+    config = stretch_rest(learner.config, trainer.global_step, steps)
+    learner.reschedule(config)
+    trainer.datamodule.config = config
+    trainer.fit_loop.epoch_loop.max_steps = steps
+
+
+class ElasticPlan(pl.Callback):
+    """A wall-clock budget's plan re-made in flight. The run is priced by ``cost`` (a
+    :class:`~configs.budget.PlannedCost`: seconds a step of each phase was measured to cost before the run) and
+    must end inside ``seconds`` (the cap, counted from the start of training as Lightning's own timer counts it).
+    From step ``warmup`` on, every ``every`` steps it compares the wall-clock of its last two stretches of
+    ``every`` steps (validations and checkpoints included) with their price: ``slowdown``, above 1 slower than
+    planned. The schedule left (schedule step ``s`` to its end) then costs ``slowdown`` times its price; when the
+    seconds until ``target`` of ``seconds`` buy more than ``tolerance`` more or fewer steps than the run has left,
+    the rest of the schedule is stretched or squeezed to them (:func:`configs.budget.stretch_rest`, at most the
+    factors ``limits`` of the steps left at once: :func:`~configs.budget.replanned_steps`, :func:`reschedule`), the
+    steps trained keeping what they read. No check after ``until`` of the schedule. :attr:`history`
+    holds each re-plan: ``(step, steps before, steps after, slowdown)``.
+
+    A budgeted run is never resumed (a comparison's killed cell trains again from step 0), so the checks' timing
+    is not in the checkpoint; the schedule they left is (the learner's config)."""
+
+    def __init__(self, cost, seconds: float, *, warmup: int, every: int, target: float, tolerance: float,
+                 until: float, limits: tuple[float, float]):
+        if every < 1 or warmup < 0 or not 0 < target <= 1 or not 0 < until < 1 or not limits[0] < 1 < limits[1]:
+            raise ValueError(f"the elastic plan's settings are inconsistent: every={every}, warmup={warmup}, "
+                             f"target={target}, until={until}, limits={limits}")
+        self.cost, self.seconds, self.warmup, self.every = cost, seconds, warmup, every
+        self.target, self.tolerance, self.until, self.limits = target, tolerance, until, limits
+        self.history: list[tuple[int, int, int, float]] = []
+        self.slowdown: float | None = None  # at the last check
+        self._started = 0.0
+        self._priced = 0.0  # seconds the plan priced the steps since the warm-up at
+        self._marks: list[tuple[float, float]] = []  # (wall-clock, priced) at the warm-up and at each check
+
+    def on_train_start(self, trainer, pl_module) -> None:
+        self._started = time.perf_counter()
 
     def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
-        from training.interrupt import RunAbandoned
-
-        super().on_train_batch_end(trainer, pl_module, outputs, batch, batch_idx)
-        if trainer.global_step != self.at or not self.seconds_per_step:
+        step, now = trainer.global_step, time.perf_counter()
+        clock = pl_module.config.trainer
+        if step > self.warmup:
+            self._priced += self.cost.of(clock.schedule_step(step - 1))  # the step just trained
+        if step == self.warmup:
+            self._marks = [(now, 0.0)]
+        if step <= self.warmup or (step - self.warmup) % self.every or not self._marks:
             return
-        self.slowdown = self.seconds_per_step / self.planned
-        if self.slowdown > self.limit or self.slowdown < self.faster:
-            way = "fewer" if self.slowdown > self.limit else "more"
-            raise RunAbandoned(f"at step {self.at} a step cost {1e3 * self.seconds_per_step:.1f} ms against the "
-                               f"{1e3 * self.planned:.1f} ms planned ({self.slowdown:.2f}x): planned again "
-                               f"({way} steps)", slowdown=self.slowdown, step=self.at)
+        self._marks.append((now, self._priced))
+        then, priced_then = self._marks[max(0, len(self._marks) - 3)]  # the last two stretches
+        self.slowdown = (now - then) / max(self._priced - priced_then, 1e-12)
+        if step > self.until * clock.max_steps:
+            return
+        from configs.budget import replanned_steps
+
+        steps = replanned_steps(self.cost, self.slowdown, self.target * self.seconds - (now - self._started), step,
+                                clock.schedule_step(step), clock.schedule_steps, clock.max_steps, self.tolerance,
+                                self.limits)
+        if steps is not None:
+            self.history.append((step, clock.max_steps, steps, self.slowdown))
+            reschedule(trainer, pl_module, steps)
+
+    def record(self) -> dict[str, str]:
+        """The re-plans as ``budget.*`` params (none made: only ``budget.replans`` 0)."""
+        if not self.history:
+            return {"budget.replans": "0"}
+        return {"budget.replans": str(len(self.history)), "budget.replanned_to_steps": str(self.history[-1][2]),
+                "budget.replan_slowdown": f"{self.history[-1][3]:.3f}",
+                "budget.replan_history": "; ".join(f"{at}: {old}->{new} ({slow:.2f}x)"
+                                                   for at, old, new, slow in self.history)[:500]}

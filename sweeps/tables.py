@@ -15,8 +15,7 @@ from __future__ import annotations
 
 #: what a run spent and how fast (:func:`run_spending`), the columns shared by ``cells.csv`` and ``runs.csv``
 SPENDING_COLUMNS = ("steps", "seconds_per_step_planned", "seconds_per_step_run", "ground_truth_seconds",
-                    "trajectories", "replans", "replanned_from_steps", "replan_slowdown", "replan_spent_seconds",
-                    "stopped_early")
+                    "trajectories", "replans", "replanned_from_steps", "replan_slowdown", "stopped_early")
 #: what a run cost end to end and where it came from, the last columns of both tables
 RUN_COLUMNS = ("training_seconds_budgeted", "run_seconds", "commit", "mlflow_run_id")
 #: the columns of a comparison's ``cells.csv`` (:func:`cell_spending`), in order
@@ -38,22 +37,24 @@ def run_spending(run, labels: tuple[str, ...]) -> dict:
     ``budget.*`` params, ``timing/*`` and ``eval/*`` metrics and tags, never recomputed: the
     :data:`SPENDING_COLUMNS` and :data:`RUN_COLUMNS`, and per evaluation record labelled one of ``labels``
     ``<label>_avoidable``, ``_n``, ``_rate`` and ``_value_mae`` (absent where the run was not evaluated on it).
-    ``seconds_per_step_planned`` is the rate the last plan was made on (after a re-plan, the rate the abandoned
-    run met), ``seconds_per_step_run`` what the steps then cost; ``stopped_early`` the cap's tag (``max_time at
-    step S of N``) where it cut the schedule; ``run_seconds`` the MLflow run's start to end."""
+    ``steps`` is the schedule the run trained (after re-plans in flight, the last one's; ``replanned_from_steps``
+    the first plan's), ``seconds_per_step_planned`` the rate the plan was bought with, ``seconds_per_step_run``
+    what the steps then cost, ``replan_slowdown`` the measured cost over the planned one at the last re-plan;
+    ``stopped_early`` the cap's tag (``max_time at step S of N``) where it cut the schedule; ``run_seconds`` the
+    MLflow run's start to end."""
     from evaluation.metrics import count_key
     from evaluation.records import records_from_runs
 
     params, metrics, tags = run.data.params, run.data.metrics, run.data.tags
-    row = {"steps": _number(params.get("budget.steps"), int),
+    replans = _number(params.get("budget.replans", "0"), int)
+    row = {"steps": _number(params.get("budget.replanned_to_steps", params.get("budget.steps")), int),
            "seconds_per_step_planned": _number(params.get("budget.seconds_per_step")),
            "seconds_per_step_run": metrics.get("timing/seconds_per_step"),
            "ground_truth_seconds": _number(params.get("budget.ground_truth_seconds")),
            "trajectories": _number(params.get("budget.trajectories"), int),
-           "replans": _number(params.get("budget.replans", "0"), int),
-           "replanned_from_steps": _number(params.get("budget.replanned_from_steps"), int),
+           "replans": replans,
+           "replanned_from_steps": _number(params.get("budget.steps"), int) if replans else None,
            "replan_slowdown": _number(params.get("budget.replan_slowdown")),
-           "replan_spent_seconds": _number(params.get("budget.replan_spent_seconds")),
            "stopped_early": tags.get("nashlab.stopped_early"),
            "training_seconds_budgeted": _number(params.get("budget.training_seconds")),
            "run_seconds": (run.info.end_time - run.info.start_time) / 1000 if run.info.end_time else None,

@@ -217,8 +217,8 @@ def _fit(config, workdir, *, tracking, max_time, stop_after_steps, resume_from, 
         if export and config.game.name != TOY_GAME:
             result.value_model = export_value_model(learner.problem, checkpoint_dir / "value_model.pt",
                                                     identity=identity)
-        if logger is not None:
-            finish_tracking(logger, config, result.steps, result.metrics, result.checkpoint, result.value_model,
+        if logger is not None:  # the config trained: a re-plan in flight (sweeps.compare) may have changed it
+            finish_tracking(logger, learner.config, result.steps, result.metrics, result.checkpoint, result.value_model,
                             result.stopped_early, identity=identity)
     except TrainingInterrupted as exc:
         if logger is not None:
@@ -256,7 +256,7 @@ def _train(trainer, learner, datamodule, config, checkpoint_dir: Path, resume, s
         torch.set_num_threads(threads)
     checkpoint = checkpoint_dir / "final.ckpt"
     trainer.save_checkpoint(checkpoint)
-    step, end = trainer.global_step, config.trainer.max_steps
+    step, end = trainer.global_step, learner.config.trainer.max_steps  # a re-plan in flight may have moved the end
     stopped_early = None
     if step < end:
         cause = "stop_after_steps" if stop_after_steps is not None and step >= stop_after_steps else "max_time"

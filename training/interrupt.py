@@ -37,17 +37,6 @@ class TrainingInterrupted(BaseException):
         return 128 + self.signum
 
 
-class RunAbandoned(Exception):
-    """Raised by a callback that ends its run on purpose because the run's plan cannot hold (a wall-clock budget
-    whose steps turn out slower than planned: :class:`sweeps.pruning.PlanCheck`); the caller starts a new run
-    on a new plan. The abandoned run ends KILLED, ``str(exc)`` in its tag ``nashlab.abandoned``; ``details``
-    carries what the caller plans on."""
-
-    def __init__(self, message: str, **details):
-        super().__init__(message)
-        self.details = details
-
-
 class StopOnSignal(pl.Callback):
     """Install with :meth:`install` before any work, :meth:`restore` after; add to the Trainer's callbacks."""
 

@@ -16,7 +16,7 @@
   BLAS and MKL's path, threads, device, CPU, ``trainer.reproducible`` and their ``key``), git commit
   (``mlflow.source.git.commit``), the owner process (``nashlab.owner.*``, see :mod:`configs.tracking_store`),
   the description shown in the UI (``mlflow.note.content``), and ``nashlab.stopped_early``,
-  ``nashlab.interrupted``, ``nashlab.resumed``, ``nashlab.pruned``, ``nashlab.abandoned`` when they apply.
+  ``nashlab.interrupted``, ``nashlab.resumed``, ``nashlab.pruned`` when they apply.
 
 Lightning's own hyper-parameter logging is off (``save_hyperparameters(logger=False)``), so every config
 field is a param once, flattened. A run is named ``<preset>-s<seed>-<first 6 hex of its id>`` unless the
@@ -39,7 +39,7 @@ from pytorch_lightning.loggers import MLFlowLogger  # this module is imported on
 
 #: run tags: why a finished run did not reach its schedule's end, what stopped a KILLED run, where a run resumed
 STOPPED_EARLY, INTERRUPTED, RESUMED = "nashlab.stopped_early", "nashlab.interrupted", "nashlab.resumed"
-PRUNED, ERROR, ABANDONED = "nashlab.pruned", "nashlab.error", "nashlab.abandoned"
+PRUNED, ERROR = "nashlab.pruned", "nashlab.error"
 #: the run's description in the MLflow UI; the ``models:/NAME/VERSION`` its value model was registered as
 NOTE, REGISTERED = "mlflow.note.content", "nashlab.registered_model"
 
@@ -305,17 +305,13 @@ def finish_tracking(logger, config, step: int, metrics: dict, checkpoint: Path, 
 
 def end_tracking(logger, interrupted=None, error: BaseException | None = None) -> None:
     """A run that did not finish: KILLED with what stopped it and where it resumes (a signal) or when an
-    Optuna pruner stopped it or a callback abandoned it (:class:`~training.interrupt.RunAbandoned`), else FAILED
-    with the error text (tag ``nashlab.error``)."""
+    Optuna pruner stopped it, else FAILED with the error text (tag ``nashlab.error``)."""
     import optuna
 
-    from training.interrupt import RunAbandoned
-
-    for kind, tag in ((optuna.TrialPruned, PRUNED), (RunAbandoned, ABANDONED)):
-        if isinstance(error, kind):
-            logger.experiment.set_tag(logger.run_id, tag, str(error) or kind.__name__)
-            logger.experiment.set_terminated(logger.run_id, "KILLED")
-            return
+    if isinstance(error, optuna.TrialPruned):
+        logger.experiment.set_tag(logger.run_id, PRUNED, str(error) or "TrialPruned")
+        logger.experiment.set_terminated(logger.run_id, "KILLED")
+        return
     if error is not None:
         logger.experiment.set_tag(logger.run_id, ERROR, f"{type(error).__name__}: {error}"[:4000])
     if interrupted is not None:

@@ -37,7 +37,7 @@ def snapshot() -> dict[str, dict]:
 
 #: config fields added after the fixture was written, with their defaults: at its default, such a field is what
 #: every config had before it existed, so the fixture's lack of it is no difference
-ADDED_LATER = {"trainer.reproducible": False,
+ADDED_LATER = {"trainer.reproducible": False, "trainer.schedule_clock": [],
                # Pontryagin rollouts' further ingredients (modules/pontryagin.py), off
                "method.normalisers.hji": None, "method.normalisers.boundary": None,
                "method.normalisers.boundary_costate": None, "method.boundary_norm": "l1",

@@ -26,10 +26,10 @@ def test_each_cells_budget_and_results_are_read_back_from_its_run(tmp_path):
     client = MlflowClient(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}")
     experiment = client.create_experiment("cells")
     hl = _run(client, experiment, "HL|a,a|1",
-              {"budget.steps": "21564", "budget.seconds_per_step": "0.018100", "budget.ground_truth_seconds": "46.08",
-               "budget.trajectories": "1000", "budget.replans": "1", "budget.replanned_from_steps": "14964",
-               "budget.replan_slowdown": "0.675", "budget.replan_spent_seconds": "18.40",
-               "budget.training_seconds": "380.12"},
+              {"budget.steps": "14964", "budget.seconds_per_step": "0.018100", "budget.ground_truth_seconds": "46.08",
+               "budget.trajectories": "1000", "budget.replans": "2", "budget.replanned_to_steps": "21564",
+               "budget.replan_slowdown": "0.675", "budget.replan_history": "800: 14964->19000 (0.80x); "
+               "1600: 19000->21564 (0.68x)", "budget.training_seconds": "380.12"},
               {"timing/seconds_per_step": 0.0172, "eval/gt/avoidable_collisions": 3, "eval/gt/n_starts": 600,
                "eval/gt/value_mae": 1.25, "eval/xp/avoidable_collisions": 1, "eval/xp/n_starts": 500,
                "eval/xp/value_mae": 9.5},
@@ -47,8 +47,9 @@ def test_each_cells_budget_and_results_are_read_back_from_its_run(tmp_path):
     assert (first["types"], first["seed"], first["steps"], first["trajectories"]) == ("a,a", 1, 21564, 1000)
     assert first["seconds_per_step_planned"] == pytest.approx(0.0181)
     assert first["seconds_per_step_run"] == pytest.approx(0.0172)
-    assert (first["replans"], first["replanned_from_steps"]) == (1, 14964)
-    assert first["replan_slowdown"] == pytest.approx(0.675) and first["replan_spent_seconds"] == pytest.approx(18.4)
+    # the steps the run trained (the last re-plan's), the first plan's beside them
+    assert (first["replans"], first["replanned_from_steps"]) == (2, 14964)
+    assert first["replan_slowdown"] == pytest.approx(0.675)
     assert first["stopped_early"] == "max_time at step 20000 of 21564"
     assert (first["gt_avoidable"], first["gt_n"], first["xp_avoidable"], first["xp_n"]) == (3, 600, 1, 500)
     assert first["gt_rate"] == pytest.approx(0.005) and first["xp_value_mae"] == pytest.approx(9.5)

@@ -8,10 +8,12 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import optuna
 import pandas as pd
 import pytest
+import yaml
 from mlflow.tracking import MlflowClient
 
 from configs.sweep_spec import list_specs, parse_spec
@@ -196,7 +198,7 @@ def test_the_same_comparison_on_postgresql_gives_the_same_cells(stores, postgres
 
 
 @pytest.mark.slow
-def test_a_sweep_trial_of_several_seeds_trains_each_pays_for_its_ground_truth_and_scores_the_worst(stores):
+def test_a_sweep_trial_of_several_seeds_trains_each_pays_for_its_ground_truth_and_scores_the_worst(stores, tmp_path):
     """hl-time-to-quality at test size: one trial, two seeds, a wall-clock budget that charges HL's trajectories."""
     from sweeps.compare import afford
     from sweeps.data import trajectory_seconds
@@ -227,10 +229,16 @@ def test_a_sweep_trial_of_several_seeds_trains_each_pays_for_its_ground_truth_an
     for run in runs:  # both seeds bought the same trajectories out of the same budget, and trained as long
         assert float(run.data.params["budget.ground_truth_seconds"]) == pytest.approx(cost, abs=0.01)
         assert int(run.data.params["budget.trajectories"]) == n == int(run.data.params["data.max_trajectories"])
-        # one schedule for all seeds, unless a run proved slower or faster than planned and was planned again (later
-        # seeds train the new one: sweeps.objective.fit_within_budget)
-        if run.data.params["budget.steps"] != runs[0].data.params["budget.steps"]:
-            assert run.data.params["budget.replanned_from_steps"] == runs[0].data.params["budget.steps"]
+        # one plan for all seeds; each run re-plans in flight to the machine it meets (sweeps.pruning.ElasticPlan),
+        # and records it
+        assert run.data.params["budget.steps"] == runs[0].data.params["budget.steps"]
+        replans = int(run.data.params["budget.replans"])
+        assert ("budget.replanned_to_steps" in run.data.params) == (replans > 0)
+        trained = yaml.safe_load(Path(client.download_artifacts(run.info.run_id, "config.yaml",
+                                                                str(tmp_path))).read_text())
+        assert trained["trainer"]["max_steps"] == int(run.data.params.get("budget.replanned_to_steps",
+                                                                          run.data.params["budget.steps"]))
+        assert len(trained["trainer"]["schedule_clock"]) == replans
         # the machine's mood at the measurement, and what the steps then really cost (issue: calibration)
         params, metrics = run.data.params, run.data.metrics
         assert int(params["budget.calibration_tries"]) >= 2  # HL: two phases, each measured at least once
@@ -241,17 +249,16 @@ def test_a_sweep_trial_of_several_seeds_trains_each_pays_for_its_ground_truth_an
             metrics["timing/seconds_per_step"] / float(params["budget.seconds_per_step"]), rel=1e-3)
     parent = study.user_attrs["mlflow_parent_run_id"]
     children = _children(stores, parent)
-    kept = {r.info.run_id for r in children if "nashlab.abandoned" not in r.data.tags}
-    assert kept == {r.info.run_id for r in runs}
-    assert all(r.info.status == "KILLED" for r in children if r.info.run_id not in kept)  # abandoned for a new plan
+    assert {r.info.run_id for r in children} == {r.info.run_id for r in runs}  # nothing trained twice
     assert summary.loc[0, "mlflow_run_ids"].split() == [r.info.run_id for r in runs]
-    # runs.csv: one row per seed run, read back from it (the abandoned attempts are not rows)
+    # runs.csv: one row per seed run, read back from it
     assert files == [stores.workdir / "studies" / spec.name / "report" / "runs.csv"]
     table = pd.read_csv(files[0])
     assert list(table["mlflow_run_id"]) == [r.info.run_id for r in runs]
     assert list(table["trial"]) == [trial.number] * 2 and list(table["seed"]) == [0, 1]
     assert list(table["param.network.width"]) == [16, 16]
-    assert list(table["steps"]) == [int(r.data.params["budget.steps"]) for r in runs]
+    assert list(table["steps"]) == [int(r.data.params.get("budget.replanned_to_steps", r.data.params["budget.steps"]))
+                                    for r in runs]
     assert list(table["validation_n"]) == [spec.validation.n] * 2
     assert list(table["validation_rate"]) == pytest.approx([per_seed[s]["avoidable_collision_rate"] for s in "01"])
 
