@@ -245,7 +245,8 @@ def test_a_run_faster_than_its_price_stretches_its_schedule_and_spends_its_budge
     abandon-and-retrain check left such runs 20-35% of their seconds unspent. The run re-plans up, more than
     once, finishes its longer schedule inside the cap, and uses most of its seconds."""
     plan, elastic, result, took = _paced_run(tmp_path, priced=0.06, pace=0.02)
-    assert len(elastic.history) >= 2 and all(new > old for _, old, new, _ in elastic.history)
+    # up at the first checks (by at most WARP_LIMITS a time); later checks correct both ways as the rate moves
+    assert len(elastic.history) >= 2 and all(new > old for _, old, new, _ in elastic.history[:2])
     assert result.stopped_early is None
     assert result.steps == result.module.config.trainer.max_steps > 2 * plan.config.trainer.max_steps
     assert took > 0.8 * 20.0
