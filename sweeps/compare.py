@@ -77,7 +77,7 @@ REPLAN_TOLERANCE = 0.03
 REPLAN_TARGET = 0.97
 #: ... and not after this share of its schedule
 REPLAN_UNTIL = 0.9
-#: the steps left change by at most these factors in one re-plan (one reading never halves or doubles a run)
+#: the steps left change by at most these factors in one re-plan (one reading at most halves or doubles them)
 WARP_LIMITS = (0.5, 2.0)
 
 
@@ -86,7 +86,6 @@ class CellPlan:
     config: object  # ExperimentConfig, every schedule rescaled to the cell's steps
     params: dict[str, str]
     max_time: timedelta | None
-    base: object = None  # the config before rescaling
     first_phase_seconds_per_step: float | None = None  # seconds mode: what a step of the run's first phase cost
 
 
@@ -271,7 +270,7 @@ def spend(config, budget, workdir: Path, charged: float = 0.0, trajectories: int
         steps = steps_for_points(config, budget.points)
         params["budget.points"] = str(budget.points)
     params["budget.steps"] = str(steps)
-    return CellPlan(_scaled(config, steps), params, max_time, config, first_phase)
+    return CellPlan(_scaled(config, steps), params, max_time, first_phase)
 
 
 def _steps_that_fit(training: float, per_step: float, what: str) -> int:

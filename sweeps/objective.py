@@ -164,8 +164,8 @@ def _with_seed(config, seed: int | None):
 
 def run_trial(trial: optuna.Trial, spec: SweepSpec | ComparisonSpec, ctx: TrialContext):
     """The Optuna objective of every nashlab trial: a comparison cell, or a sweep trial's one training per seed
-    (``spec.seeds``; each an MLflow child run, one schedule for all, the budget measured once and checked inside
-    a run and re-made in flight by each: :func:`sweeps.compare.elastic_plan`)."""
+    (``spec.seeds``; each an MLflow child run; one plan for all, the budget measured once, and under a wall-clock
+    budget each run re-makes it in flight to the machine it meets: :func:`sweeps.compare.elastic_plan`)."""
     from sweeps.compare import elastic_plan
     from sweeps.evaluate import evaluate_run
     from training.fit import Tracking, fit

@@ -149,7 +149,7 @@ class ElasticPlan(pl.Callback):
             self._priced += self.cost.of(clock.schedule_step(step - 1))  # the step just trained
         if step == self.warmup:
             self._marks = [(now, 0.0)]
-        if step <= self.warmup or (step - self.warmup) % self.every or not self._marks:
+        if step <= self.warmup or (step - self.warmup) % self.every:
             return
         self._marks.append((now, self._priced))
         then, priced_then = self._marks[max(0, len(self._marks) - 3)]  # the last two stretches

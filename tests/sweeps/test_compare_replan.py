@@ -41,7 +41,7 @@ def _plan(config, steps: int, per_step: float, first: float, seconds: float) -> 
 
     params = {"budget.mode": "seconds", "budget.steps": str(steps), "budget.seconds_per_step": f"{per_step:.6f}",
               "budget.training_seconds": f"{seconds:.2f}"}
-    return CellPlan(_scaled(config, steps), params, timedelta(seconds=seconds), config, first)
+    return CellPlan(_scaled(config, steps), params, timedelta(seconds=seconds), first)
 
 
 # ------------------------------------------------------------------------------------------ the schedule clock
