@@ -1,7 +1,9 @@
 # One change at a time around intersection/hl-450s (the best of hl-time-to-quality): does any single step away
 # from it reach fewer avoidable collisions inside the default comparison's 450 s, ground truth charged? Trial 0
-# is hl-450s itself, measured in the same run as its neighbours (the VM's pace drifts between days, and a
-# seconds budget buys what the machine gives). The neighbours: a peak learning rate twice as high; a phase
+# is hl-time-to-quality's best (hl-450s as it was before this study: every trial sets all five keys, so the
+# trials stay what they were), measured in the same run as its neighbours (the VM's pace drifts between days,
+# and a seconds budget buys what the machine gives). Trial 1 (the peak learning rate at 6e-4) won and is
+# hl-450s now (docs/results/hl-450s-neighbours). The neighbours: a peak learning rate twice as high; a phase
 # split of 0.35 or 0.65 supervised (the hybrid phase's steps cost about 1.5x a supervised one); minibatches of
 # 128 ground-truth and 128 collocation points (more, cheaper steps); a time window that grows over twice as
 # many steps. Each trial trains three seeds and is scored on its worst, on the 200 X_GT validation starts of

@@ -9,17 +9,34 @@ from configs.loader import load_config
 from configs.sweep_spec import load_spec
 from sweeps.space import trial_config
 
-#: hl-time-to-quality's best trial (2026-12-24, docs/results/hl-time-to-quality): what intersection/hl-450s holds
+#: hl-time-to-quality's best trial (2026-12-24, docs/results/hl-time-to-quality): hl-450s before hl-450s-neighbours
 HL_TIME_TO_QUALITY_BEST = {
     "preset": "intersection/hl-fast", "hybrid.supervised_share": 0.5, "data.time_window.growth_steps": 15000,
     "data.supervised_batch": 256, "data.collocation_points": 256, "optimiser.learning_rate.start": 3.0e-4,
     "network.width": 64, "network.depth": 5, "network.activation": "gelu"}
 
 
-def test_the_tuned_hl_preset_is_its_studys_best_configuration_exactly():
-    spec = load_spec("hl-time-to-quality")
-    best, preset = trial_config(spec, HL_TIME_TO_QUALITY_BEST, None), load_config("intersection/hl-450s")
+#: hl-450s-neighbours' best trial (trial 1, 2026-12-25, docs/results/hl-450s-neighbours): what hl-450s holds now
+HL_450S_NEIGHBOURS_BEST = {
+    "optimiser.learning_rate.start": 6.0e-4, "hybrid.supervised_share": 0.5, "data.supervised_batch": 256,
+    "data.collocation_points": 256, "data.time_window.growth_steps": 15000}
+
+
+def test_the_tuned_hl_preset_is_its_second_studys_best_configuration_exactly():
+    spec = load_spec("hl-450s-neighbours")
+    best, preset = trial_config(spec, HL_450S_NEIGHBOURS_BEST, None), load_config("intersection/hl-450s")
     assert preset.model_copy(update={"name": best.name, "description": best.description}) == best
+    assert spec.first_trials[1] == HL_450S_NEIGHBOURS_BEST
+
+
+def test_the_second_hl_study_starts_from_the_first_studys_best():
+    """hl-450s-neighbours' trial 0 is hl-time-to-quality's best trial exactly (hl-450s before the second study),
+    so the second study measured its neighbours against the configuration they move from."""
+    first = trial_config(load_spec("hl-time-to-quality"), HL_TIME_TO_QUALITY_BEST, None)
+    spec = load_spec("hl-450s-neighbours")
+    start = trial_config(spec, spec.first_trials[0], None)
+    assert start.model_copy(update={"name": first.name, "description": first.description}) == first
+    assert start != load_config(spec.base, types=spec.types)  # the base moved on: trial 0 is not hl-450s now
 
 
 VH_TIME_TO_QUALITY_BEST = {  # trial 3 of vh-time-to-quality (docs/results/vh-time-to-quality)
