@@ -1,14 +1,15 @@
-# One change at a time around intersection/hl-450s (the best of hl-time-to-quality): does any single step away
-# from it reach fewer avoidable collisions inside the default comparison's 450 s, ground truth charged? Trial 0
-# is hl-time-to-quality's best (hl-450s as it was before this study: every trial sets all five keys, so the
-# trials stay what they were), measured in the same run as its neighbours (the VM's pace drifts between days,
-# and a seconds budget buys what the machine gives). Trial 1 (the peak learning rate at 6e-4) won and is
-# hl-450s now (docs/results/hl-450s-neighbours). The neighbours: a peak learning rate twice as high; a phase
-# split of 0.35 or 0.65 supervised (the hybrid phase's steps cost about 1.5x a supervised one); minibatches of
-# 128 ground-truth and 128 collocation points (more, cheaper steps); a time window that grows over twice as
-# many steps. Each trial trains three seeds and is scored on its worst, on the 200 X_GT validation starts of
-# hl-time-to-quality (seed 3000), disjoint from the training pool (seed 0) and from the comparisons' test sets.
-# Cost: 6 trials x 3 seeds of 450 s, about 65 minutes with two workers; rerunning resumes.
+# One change at a time around hl-time-to-quality's best configuration (hl-450s as it was before this study):
+# does any single step away from it reach fewer avoidable collisions inside the default comparison's 450 s,
+# ground truth charged? Trial 0 is that configuration, measured in the same run as its neighbours (the VM's pace
+# drifts between hours, and a seconds budget buys what the machine gives). Every trial sets all five keys it
+# varies, so the trials stay what they were now that the base preset holds trial 1's learning rate (tested).
+# The neighbours: a peak learning rate twice as high (trial 1, which won: hl-450s now); a phase split of 0.35 or
+# 0.65 supervised (the hybrid phase's steps cost about 1.5x a supervised one); minibatches of 128 ground-truth
+# and 128 collocation points (more, cheaper steps); a time window that grows over twice as many steps. Each
+# trial trains three seeds and is scored on its worst, on the 200 X_GT validation starts of hl-time-to-quality
+# (seed 3000), disjoint from the training pool (seed 0) and from the comparisons' test sets.
+# Cost: 6 trials x 3 seeds of 450 s, 56 minutes with two workers here (docs/results/hl-450s-neighbours);
+# rerunning resumes.
 kind: sweep
 name: hl-450s-neighbours
 description: one change at a time around hl-450s inside 450 s with ground truth charged, worst of three seeds

@@ -3,10 +3,10 @@
 # configuration on three seeds, scored on its worst; docs/results/hl-time-to-quality): intersection/hl-fast with
 # half the steps supervised instead of three quarters, minibatches of 256 ground-truth and 256 collocation
 # points (32 of them at t = T) instead of 1 024 each, a deeper network (5 hidden layers of 64, GELU) and a
-# cosine learning rate from 3e-4 instead of 1e-3; then, of `nashlab sweep hl-450s-neighbours` (one change at a
-# time around those settings; docs/results/hl-450s-neighbours), the cosine's peak at 6e-4 instead of 3e-4.
-# Smaller batches buy about 1.3x as many steps in the budget; the budget rescales the 120 000 steps below to
-# what it buys, keeping the phases in proportion.
+# cosine learning rate from 3e-4 instead of 1e-3. That peak is 6e-4 since `nashlab sweep hl-450s-neighbours`
+# (one change at a time around those settings, docs/results/hl-450s-neighbours). Smaller batches buy about
+# 1.3x as many steps in the budget; the budget rescales the 120 000 steps below to what it buys, keeping the
+# phases in proportion.
 extends: intersection/hl-fast
 description: HL, intersection (a,a), tuned for the default comparison's 450 s budget
 network: {depth: 5, activation: gelu}
