@@ -16,17 +16,25 @@ HL_TIME_TO_QUALITY_BEST = {
     "network.width": 64, "network.depth": 5, "network.activation": "gelu"}
 
 
-#: hl-450s-neighbours' best trial (trial 1, 2026-12-25, docs/results/hl-450s-neighbours): what hl-450s holds now
+#: hl-450s-neighbours' best trial (trial 1, 2026-12-25, docs/results/hl-450s-neighbours): hl-450s before
+#: hl-450s-rate-and-batches
 HL_450S_NEIGHBOURS_BEST = {
     "optimiser.learning_rate.start": 6.0e-4, "hybrid.supervised_share": 0.5, "data.supervised_batch": 256,
     "data.collocation_points": 256, "data.time_window.growth_steps": 15000}
 
 
-def test_the_tuned_hl_preset_is_its_second_studys_best_configuration_exactly():
-    spec = load_spec("hl-450s-neighbours")
-    best, preset = trial_config(spec, HL_450S_NEIGHBOURS_BEST, None), load_config("intersection/hl-450s")
+#: hl-450s-rate-and-batches' best trial (trial 3, 2026-12-25, docs/results/hl-450s-rate-and-batches): what
+#: hl-450s holds now
+HL_450S_RATE_AND_BATCHES_BEST = {
+    "optimiser.learning_rate.start": 1.2e-3, "data.supervised_batch": 128, "data.collocation_points": 128}
+
+
+def test_the_tuned_hl_preset_is_its_third_studys_best_configuration_exactly():
+    spec = load_spec("hl-450s-rate-and-batches")
+    best, preset = trial_config(spec, HL_450S_RATE_AND_BATCHES_BEST, None), load_config("intersection/hl-450s")
     assert preset.model_copy(update={"name": best.name, "description": best.description}) == best
-    assert spec.first_trials[1] == HL_450S_NEIGHBOURS_BEST
+    assert spec.first_trials[3] == HL_450S_RATE_AND_BATCHES_BEST
+    assert best != trial_config(spec, spec.first_trials[0], None)  # it moved from the study's starting point
 
 
 def test_the_second_hl_study_starts_from_the_first_studys_best():
@@ -37,6 +45,19 @@ def test_the_second_hl_study_starts_from_the_first_studys_best():
     start = trial_config(spec, spec.first_trials[0], None)
     assert start.model_copy(update={"name": first.name, "description": first.description}) == first
     assert start != load_config(spec.base, types=spec.types)  # the base moved on: trial 0 is not hl-450s now
+
+
+def test_the_third_hl_study_starts_from_the_second_studys_best():
+    """hl-450s-rate-and-batches' trial 0 is hl-450s-neighbours' best trial exactly, so its grid is measured
+    against the configuration it moves from, in the same run."""
+    second = load_spec("hl-450s-neighbours")
+    before = trial_config(second, HL_450S_NEIGHBOURS_BEST, None)
+    spec = load_spec("hl-450s-rate-and-batches")
+    start = trial_config(spec, spec.first_trials[0], None)
+    assert start.model_copy(update={"name": before.name, "description": before.description}) == before
+    grid = {(t["optimiser.learning_rate.start"], t["data.supervised_batch"], t["data.collocation_points"])
+            for t in spec.first_trials}
+    assert grid == {(lr, b, b) for lr in (6.0e-4, 1.2e-3) for b in (256, 128)} and spec.trials == 4
 
 
 VH_TIME_TO_QUALITY_BEST = {  # trial 3 of vh-time-to-quality (docs/results/vh-time-to-quality)

@@ -13,8 +13,8 @@ network: {depth: 5, activation: gelu}
 method:
   supervised_steps: 60000
 data:
-  supervised_batch: 256
-  collocation_points: 256
+  supervised_batch: 128
+  collocation_points: 128
   time_window: {start_step: 60000, growth_steps: 15000}
 optimiser:
-  learning_rate: {start: 6.0e-4}
+  learning_rate: {start: 1.2e-3}
