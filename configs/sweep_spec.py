@@ -147,9 +147,28 @@ class PrunerSpec(Frozen):
         return self
 
 
+#: the Nash-gap objectives of a sweep (each the worse of the two players' gap, :func:`sweeps.evaluate.
+#: worse_player`): mean and median in cost units, and relative to ``|V|``; they need the spec's ``nash_gap``
+NASH_GAP_OBJECTIVES = ("nash_gap_mean", "nash_gap_median", "nash_gap_rel_mean", "nash_gap_rel_median")
+#: every metric a sweep may be scored on
+OBJECTIVE_METRICS = ("value_mae", "value_median_ae", "control_mae", "avoidable_collision_rate", "collision_rate",
+                     *NASH_GAP_OBJECTIVES)
+
+
 class Objective(Frozen):
-    metric: Literal["value_mae", "value_median_ae", "control_mae", "avoidable_collision_rate", "collision_rate"]
+    metric: Literal[OBJECTIVE_METRICS]
     direction: Literal["minimize", "maximize"] = "minimize"
+
+
+class NashGapSpec(Frozen):
+    """The Nash gap of every trial's model on the validation set (``nashlab evaluate --nash-gap``): on ``n`` of
+    its starts (drawn with ``seed``; all of them when it has no more), ``iterations`` Adam iterations a best
+    response. It costs about as much as the closed loop of those starts times the iterations, outside the
+    trial's training budget."""
+
+    n: int = Field(default=50, gt=0)
+    iterations: int = Field(default=200, gt=0)
+    seed: int = Field(default=0, ge=0)
 
 
 # ------------------------------------------------------------------------------------ data
@@ -248,6 +267,9 @@ class SweepSpec(_Spec):
     #: value for every search-space key that is active for it, e.g. the base preset's own settings, so that the
     #: study shows what its best configuration beats. They count in ``trials``
     first_trials: list[dict[str, Scalar]] = Field(default_factory=list)
+    #: also measure each trial's Nash gap on the validation set (needed by a ``nash_gap_*`` objective; without
+    #: one, the gap is recorded beside the objectives, in the trial's results and ``runs.csv``)
+    nash_gap: NashGapSpec | None = None
 
     @field_validator("base")
     @classmethod
@@ -283,6 +305,10 @@ class SweepSpec(_Spec):
             if conditional:
                 raise ValueError(f"sampler.name: grid samples every parameter in every trial; drop "
                                  f"search_space.{conditional[0]}.when or use another sampler")
+        for i, objective in enumerate(self.objectives):
+            if objective.metric in NASH_GAP_OBJECTIVES and self.nash_gap is None:
+                raise ValueError(f"objectives[{i}].metric: {objective.metric} needs the Nash gap measured; add "
+                                 f"nash_gap: {{n: 50}} (the validation starts it is measured on)")
         if self.pruner.name != "none" and len(self.objectives) > 1:
             raise ValueError("pruner.name: Optuna cannot prune multi-objective studies; use none")
         if len(self.first_trials) > self.trials:

@@ -18,7 +18,7 @@ from pathlib import Path
 import optuna
 from optuna.trial import TrialState
 
-from configs.sweep_spec import ComparisonSpec, SweepSpec
+from configs.sweep_spec import NASH_GAP_OBJECTIVES, ComparisonSpec, SweepSpec
 from configs.tracking_store import owner_tags
 
 log = logging.getLogger(__name__)
@@ -81,7 +81,8 @@ def _objectives(spec, results: dict[str, dict]) -> list[float]:
 
 #: what a study's child runs carry under plain names (``gt/avoidable_collision_rate``), beside the evaluation's
 #: own ``eval/<label>-<test hash>/...``, so the MLflow UI compares the trials without knowing the hash
-PLAIN_METRICS = ("avoidable_collision_rate", "collision_rate", "value_mae", "value_median_ae", "control_mae")
+PLAIN_METRICS = ("avoidable_collision_rate", "collision_rate", "value_mae", "value_median_ae", "control_mae",
+                 *NASH_GAP_OBJECTIVES)
 
 
 def _log_plain_metrics(tracking_uri: str, run_id: str, results: dict[str, dict]) -> None:
@@ -206,11 +207,11 @@ def run_trial(trial: optuna.Trial, spec: SweepSpec | ComparisonSpec, ctx: TrialC
                      progress=False, callbacks=callbacks + [c for c in (timer, elastic) if c])
         if timer is not None and result.run_id:
             _log_spending(ctx.tracking_uri, result.run_id, timer, plan, elastic)
-        results = {}
+        results, nash_gap = {}, spec.nash_gap if isinstance(spec, SweepSpec) else None
         for label, path, test in _tests_of(spec, cell, ctx.datasets):
             results[label] = evaluate_run(result.run_id, Path(path), label=label, tracking_uri=ctx.tracking_uri,
                                           workdir=ctx.workdir, device=ctx.device, collision_free=test.collision_free,
-                                          limit=test.limit)
+                                          limit=test.limit, nash_gap=nash_gap)
         _log_plain_metrics(ctx.tracking_uri, result.run_id, results)
         per_seed.append(results)
         run_ids.append(result.run_id)

@@ -24,6 +24,10 @@ CELL_COLUMNS = ("method", "types", "seed", *SPENDING_COLUMNS, "gt_avoidable", "g
 #: the columns of a sweep's ``runs.csv`` (:func:`sweep_spending`) beside the trial's ``param.*`` columns
 SWEEP_RUN_COLUMNS = ("trial", "seed", *SPENDING_COLUMNS, "validation_avoidable", "validation_n", "validation_rate",
                      "validation_value_mae", *RUN_COLUMNS)
+#: the Nash gap of a sweep's runs on the validation set (the worse player's, :func:`sweeps.evaluate.worse_player`),
+#: after ``validation_value_mae`` in ``runs.csv`` where the spec measured it (``nash_gap``)
+SWEEP_NASH_GAP_COLUMNS = ("validation_nash_gap_mean", "validation_nash_gap_median", "validation_nash_gap_rel_mean",
+                          "validation_nash_gap_rel_median")
 _COUNTS = ("seed", "steps", "trajectories", "replans", "replanned_from_steps", "gt_avoidable", "gt_n",
            "xp_avoidable", "xp_n", "validation_avoidable", "validation_n", "trial")
 
@@ -41,9 +45,11 @@ def run_spending(run, labels: tuple[str, ...]) -> dict:
     the first plan's), ``seconds_per_step_planned`` the rate the plan was bought with, ``seconds_per_step_run``
     what the steps then cost, ``replan_slowdown`` the measured cost over the planned one at the last re-plan;
     ``stopped_early`` the cap's tag (``max_time at step S of N``) where it cut the schedule; ``run_seconds`` the
-    MLflow run's start to end."""
+    MLflow run's start to end. Where the record holds a Nash gap, also ``<label>_nash_gap_<stat>``, the worse
+    player's (:func:`sweeps.evaluate.worse_player`)."""
     from evaluation.metrics import count_key
     from evaluation.records import records_from_runs
+    from sweeps.evaluate import worse_player
 
     params, metrics, tags = run.data.params, run.data.metrics, run.data.tags
     replans = _number(params.get("budget.replans", "0"), int)
@@ -65,7 +71,8 @@ def run_spending(run, labels: tuple[str, ...]) -> dict:
             row.update({f"{record.label}_avoidable": record.metrics.get(count_key("avoidable_collision")),
                         f"{record.label}_n": record.metrics.get("n_starts"),
                         f"{record.label}_rate": rate.rate if rate else None,
-                        f"{record.label}_value_mae": record.metrics.get("value_mae")})
+                        f"{record.label}_value_mae": record.metrics.get("value_mae"),
+                        **{f"{record.label}_{k}": v for k, v in worse_player(record.metrics).items()}})
     return row
 
 
@@ -97,7 +104,8 @@ def sweep_spending(summary, runs: dict):
     sampled values (the summary's ``param.*`` columns), then what the run's budget bought and what that gave
     on the validation set (:func:`run_spending`). ``summary``: :func:`sweeps.runner.trials_summary`; ``runs``:
     MLflow ``Run`` objects by run id. Columns: :data:`SWEEP_RUN_COLUMNS` with the ``param.*`` columns after
-    ``seed``; rows sorted by trial and seed."""
+    ``seed`` and, where a run has them, :data:`SWEEP_NASH_GAP_COLUMNS` after ``validation_value_mae``; rows
+    sorted by trial and seed."""
     params = [c for c in summary.columns if c.startswith("param.")]
     rows = []
     for record in summary.to_dict("records"):
@@ -107,7 +115,9 @@ def sweep_spending(summary, runs: dict):
             run = runs[run_id]
             rows.append({"trial": record["trial"], "seed": _number(run.data.params.get("sweep.seed"), int),
                          **{c: record[c] for c in params}, **run_spending(run, ("validation",))})
-    columns = [*SWEEP_RUN_COLUMNS[:2], *params, *SWEEP_RUN_COLUMNS[2:]]
+    gaps = [c for c in SWEEP_NASH_GAP_COLUMNS if any(row.get(c) is not None for row in rows)]
+    split = SWEEP_RUN_COLUMNS.index("validation_value_mae") + 1
+    columns = [*SWEEP_RUN_COLUMNS[:2], *params, *SWEEP_RUN_COLUMNS[2:split], *gaps, *SWEEP_RUN_COLUMNS[split:]]
     return _table(rows, columns, ["trial", "seed"])
 
 
