@@ -92,3 +92,20 @@ def stores(tmp_path, data_cache):
     yield Stores(workdir, default_storage(workdir), default_tracking_uri(workdir))
     # keep what this test generated for the next ones
     shutil.copytree(workdir / "data", data_cache / "data", dirs_exist_ok=True)
+
+
+def launch_one_trial(spec, stores):
+    """Run ``spec`` (a sweep of one trial) to the end with one worker, its tables written: ``(summary, study,
+    the complete trial, the files written)``."""
+    import optuna
+
+    from sweeps import study as st
+    from sweeps.runner import launch
+    from sweeps.tables import study_tables
+
+    summary, done, files = launch(spec, stores, workers=1, poll_seconds=1,
+                                  tabulate=lambda summary: study_tables(stores, spec, summary))
+    assert done, summary.to_string()
+    study = optuna.load_study(study_name=spec.name, storage=st.open_storage(stores.storage_url))
+    (trial,) = [t for t in study.get_trials() if t.state == optuna.trial.TrialState.COMPLETE]
+    return summary, study, trial, files

@@ -5,18 +5,15 @@ from __future__ import annotations
 
 import math
 
-import optuna
 import pandas as pd
 import pytest
 from mlflow.tracking import MlflowClient
 
 from configs.sweep_spec import load_spec, parse_spec
-from sweeps import study as st
 from sweeps.evaluate import worse_player
-from sweeps.runner import launch
 from sweeps.space import check_space
-from sweeps.tables import SWEEP_RUN_COLUMNS, study_tables
-from tests.sweeps.conftest import shrink
+from sweeps.tables import SWEEP_RUN_COLUMNS
+from tests.sweeps.conftest import launch_one_trial, shrink
 
 
 def _spec(**changes):
@@ -54,12 +51,7 @@ def test_bad_nash_gap_settings_are_refused_naming_the_field(settings, field):
 def test_a_sweep_ranks_its_trials_by_the_worse_players_gap_on_its_worst_seed(stores):
     raw = shrink("pr-time-to-quality", trials=1, seeds=[0, 1]).model_dump(mode="json")
     raw.update(objectives=[{"metric": "nash_gap_rel_mean"}], nash_gap={"n": 3, "iterations": 4})
-    spec = parse_spec(raw)
-    summary, done, files = launch(spec, stores, workers=1, poll_seconds=1,
-                                  tabulate=lambda summary: study_tables(stores, spec, summary))
-    assert done, summary.to_string()
-    study = optuna.load_study(study_name=spec.name, storage=st.open_storage(stores.storage_url))
-    (trial,) = [t for t in study.get_trials() if t.state == optuna.trial.TrialState.COMPLETE]
+    _, _, trial, files = launch_one_trial(parse_spec(raw), stores)
     per_seed = trial.user_attrs["seed_results"]
     for result in per_seed.values():  # the gap was measured on 3 of the 4 validation starts, for both players
         assert result["nash_gap_n_starts"] == 3

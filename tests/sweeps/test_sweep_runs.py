@@ -21,7 +21,7 @@ from sweeps import study as st
 from sweeps.runner import Stores, launch
 from sweeps.tables import comparison_tables
 from tests.conftest import POSTGRES, fresh_postgres_database
-from tests.sweeps.conftest import shrink
+from tests.sweeps.conftest import launch_one_trial, shrink
 
 SHIPPED = list_specs()
 
@@ -208,13 +208,7 @@ def test_a_sweep_trial_of_several_seeds_trains_each_pays_for_its_ground_truth_an
     raw["first_trials"] = []  # the shipped first trial names the keys dropped above
     raw["ground_truth"]["min_trajectories"] = 2
     spec = parse_spec(raw)
-    from sweeps.tables import study_tables
-
-    summary, done, files = launch(spec, stores, workers=1, poll_seconds=1,
-                                  tabulate=lambda summary: study_tables(stores, spec, summary))
-    assert done, summary.to_string()
-    study = optuna.load_study(study_name=spec.name, storage=st.open_storage(stores.storage_url))
-    (trial,) = [t for t in study.get_trials() if t.state == optuna.trial.TrialState.COMPLETE]
+    summary, study, trial, files = launch_one_trial(spec, stores)
     per_seed = trial.user_attrs["seed_results"]
     assert set(per_seed) == {"0", "1"}
     assert trial.value == max(r["avoidable_collision_rate"] for r in per_seed.values())  # the worst seed
