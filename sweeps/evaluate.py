@@ -19,8 +19,8 @@ NASH_GAP_STATS = tuple(name.removeprefix("nash_gap_") for name in NASH_GAP_OBJEC
 
 
 def worse_player(metrics: dict) -> dict[str, float]:
-    """``nash_gap_<stat>``: the larger of the players' ``nash_gap_<p>_<stat>`` for each of :data:`NASH_GAP_STATS`
-    that every player has (a policy pair is only as near an equilibrium as the player with most to gain by
+    """``nash_gap_<stat>``: the largest of the players' ``nash_gap_<p>_<stat>`` for each of :data:`NASH_GAP_STATS`
+    found in ``metrics`` (a policy pair is only as near an equilibrium as the player with most to gain by
     deviating); empty where the gap was not measured."""
     out = {}
     for stat in NASH_GAP_STATS:

@@ -18,7 +18,7 @@ from pathlib import Path
 import optuna
 from optuna.trial import TrialState
 
-from configs.sweep_spec import NASH_GAP_OBJECTIVES, ComparisonSpec, SweepSpec
+from configs.sweep_spec import OBJECTIVE_METRICS, ComparisonSpec, SweepSpec
 from configs.tracking_store import owner_tags
 
 log = logging.getLogger(__name__)
@@ -81,8 +81,7 @@ def _objectives(spec, results: dict[str, dict]) -> list[float]:
 
 #: what a study's child runs carry under plain names (``gt/avoidable_collision_rate``), beside the evaluation's
 #: own ``eval/<label>-<test hash>/...``, so the MLflow UI compares the trials without knowing the hash
-PLAIN_METRICS = ("avoidable_collision_rate", "collision_rate", "value_mae", "value_median_ae", "control_mae",
-                 *NASH_GAP_OBJECTIVES)
+PLAIN_METRICS = OBJECTIVE_METRICS
 
 
 def _log_plain_metrics(tracking_uri: str, run_id: str, results: dict[str, dict]) -> None:
